@@ -1,0 +1,142 @@
+"""The `pe-mujoco` command line: reproduce, play, bench.
+
+Errors a user can cause print one line and exit with status 2; no traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+EXAMPLES = {
+    "reproduce": "example: pe-mujoco reproduce --out runs/paper --scale paper --seed 0",
+    "play": "example: pe-mujoco play --pursuer classical --evader sharp-turn --start 6 7 --out runs/play",
+    "bench": "example: pe-mujoco bench --scale paper",
+}
+
+
+def _override(text: str):
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--set takes KEY=VALUE (for example game.capture_radius=0.2), got {text!r}")
+    import json
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    if isinstance(parsed, list):
+        parsed = tuple(parsed)
+    return key, parsed
+
+
+def _common(parser: argparse.ArgumentParser, *, out_default: str | None) -> None:
+    parser.add_argument("--mode", default="kinematic", help="simulation mode: kinematic (the paper's ideal model) or physics (MuJoCo)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", default=out_default, help="output folder" + (f" (default {out_default})" if out_default else ""))
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument("--set", dest="overrides", action="append", type=_override, default=[], metavar="KEY=VALUE",
+                        help="override a parameter, e.g. --set game.capture_radius=0.2 --set stage2.iterations=50")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
+    sub = parser.add_subparsers(dest="command", required=True)
+    formatter = argparse.RawDescriptionHelpFormatter
+
+    reproduce = sub.add_parser("reproduce", help="train all four techniques and regenerate the paper's figures and tables",
+                               epilog=EXAMPLES["reproduce"], formatter_class=formatter)
+    _common(reproduce, out_default="runs/reproduce")
+    reproduce.add_argument("--scale", default="paper", help="paper (Table I budgets) or quick (~10x smaller)")
+
+    play = sub.add_parser("play", help="play one game between two policies and plot the paths",
+                          epilog=EXAMPLES["play"] + "\n         pe-mujoco play --pursuer runs/paper/policies/qlbgfc_pursuer.json "
+                          "--evader runs/paper/policies/qlbgfc_evader.json", formatter_class=formatter)
+    _common(play, out_default=None)
+    play.add_argument("--pursuer", default="classical", help="classical, or a saved policy file (policies/*.json of a run)")
+    play.add_argument("--evader", default="classical", help="classical, sharp-turn, or a saved policy file")
+    play.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), default=None, help="evader start (default 6 7)")
+    play.add_argument("--max-plays", type=int, default=6000, help="horizon in control periods (default 6000 = 600 s)")
+
+    bench = sub.add_parser("bench", help="time each learning stage against the paper's, and the fast paths as ratios",
+                           epilog=EXAMPLES["bench"], formatter_class=formatter)
+    _common(bench, out_default=None)
+    bench.add_argument("--scale", default="paper", help="paper or quick")
+    return parser
+
+
+def _config(args, scale: str):
+    from .config import preset, with_overrides
+    return with_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides))
+
+
+def cmd_reproduce(args) -> int:
+    from .reproduce import run
+    config = _config(args, args.scale)
+    results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print)
+    times = results["learning_time_s"]
+    capture = ", ".join(f"{k} {'escape' if v is None else f'{v:.2f} s'}" for k, v in results["capture_time_s"].items())
+    print(f"reproduce ({config.mode}, {config.scale}, seed {config.seed}): QLBGFC learned in "
+          f"{times['phase1'] + times['stage1'] + times['stage2']:.1f} s, reward-based GA in {times['reward_ga']:.1f} s; "
+          f"capture from {tuple(config.game.eval_evader_start)}: {capture}. Report: {Path(args.out) / 'report.md'}")
+    return 0
+
+
+def cmd_play(args) -> int:
+    from . import figures, storage
+    from .config import EVADER, PURSUER, RunConfig, with_overrides
+    from .reproduce import evaluate_pair
+    config = with_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays), dict(args.overrides))
+    pursuer = storage.load_policy(args.pursuer, PURSUER, config.game)
+    evader = storage.load_policy(args.evader, EVADER, config.game)
+    start = tuple(args.start) if args.start else config.game.eval_evader_start
+    capture, path = evaluate_pair(config, pursuer, evader, start)
+    labels = f"{storage.policy_label(args.pursuer)} vs {storage.policy_label(args.evader)}"
+    outcome = f"captured at {capture:.2f} s" if capture is not None else f"evader escaped (no capture within {config.eval_plays * config.game.control_period:.0f} s)"
+    print(f"{labels} from {start} ({config.mode}): {outcome}")
+    if args.out:
+        out = Path(args.out)
+        storage.write_json(out / "play.json", {"pursuer": args.pursuer, "evader": args.evader, "start": list(start),
+                                               "mode": config.mode, "capture_time_s": capture, "config": config.to_dict()})
+        storage.write_npz(out / "trajectory.npz", poses=path)
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(figsize=(6, 5))
+        ax.plot(path[:, 0, 0], path[:, 0, 1], "r-", label="pursuer")
+        ax.plot(path[:, 1, 0], path[:, 1, 1], "b--", label="evader")
+        ax.plot(*path[-1, :, :2].T, "ko", ms=4)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        ax.set_title(f"{labels}: {outcome}")
+        figures._save(fig, out / "paths.png")
+        print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from .bench import run_bench
+    run_bench(_config(args, args.scale), quiet=args.quiet)
+    return 0
+
+
+COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .config import ConfigError
+    from .storage import PolicyFileError
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    warnings.simplefilter("default")
+    try:
+        return COMMANDS[args.command](args)
+    except (ConfigError, PolicyFileError, FileNotFoundError, ValueError) as error:
+        print(f"pe-mujoco {args.command}: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pe-mujoco {args.command}: interrupted; finished files are kept in the output folder", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

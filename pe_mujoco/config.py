@@ -1,0 +1,220 @@
+"""Parameters of record (paper section VI, Table I) and the scale presets, validated.
+
+Every value can be overridden; invalid values raise :class:`ConfigError`, which names
+the parameter and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+PURSUER, EVADER = 0, 1
+ROLES = ("pursuer", "evader")
+
+
+class ConfigError(ValueError):
+    """A configuration value is outside what is allowed."""
+
+
+def _check_positive(name: str, value: Any) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _check_count(name: str, value: Any, minimum: int = 1) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+        raise ConfigError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_probability(name: str, value: Any) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not (0.0 <= value <= 1.0):
+        raise ConfigError(f"{name} must be a probability in [0, 1], got {value!r}")
+
+
+def _check_finite(name: str, value: Any) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ConfigError(f"{name} must be a finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class GameConfig:
+    """The pursuit-evasion game of eq. (1)-(2) with the paper's values (section VI)."""
+
+    pursuer_speed: float = 1.0          # V_p [m/s]
+    evader_speed: float = 0.5           # V_e [m/s]
+    pursuer_wheelbase: float = 1.0      # R_p of eq. (1) [m]
+    evader_wheelbase: float = 1.0       # R_e of eq. (1) [m]
+    pursuer_steer_limit: float = 0.5    # u_p in [-0.5, 0.5] rad
+    evader_steer_limit: float = 1.0     # u_e in [-1, 1] rad
+    capture_radius: float = 0.10        # l of eq. (2) [m]
+    control_period: float = 0.1         # T [s]; not stated in the paper
+    pursuer_start: tuple[float, float, float] = (0.0, 0.0, 0.0)   # (x, y, theta)
+    evader_heading: float = 0.0         # theta_e at every start
+    eval_evader_start: tuple[float, float] = (6.0, 7.0)
+    # Training starts: evader at bearing ~ U[-pi, pi), distance ~ U[lo, hi] from the pursuer.
+    train_start_distance: tuple[float, float] = (2.0, 10.0)
+
+    def __post_init__(self) -> None:
+        for name in ("pursuer_speed", "evader_speed", "pursuer_wheelbase", "evader_wheelbase",
+                     "capture_radius", "control_period"):
+            _check_positive(name, getattr(self, name))
+        for name in ("pursuer_steer_limit", "evader_steer_limit"):
+            value = getattr(self, name)
+            _check_positive(name, value)
+            if value >= math.pi / 2:
+                raise ConfigError(f"{name} must be in (0, pi/2) rad (a non-empty steering range), got {value!r}")
+        _check_finite("evader_heading", self.evader_heading)
+        if len(self.pursuer_start) != 3:
+            raise ConfigError(f"pursuer_start must be (x, y, theta), got {self.pursuer_start!r}")
+        for value in self.pursuer_start:
+            _check_finite("pursuer_start", value)
+        if len(self.eval_evader_start) != 2:
+            raise ConfigError(f"eval_evader_start must be (x, y), got {self.eval_evader_start!r}")
+        for value in self.eval_evader_start:
+            _check_finite("eval_evader_start", value)
+        low, high = self.train_start_distance
+        if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
+            raise ConfigError(f"train_start_distance must be (low, high) with 0 < low <= high, got {self.train_start_distance!r}")
+
+    @property
+    def speeds(self) -> tuple[float, float]:
+        return (self.pursuer_speed, self.evader_speed)
+
+    @property
+    def wheelbases(self) -> tuple[float, float]:
+        return (self.pursuer_wheelbase, self.evader_wheelbase)
+
+    @property
+    def steer_limits(self) -> tuple[float, float]:
+        return (self.pursuer_steer_limit, self.evader_steer_limit)
+
+    @property
+    def max_closing_distance(self) -> float:
+        """Delta D_max = (V_p + V_e) T, eq. (7)."""
+        return (self.pursuer_speed + self.evader_speed) * self.control_period
+
+    @property
+    def pursuer_min_turn_radius(self) -> float:
+        return self.pursuer_wheelbase / math.tan(self.pursuer_steer_limit)
+
+
+@dataclass(frozen=True)
+class QLambdaConfig:
+    """Phase 1, Algorithm 1 (section VI)."""
+
+    episodes: int = 1000
+    max_plays: int = 6000
+    discount: float = 0.8               # gamma
+    trace_decay: float = 0.3            # lambda
+    epsilon_start: float = 0.2          # eq. (22): eps = eps0 - eps0 * i / episodes
+    state_limit: float = 1.0            # delta and delta_rate clipped to [-1, 1]
+    state_step: float = 0.2             # 11 values per input, 121 states
+    action_step: float = 0.1            # 11 pursuer, 21 evader actions
+    trace_floor: float = 1e-16          # traces below this are dropped (exact to float64 rounding)
+
+    def __post_init__(self) -> None:
+        _check_count("qlambda.episodes", self.episodes)
+        _check_count("qlambda.max_plays", self.max_plays)
+        _check_probability("qlambda.discount", self.discount)
+        _check_probability("qlambda.trace_decay", self.trace_decay)
+        _check_probability("qlambda.epsilon_start", self.epsilon_start)
+        for name in ("state_limit", "state_step", "action_step"):
+            _check_positive(f"qlambda.{name}", getattr(self, name))
+        _check_positive("qlambda.trace_floor", self.trace_floor)
+        if self.discount >= 1.0:
+            raise ConfigError(f"qlambda.discount must be in [0, 1) so that |Q| <= 1/(1-gamma), got {self.discount!r}")
+
+
+@dataclass(frozen=True)
+class GAConfig:
+    """One genetic-algorithm run (Table I). The paper leaves the last three open."""
+
+    iterations: int
+    population: int
+    plays: int = 600
+    crossover_prob: float = 0.2
+    mutation_prob: float = 0.1
+    parent_fraction: float = 0.5        # share of the sorted population kept as parents (elitist)
+    mutation_scale: float = 0.1         # Gaussian mutation std as a fraction of each gene's range
+
+    def __post_init__(self) -> None:
+        _check_count("ga.iterations", self.iterations)
+        _check_count("ga.population", self.population, minimum=2)
+        _check_count("ga.plays", self.plays)
+        _check_probability("ga.crossover_prob", self.crossover_prob)
+        _check_probability("ga.mutation_prob", self.mutation_prob)
+        _check_probability("ga.parent_fraction", self.parent_fraction)
+        if self.parent_fraction * self.population < 1:
+            raise ConfigError(f"ga.parent_fraction * ga.population must keep at least one parent, got {self.parent_fraction!r}")
+        _check_positive("ga.mutation_scale", self.mutation_scale)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one `reproduce` run needs; written to the run's folder."""
+
+    game: GameConfig = field(default_factory=GameConfig)
+    qlambda: QLambdaConfig = field(default_factory=QLambdaConfig)
+    stage1: GAConfig = field(default_factory=lambda: GAConfig(iterations=300, population=200, plays=600))
+    stage2: GAConfig = field(default_factory=lambda: GAConfig(iterations=200, population=100, plays=600, mutation_scale=0.05))
+    reward_ga: GAConfig = field(default_factory=lambda: GAConfig(iterations=500, population=200, plays=600))
+    eval_plays: int = 6000              # evaluation horizon from (6, 7): 600 s at T = 0.1 s
+    seed: int = 0
+    scale: str = "paper"
+    mode: str = "kinematic"
+
+    def __post_init__(self) -> None:
+        _check_count("eval_plays", self.eval_plays)
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.scale not in SCALES:
+            raise ConfigError(f"scale must be one of {sorted(SCALES)}, got {self.scale!r}")
+        if self.mode not in MODES:
+            raise ConfigError(f"mode must be one of {list(MODES)}, got {self.mode!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "RunConfig":
+        data = dict(data)
+        game = GameConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.pop("game").items()})
+        return cls(game=game, qlambda=QLambdaConfig(**data.pop("qlambda")),
+                   stage1=GAConfig(**data.pop("stage1")), stage2=GAConfig(**data.pop("stage2")),
+                   reward_ga=GAConfig(**data.pop("reward_ga")), **data)
+
+
+MODES = ("kinematic", "physics")
+SCALES = ("paper", "quick")
+
+
+def preset(scale: str = "paper", *, seed: int = 0, mode: str = "kinematic") -> RunConfig:
+    """The paper's scale, or `quick`: the same game with every learning budget cut ~10x."""
+    if scale not in SCALES:
+        raise ConfigError(f"scale must be one of {list(SCALES)}, got {scale!r}")
+    if scale == "paper":
+        return RunConfig(seed=seed, scale=scale, mode=mode)
+    return RunConfig(
+        qlambda=QLambdaConfig(episodes=200, max_plays=2000),
+        stage1=GAConfig(iterations=60, population=60, plays=600),
+        stage2=GAConfig(iterations=40, population=40, plays=600, mutation_scale=0.05),
+        reward_ga=GAConfig(iterations=60, population=60, plays=600),
+        eval_plays=3000, seed=seed, scale=scale, mode=mode)
+
+
+def with_overrides(config: RunConfig, overrides: dict[str, Any]) -> RunConfig:
+    """Apply dotted overrides such as {"game.pursuer_speed": 2.0, "stage2.iterations": 10}."""
+    for key, value in overrides.items():
+        section, _, name = key.partition(".")
+        if name:
+            sub = getattr(config, section, None)
+            if sub is None or not dataclasses.is_dataclass(sub) or name not in {f.name for f in dataclasses.fields(sub)}:
+                raise ConfigError(f"unknown parameter {key!r}")
+            config = dataclasses.replace(config, **{section: dataclasses.replace(sub, **{name: value})})
+        else:
+            if key not in {f.name for f in dataclasses.fields(config)}:
+                raise ConfigError(f"unknown parameter {key!r}")
+            config = dataclasses.replace(config, **{key: value})
+    return config

@@ -1,0 +1,108 @@
+"""The paper's figures (Fig. 5-10), drawn from a run folder's saved files, never from memory,
+so they can be redrawn without retraining (`experiments/redraw_figures.py`)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .config import ROLES  # noqa: E402
+from .fuzzy import membership_functions  # noqa: E402
+from .storage import read_json  # noqa: E402
+
+LABELS = {"classical": "classical (optimal)", "qlambda": "Q(λ) only", "reward_ga": "reward-based GA",
+          "qlbgfc": "QLBGFC", "classical_vs_sharp_turn": "classical vs sharp-turn evader"}
+COLORS = {"classical": "k", "qlambda": "tab:orange", "reward_ga": "tab:green", "qlbgfc": "tab:blue",
+          "classical_vs_sharp_turn": "tab:purple"}
+
+
+def path_gap(path: np.ndarray, reference: np.ndarray) -> float:
+    """Mean distance (m) between two games' robot positions at equal times; the shorter game
+    holds its last pose. Paths are (plays + 1, 2, 3)."""
+    length = max(len(path), len(reference))
+    pad = lambda p: np.concatenate([p, np.repeat(p[-1:], length - len(p), axis=0)])   # noqa: E731
+    return float(np.linalg.norm(pad(path)[..., :2] - pad(reference)[..., :2], axis=-1).mean())
+
+
+def plot_paths(ax, paths: dict, names, *, title: str) -> None:
+    for name in names:
+        path = paths[name]
+        ax.plot(path[:, 0, 0], path[:, 0, 1], "-", color=COLORS[name], label=f"{LABELS[name]}: pursuer")
+        ax.plot(path[:, 1, 0], path[:, 1, 1], "--", color=COLORS[name], label=f"{LABELS[name]}: evader")
+        ax.plot(path[-1, 0, 0], path[-1, 0, 1], "o", color=COLORS[name], ms=4)
+    ax.plot(0, 0, "k^", ms=6)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(title)
+
+
+def _save(fig, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def draw_all(out: Path, results: dict | None = None, config=None) -> list[Path]:
+    """Draw Fig. 5-10 into out/figures from out's history, trajectories and policies."""
+    out = Path(out)
+    figures = out / "figures"
+    written = []
+    paths = dict(np.load(out / "trajectories.npz"))
+    tag = f"({results['mode']}, seed {results['seed']})" if results else ""
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    plot_paths(ax, paths, ["qlambda"], title=f"Fig. 7: paths with Q(λ)-learning only {tag}")
+    _save(fig, figures / "fig7_paths_qlambda.png")
+    fig, ax = plt.subplots(figsize=(6, 5))
+    plot_paths(ax, paths, ["classical", "reward_ga", "qlbgfc"], title=f"Fig. 8: paths of the techniques {tag}")
+    _save(fig, figures / "fig8_paths_techniques.png")
+    written += [figures / "fig7_paths_qlambda.png", figures / "fig8_paths_techniques.png"]
+
+    history = np.load(out / "history" / "phase1.npz")
+    episodes = np.arange(1, len(history["q_norm"]) + 1)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r, role in enumerate(ROLES):
+        ax.plot(episodes, history["q_norm"][:, r], label=role)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("‖Q‖₁ (eq. 25)")
+    ax.set_title("Fig. 9: convergence of Q(λ)-learning")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, figures / "fig9_q_norm.png")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r, role in enumerate(ROLES):
+        ax.plot(episodes, history["q_max"][:, r], label=f"{role} max")
+        ax.plot(episodes, history["q_min"][:, r], label=f"{role} min")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("Q")
+    ax.set_title("Fig. 10: upper and lower bounds of the Q values")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    _save(fig, figures / "fig10_q_range.png")
+    written += [figures / "fig9_q_norm.png", figures / "fig10_q_range.png"]
+
+    x = np.linspace(-1, 1, 201)
+    for number, role in ((5, "pursuer"), (6, "evader")):
+        params = np.asarray(read_json(out / "policies" / f"qlbgfc_{role}.json")["params"])
+        mf = membership_functions(params, x)
+        fig, axes = plt.subplots(1, 2, figsize=(8, 3))
+        for n, (ax, name) in enumerate(zip(axes, ("δ", "δ̇"))):
+            for k, label in zip(np.argsort(params[3 * n: 3 * n + 3]), ("N", "Z", "P")):
+                ax.plot(x, mf[n, k], label=label)
+            ax.set_xlabel(f"{name} ({role})")
+            ax.set_ylim(0, 1.05)
+            ax.legend()
+            ax.grid(alpha=0.3)
+        fig.suptitle(f"Fig. {number}: tuned MFs of the {role}'s controller")
+        path = figures / f"fig{number}_{role}_mfs.png"
+        _save(fig, path)
+        written.append(path)
+    return written

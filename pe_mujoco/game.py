@@ -1,0 +1,172 @@
+"""The batched game: B independent pursuit-evasion games advanced one control period T at a time.
+
+This is the one interface every learner, policy, experiment and the dm_control task talk to.
+The simulator underneath (kinematic or physics) only moves the cars; observation, reward and
+capture bookkeeping live here and are identical in both modes.
+
+Shapes (batch axis first):
+    poses       (B, 2, 3)  game, robot [pursuer, evader], x / y / theta
+    delta       (B, 2)     eq. (16), wrapped to (-pi, pi]
+    delta_rate  (B, 2)     wrapped difference of successive deltas / T
+    distance    (B,)       eq. (5)
+    reward      (B, 2)     eq. (8): [pursuer, evader], zero-sum
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import MODES, ConfigError, GameConfig
+from .geometry import closing_reward, observe_batch
+
+
+@dataclass
+class Observation:
+    poses: np.ndarray
+    delta: np.ndarray
+    delta_rate: np.ndarray
+    distance: np.ndarray
+
+
+@dataclass
+class StepResult:
+    observation: Observation
+    reward: np.ndarray        # (B, 2)
+    captured: np.ndarray      # (B,) bool, captured during this step
+    done: np.ndarray          # (B,) bool, game over (captured earlier, now, or out of plays)
+
+
+def make_simulator(mode: str, config: GameConfig, batch_size: int, **options):
+    """The simulator of `mode` for B games; the only place a mode name is looked at."""
+    if mode == "kinematic":
+        from .sim.kinematic import KinematicSimulator
+        if options:
+            raise ConfigError(f"kinematic mode takes no simulator options, got {sorted(options)}")
+        return KinematicSimulator(config, batch_size)
+    if mode == "physics":
+        from .sim.physics import PhysicsSimulator
+        return PhysicsSimulator(config, batch_size, **options)
+    raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
+
+
+def check_steering(name: str, value, batch_size: int) -> np.ndarray:
+    """A (B,) float array of finite steering angles, or a ValueError naming the parameter."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape ({batch_size},), got {type(value).__name__}") from None
+    if array.shape != (batch_size,):
+        if array.size == batch_size and array.ndim <= 2:
+            array = array.reshape(batch_size)
+        else:
+            raise ValueError(f"{name} must have shape ({batch_size},), got {array.shape}")
+    if not np.isfinite(array).all():
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return array
+
+
+class BatchedGame:
+    """B independent games of one mode. Steering beyond a robot's limit is clipped."""
+
+    def __init__(self, config: GameConfig, batch_size: int, mode: str = "kinematic", **simulator_options):
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ConfigError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        self.config = config
+        self.batch_size = batch_size
+        self.mode = mode
+        self.simulator = make_simulator(mode, config, batch_size, **simulator_options)
+        self.steer_limits = np.array(config.steer_limits)
+        b = batch_size
+        self.delta = np.zeros((b, 2))
+        self.delta_rate = np.zeros((b, 2))
+        self.distance = np.zeros(b)
+        self.plays = 0
+        self.max_plays = 0
+        self.done = np.ones(b, dtype=bool)
+        self.captured = np.zeros(b, dtype=bool)
+        self.capture_time = np.full(b, np.nan)
+        self._steering = np.zeros((b, 2))
+        self._all_active = np.ones(b, dtype=bool)
+
+    # -- starts ---------------------------------------------------------------------------
+    def start_poses(self, evader_positions: np.ndarray, pursuer_poses: np.ndarray | None = None) -> np.ndarray:
+        """Poses (B, 2, 3) from evader positions (B, 2) or poses (B, 3); pursuer at the config's start."""
+        evader = np.asarray(evader_positions, dtype=float)
+        if evader.ndim == 1:
+            evader = np.broadcast_to(evader, (self.batch_size, evader.shape[0]))
+        if evader.shape not in ((self.batch_size, 2), (self.batch_size, 3)) or not np.isfinite(evader).all():
+            raise ValueError(f"evader_starts must be finite with shape ({self.batch_size}, 2) or ({self.batch_size}, 3), got {evader.shape}")
+        poses = np.empty((self.batch_size, 2, 3))
+        poses[:, 0] = self.config.pursuer_start if pursuer_poses is None else pursuer_poses
+        poses[:, 1, :2] = evader[:, :2]
+        poses[:, 1, 2] = evader[:, 2] if evader.shape[1] == 3 else self.config.evader_heading
+        return poses
+
+    def random_evader_starts(self, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
+        """Training starts (count, 2): bearing ~ U[-pi, pi), distance ~ U[lo, hi] around the pursuer's start."""
+        count = self.batch_size if count is None else count
+        low, high = self.config.train_start_distance
+        bearing = rng.uniform(-np.pi, np.pi, count)
+        radius = rng.uniform(low, high, count)
+        x0, y0, _ = self.config.pursuer_start
+        return np.stack([x0 + radius * np.cos(bearing), y0 + radius * np.sin(bearing)], axis=1)
+
+    # -- the game -------------------------------------------------------------------------
+    def reset(self, evader_starts, max_plays: int, pursuer_starts=None) -> Observation:
+        if not isinstance(max_plays, (int, np.integer)) or max_plays < 1:
+            raise ConfigError(f"max_plays must be an integer >= 1, got {max_plays!r}")
+        poses = self.start_poses(evader_starts, pursuer_starts)
+        self.simulator.set_poses(poses)
+        self.max_plays = int(max_plays)
+        self.plays = 0
+        self.done[:] = False
+        self.captured[:] = False
+        self.capture_time[:] = np.nan
+        self.delta[:] = 0.0
+        self.delta_rate[:] = 0.0
+        observe_batch(self.simulator.poses, self.delta, self.config.control_period,
+                      self.delta, self.delta_rate, self.distance, self._all_active)
+        self.delta_rate[:] = 0.0            # no previous sample at the start
+        already = self.distance <= self.config.capture_radius
+        self.captured |= already
+        self.done |= already
+        self.capture_time[already] = 0.0
+        return self.observation()
+
+    def observation(self) -> Observation:
+        return Observation(self.simulator.poses.copy(), self.delta.copy(), self.delta_rate.copy(), self.distance.copy())
+
+    def step(self, pursuer_steering, evader_steering) -> StepResult:
+        """Hold the two steering angles (B,) for one period T. Finished games stay frozen."""
+        if self.max_plays == 0:
+            raise RuntimeError("call reset() before step()")
+        b = self.batch_size
+        steering = self._steering
+        steering[:, 0] = check_steering("pursuer_steering", pursuer_steering, b)
+        steering[:, 1] = check_steering("evader_steering", evader_steering, b)
+        np.clip(steering, -self.steer_limits, self.steer_limits, out=steering)
+        active = ~self.done
+        previous_distance = self.distance.copy()
+        poses, fraction = self.simulator.advance(steering, active)
+        observe_batch(poses, self.delta, self.config.control_period, self.delta, self.delta_rate,
+                      self.distance, active)
+        captured_now = active & (fraction >= 0.0)
+        if np.any(captured_now):
+            self.distance[captured_now] = self.config.capture_radius     # D at the capture instant
+            self.capture_time[captured_now] = (self.plays + fraction[captured_now]) * self.config.control_period
+        failed = getattr(self.simulator, "failed", None)
+        self.plays += 1
+        reward = np.zeros((b, 2))
+        reward[:, 0] = np.where(active, closing_reward(previous_distance, self.distance, self.config.max_closing_distance), 0.0)
+        reward[:, 1] = -reward[:, 0]
+        self.captured |= captured_now
+        self.done |= captured_now
+        if failed is not None:
+            self.done |= failed
+        if self.plays >= self.max_plays:
+            self.done[:] = True
+        return StepResult(self.observation(), reward, captured_now, self.done.copy())
+
+    def close(self) -> None:
+        self.simulator.close()

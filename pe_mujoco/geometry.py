@@ -1,0 +1,90 @@
+"""Geometry shared by both simulation modes: line of sight, delta and delta-rate (eq. 16),
+the reward (eq. 5-8) and capture between samples.
+
+Scalar kernels are numba-compiled so that batched simulators and the fused Q(lambda) loop
+call the very same code. Shapes: ``poses (B, 2, 3)`` is (game, robot [pursuer, evader], x/y/theta).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def wrap_angle(angle):
+    """Wrap an angle to (-pi, pi]."""
+    wrapped = angle - TWO_PI * math.floor((angle + math.pi) / TWO_PI)   # [-pi, pi)
+    if wrapped <= -math.pi:
+        wrapped += TWO_PI
+    return wrapped
+
+
+@njit(cache=True)
+def line_of_sight_errors(xp, yp, thp, xe, ye, the):
+    """delta_p, delta_e and distance D (eq. 5, 16): delta_i = atan2(y_e - y_p, x_e - x_p) - theta_i."""
+    dx = xe - xp
+    dy = ye - yp
+    bearing = math.atan2(dy, dx)
+    return wrap_angle(bearing - thp), wrap_angle(bearing - the), math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def segment_first_hit(rx0, ry0, rx1, ry1, radius):
+    """Smallest s in [0, 1] with |r0 + s (r1 - r0)| <= radius, or -1.0 if the segment stays outside."""
+    c = rx0 * rx0 + ry0 * ry0 - radius * radius
+    if c <= 0.0:
+        return 0.0
+    dx = rx1 - rx0
+    dy = ry1 - ry0
+    a = dx * dx + dy * dy
+    b = 2.0 * (rx0 * dx + ry0 * dy)
+    if a <= 0.0 or b >= 0.0:
+        return -1.0
+    disc = b * b - 4.0 * a * c
+    if disc < 0.0:
+        return -1.0
+    s = (-b - math.sqrt(disc)) / (2.0 * a)
+    if s <= 1.0:
+        return s
+    return -1.0
+
+
+@njit(cache=True)
+def observe_batch(poses, previous_delta, control_period, delta, delta_rate, distance, active):
+    """Fill delta (B, 2), delta_rate (B, 2) and distance (B,) for the active games.
+
+    delta_rate is the wrapped difference of successive deltas divided by T.
+    """
+    for b in range(poses.shape[0]):
+        if not active[b]:
+            continue
+        dp, de, dist = line_of_sight_errors(poses[b, 0, 0], poses[b, 0, 1], poses[b, 0, 2],
+                                            poses[b, 1, 0], poses[b, 1, 1], poses[b, 1, 2])
+        delta_rate[b, 0] = wrap_angle(dp - previous_delta[b, 0]) / control_period
+        delta_rate[b, 1] = wrap_angle(de - previous_delta[b, 1]) / control_period
+        delta[b, 0] = dp
+        delta[b, 1] = de
+        distance[b] = dist
+
+
+def closing_reward(previous_distance, distance, max_closing_distance):
+    """Pursuer's reward of eq. (8): Delta D / Delta D_max with Delta D = D(t) - D(t+1) (eq. 6, 7).
+
+    The evader's reward is its negative.
+    """
+    return (np.asarray(previous_distance) - np.asarray(distance)) / max_closing_distance
+
+
+def line_of_sight(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """delta (B, 2) and distance (B,) for poses (B, 2, 3), vectorised numpy (for tests and tools)."""
+    poses = np.asarray(poses, dtype=float)
+    dx = poses[:, 1, 0] - poses[:, 0, 0]
+    dy = poses[:, 1, 1] - poses[:, 0, 1]
+    bearing = np.arctan2(dy, dx)
+    delta = np.mod(bearing[:, None] - poses[:, :, 2] + np.pi, TWO_PI) - np.pi   # [-pi, pi)
+    delta[delta <= -np.pi] += TWO_PI                                           # (-pi, pi]
+    return delta, np.hypot(dx, dy)

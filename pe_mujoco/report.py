@@ -1,0 +1,117 @@
+"""report.md and tables.md: the paper's reported figures beside this run's, said plainly."""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import EVADER, PURSUER, RunConfig
+from .fuzzy import decision_table
+
+# What the paper reports (section VII, Table I, Fig. 8-10).
+PAPER = {
+    "q_norm_final": {"pursuer": 24.0, "evader": 15.0},
+    "q_range": {"pursuer": [-0.6, 0.45], "evader": [-0.28, 0.37]},
+    "learning_time_min": {"phase1": 2.88, "stage1": 0.16, "stage2": 12.91, "reward_ga": 29.55},
+    "qlbgfc_total_min": 15.95,
+}
+
+
+def decision_table_dict(params: np.ndarray) -> dict:
+    return decision_table(np.asarray(params))
+
+
+def _seconds(value) -> str:
+    return "escape (no capture)" if value is None else f"{value:.2f} s"
+
+
+def _table_rows(table: dict) -> list[str]:
+    labels = table["labels"]
+    rows = ["| δ \\ δ̇ | " + " | ".join(f"{l} ({c:+.2f})" for l, c in zip(labels, table["delta_rate_centers"])) + " |",
+            "|---|---|---|---|"]
+    for label, center, row in zip(labels, table["delta_centers"], table["K"]):
+        rows.append(f"| {label} ({center:+.2f}) | " + " | ".join(f"{k:+.3f}" for k in row) + " |")
+    return rows
+
+
+def tables_markdown(results: dict, config: RunConfig, controllers) -> str:
+    times = results["learning_time_s"]
+    lines = ["# Tables I-III", "", f"Mode `{results['mode']}`, scale `{results['scale']}`, seed {results['seed']}.", "",
+             "## Table I: GA parameters and learning time", "",
+             "| | Phase 2 stage 1 | Phase 2 stage 2 | Reward-based GA |", "|---|---|---|---|"]
+    s1, s2, rg = config.stage1, config.stage2, config.reward_ga
+    lines += [f"| Number of iterations | {s1.iterations} | {s2.iterations} | {rg.iterations} |",
+              f"| Population size | {s1.population} | {s2.population} | {rg.population} |",
+              f"| Number of plays | - | {s2.plays} | {rg.plays} |",
+              f"| Crossover probability | {s1.crossover_prob} | {s2.crossover_prob} | {rg.crossover_prob} |",
+              f"| Mutation probability | {s1.mutation_prob} | {s2.mutation_prob} | {rg.mutation_prob} |",
+              f"| Parents kept (share) | {s1.parent_fraction} | {s2.parent_fraction} | {rg.parent_fraction} |",
+              f"| Mutation std (share of gene range) | {s1.mutation_scale} | {s2.mutation_scale} | {rg.mutation_scale} |",
+              "| Fitness function | MSE (eq. 20) | capture time | reward (eq. 8) |",
+              "| Objective | minimize | minimize (pursuer), maximize (evader) | maximize |",
+              f"| Learning time, paper (min) | {PAPER['learning_time_min']['stage1']} | {PAPER['learning_time_min']['stage2']} | {PAPER['learning_time_min']['reward_ga']} |",
+              f"| Learning time, this run (s) | {times['stage1']:.2f} | {times['stage2']:.2f} | {times['reward_ga']:.2f} |",
+              "", f"Phase 1 (Q(λ)): paper {PAPER['learning_time_min']['phase1']} min, this run {times['phase1']:.2f} s.", ""]
+    for number, role, r in (("II", "pursuer", PURSUER), ("III", "evader", EVADER)):
+        lines += [f"## Table {number}: fuzzy decision table after tuning ({role})", "",
+                  "Consequent K (rad) of each rule; MFs labelled by their centres.", ""]
+        lines += _table_rows(decision_table(np.asarray(controllers[r]))) + [""]
+    return "\n".join(lines)
+
+
+def report_markdown(results: dict, config: RunConfig) -> str:
+    times = results["learning_time_s"]
+    capture = results["capture_time_s"]
+    qlbgfc_total = times["phase1"] + times["stage1"] + times["stage2"]
+    gaps = results["path_gap_to_classical_m"]
+    closest = min(gaps, key=gaps.get)
+    lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", "",
+             f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; horizon {results['eval_horizon_s']:.0f} s.", "",
+             "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
+    for name, label in (("classical", "classical (optimal)"), ("qlambda", "Q(λ) only"),
+                        ("reward_ga", "reward-based GA"), ("qlbgfc", "QLBGFC")):
+        lines.append(f"| {label} | {_seconds(capture[name])} |")
+    lines += [f"| classical pursuer vs sharp-turn evader | {_seconds(results['baselines']['classical_vs_sharp_turn_s'])} |", "",
+              "## Paper vs this run", "", "| quantity | paper | this run |", "|---|---|---|"]
+    for role in ("pursuer", "evader"):
+        lines.append(f"| ‖Q‖₁ at the end, {role} (Fig. 9) | {PAPER['q_norm_final'][role]:g} | {results['q_norm_final'][role]:.1f} |")
+    for role in ("pursuer", "evader"):
+        low, high = PAPER["q_range"][role]
+        qlow, qhigh = results["q_range"][role]
+        lines.append(f"| Q range over training, {role} (Fig. 10) | [{low}, {high}] | [{qlow:.2f}, {qhigh:.2f}] |")
+    for key, label in (("phase1", "phase 1"), ("stage1", "stage 1"), ("stage2", "stage 2"), ("reward_ga", "reward-based GA")):
+        lines.append(f"| learning time, {label} | {PAPER['learning_time_min'][key]} min | {times[key]:.2f} s |")
+    lines.append(f"| learning time, QLBGFC total | {PAPER['qlbgfc_total_min']} min | {qlbgfc_total:.2f} s |")
+    lines.append(f"| path closest to the classical strategy's (Fig. 8) | QLBGFC | {closest} |")
+    lines += ["", "Mean distance of each technique's path from the classical path (m): "
+              + ", ".join(f"{k} {v:.2f}" for k, v in gaps.items()) + ".", "", "## Where this run differs from the paper", ""]
+    lines += differences(results, qlbgfc_total)
+    lines += ["", "Figures: `figures/fig5_pursuer_mfs.png` ... `figures/fig10_q_range.png`; tables: `tables.md`."]
+    return "\n".join(lines) + "\n"
+
+
+def differences(results: dict, qlbgfc_total: float) -> list[str]:
+    """Plain sentences for every reported figure this run does not match."""
+    notes = []
+    for role in ("pursuer", "evader"):
+        paper, ours = PAPER["q_norm_final"][role], results["q_norm_final"][role]
+        if not 0.5 * paper <= ours <= 2 * paper:
+            notes.append(f"- ‖Q‖₁ of the {role} ends at {ours:.1f}, not near the paper's {paper:g}: the paper's Q tables "
+                         "are far smaller than its own algorithm gives with these parameters (α = 1 in episode 1 writes "
+                         "whole discounted returns of up to 1/(1-γ) = 5 into the table).")
+        low, high = PAPER["q_range"][role]
+        qlow, qhigh = results["q_range"][role]
+        if qlow < low - 0.05 or qhigh > high + 0.05:
+            notes.append(f"- The {role}'s Q values span [{qlow:.2f}, {qhigh:.2f}], wider than the paper's [{low}, {high}]; "
+                         "they stay within the bound 1/(1-γ) = 5.")
+    gaps = results["path_gap_to_classical_m"]
+    if min(gaps, key=gaps.get) != "qlbgfc":
+        notes.append(f"- QLBGFC's path is not the closest to the classical one in this run ({min(gaps, key=gaps.get)} is).")
+    capture = results["capture_time_s"]
+    for name in ("qlambda", "reward_ga", "qlbgfc"):
+        if capture[name] is None:
+            notes.append(f"- With {name} the evader escapes from the evaluation start within the horizon.")
+    if results["learning_time_s"]["reward_ga"] < qlbgfc_total:
+        notes.append("- The reward-based GA learns faster than QLBGFC here (the paper: QLBGFC takes 54% of its time); "
+                     "both are seconds, not minutes.")
+    if not notes:
+        notes.append("- Nothing: every compared figure is within the paper's reported range.")
+    return notes

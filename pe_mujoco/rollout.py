@@ -1,0 +1,68 @@
+"""Play batches of games between two policies through the batched game."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import EVADER, PURSUER
+from .fused import fuzzy_rollout
+from .game import BatchedGame
+from .policies import FuzzyPolicy
+
+
+@dataclass
+class Rollout:
+    capture_time: np.ndarray      # (B,) seconds; NaN where the evader escaped within max_plays
+    reward_sum: np.ndarray        # (B, 2) summed eq. (8) rewards [pursuer, evader]
+    plays: np.ndarray             # (B,) plays until the game ended
+    trajectory: np.ndarray | None  # (plays + 1, B, 2, 3) poses, when recorded
+
+    @property
+    def captured(self) -> np.ndarray:
+        return np.isfinite(self.capture_time)
+
+
+def play_games(game: BatchedGame, pursuer, evader, evader_starts, max_plays: int, *, record: bool = False,
+               fused: bool = True) -> Rollout:
+    """Play B games from evader_starts ((B, 2), (B, 3) or one (2,) start for all) until all are over.
+
+    Two fuzzy controllers on a simulator with a numba kernel run as one compiled, multi-threaded
+    call (same results as the plain loop, which fused=False forces); everything else steps the batched game period by period.
+    """
+    kernel = getattr(game.simulator, "jit_advance_game", None)
+    if fused and kernel is not None and not record and isinstance(pursuer, FuzzyPolicy) and isinstance(evader, FuzzyPolicy):
+        return _fused_fuzzy_games(game, kernel, pursuer, evader, evader_starts, max_plays)
+    obs = game.reset(evader_starts, max_plays=max_plays)
+    reward_sum = np.zeros((game.batch_size, 2))
+    plays = np.zeros(game.batch_size, dtype=np.int64)
+    frames = [obs.poses] if record else None
+    while not game.done.all():
+        active = ~game.done
+        result = game.step(pursuer(obs), evader(obs))
+        obs = result.observation
+        reward_sum += result.reward
+        plays += active
+        if record:
+            frames.append(obs.poses)
+    trajectory = np.stack(frames) if record else None
+    return Rollout(game.capture_time.copy(), reward_sum, plays, trajectory)
+
+
+def _fused_fuzzy_games(game: BatchedGame, kernel, pursuer: FuzzyPolicy, evader: FuzzyPolicy, evader_starts,
+                       max_plays: int) -> Rollout:
+    game.reset(evader_starts, max_plays=max_plays)            # validates the starts and max_plays
+    poses = game.simulator.poses.copy()
+    b = game.batch_size
+    params = [np.ascontiguousarray(np.broadcast_to(policy.params, (b, policy.params.shape[-1])))
+              for policy in (pursuer, evader)]
+    capture_time, reward_sum, plays = np.empty(b), np.empty(b), np.empty(b, dtype=np.int64)
+    config = game.config
+    fuzzy_rollout(kernel, game.simulator.params, poses, params[PURSUER], params[EVADER],
+                  pursuer.steer_limit, evader.steer_limit, max_plays, config.control_period,
+                  config.capture_radius, config.max_closing_distance, capture_time, reward_sum, plays)
+    game.simulator.set_poses(poses)
+    game.capture_time[:] = capture_time
+    game.captured[:] = np.isfinite(capture_time)
+    game.done[:] = True
+    return Rollout(capture_time, np.stack([reward_sum, -reward_sum], axis=1), plays, None)
