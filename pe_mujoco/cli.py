@@ -16,6 +16,13 @@ EXAMPLES = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line (and points at --help)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _override(text: str):
     key, sep, value = text.partition("=")
     if not sep or not key:
@@ -40,8 +47,8 @@ def _common(parser: argparse.ArgumentParser, *, out_default: str | None) -> None
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     formatter = argparse.RawDescriptionHelpFormatter
 
     reproduce = sub.add_parser("reproduce", help="train all four techniques and regenerate the paper's figures and tables",

@@ -28,11 +28,16 @@ def path_gap(path: np.ndarray, reference: np.ndarray) -> float:
     return float(np.linalg.norm(pad(path)[..., :2] - pad(reference)[..., :2], axis=-1).mean())
 
 
-def plot_paths(ax, paths: dict, names, *, title: str) -> None:
+def plot_paths(ax, paths: dict, names, *, title: str, max_samples: int = 601) -> None:
+    """Pursuer solid, evader dashed; a game longer than max_samples (60 s at T = 0.1 s) is cut there."""
     for name in names:
         path = paths[name]
-        ax.plot(path[:, 0, 0], path[:, 0, 1], "-", color=COLORS[name], label=f"{LABELS[name]}: pursuer")
-        ax.plot(path[:, 1, 0], path[:, 1, 1], "--", color=COLORS[name], label=f"{LABELS[name]}: evader")
+        label = LABELS[name]
+        if len(path) > max_samples:
+            label += f" (first {max_samples - 1} of {len(path) - 1} plays)"
+            path = path[:max_samples]
+        ax.plot(path[:, 0, 0], path[:, 0, 1], "-", color=COLORS[name], label=f"{label}: pursuer")
+        ax.plot(path[:, 1, 0], path[:, 1, 1], "--", color=COLORS[name], label=f"{label}: evader")
         ax.plot(path[-1, 0, 0], path[-1, 0, 1], "o", color=COLORS[name], ms=4)
     ax.plot(0, 0, "k^", ms=6)
     ax.set_xlabel("x (m)")

@@ -83,25 +83,33 @@ def report_markdown(results: dict, config: RunConfig) -> str:
     lines.append(f"| path closest to the classical strategy's (Fig. 8) | QLBGFC | {closest} |")
     lines += ["", "Mean distance of each technique's path from the classical path (m): "
               + ", ".join(f"{k} {v:.2f}" for k, v in gaps.items()) + ".", "", "## Where this run differs from the paper", ""]
-    lines += differences(results, qlbgfc_total)
+    lines += differences(results, qlbgfc_total, config.qlambda.discount)
     lines += ["", "Figures: `figures/fig5_pursuer_mfs.png` ... `figures/fig10_q_range.png`; tables: `tables.md`."]
     return "\n".join(lines) + "\n"
 
 
-def differences(results: dict, qlbgfc_total: float) -> list[str]:
+def differences(results: dict, qlbgfc_total: float, discount: float) -> list[str]:
     """Plain sentences for every reported figure this run does not match."""
     notes = []
+    bound = 1.0 / (1.0 - discount)
     for role in ("pursuer", "evader"):
         paper, ours = PAPER["q_norm_final"][role], results["q_norm_final"][role]
         if not 0.5 * paper <= ours <= 2 * paper:
-            notes.append(f"- ‖Q‖₁ of the {role} ends at {ours:.1f}, not near the paper's {paper:g}: the paper's Q tables "
-                         "are far smaller than its own algorithm gives with these parameters (α = 1 in episode 1 writes "
-                         "whole discounted returns of up to 1/(1-γ) = 5 into the table).")
+            notes.append(f"- ‖Q‖₁ of the {role} ends at {ours:.1f}, not near the paper's {paper:g}. The paper's figure "
+                         "means a mean |Q| of about 0.02 per table entry, while rewards of eq. (8) near ±0.3-0.7 per play "
+                         "and γ = 0.8 give returns of order 1; we cannot tell what scaling the paper's tables had.")
         low, high = PAPER["q_range"][role]
         qlow, qhigh = results["q_range"][role]
+        flow, fhigh = results["q_range_final"][role]
         if qlow < low - 0.05 or qhigh > high + 0.05:
-            notes.append(f"- The {role}'s Q values span [{qlow:.2f}, {qhigh:.2f}], wider than the paper's [{low}, {high}]; "
-                         "they stay within the bound 1/(1-γ) = 5.")
+            within = max(abs(qlow), abs(qhigh)) <= bound
+            final_within = max(abs(flow), abs(fhigh)) <= bound
+            notes.append(f"- The {role}'s Q values span [{qlow:.2f}, {qhigh:.2f}] over training, wider than the paper's "
+                         f"[{low}, {high}]; "
+                         + (f"they stay within 1/(1-γ) = {bound:g}." if within else
+                            f"they pass 1/(1-γ) = {bound:g} in early episodes, where α = 1/i is near 1 and the traced "
+                            "update of eq. (15) is not a contraction; the final table spans "
+                            f"[{flow:.2f}, {fhigh:.2f}]" + (" (within the bound)." if final_within else ".")))
     gaps = results["path_gap_to_classical_m"]
     if min(gaps, key=gaps.get) != "qlbgfc":
         notes.append(f"- QLBGFC's path is not the closest to the classical one in this run ({min(gaps, key=gaps.get)} is).")

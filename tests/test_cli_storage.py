@@ -1,0 +1,94 @@
+"""The command line and saved policies, as a user meets them."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pe_mujoco import GameConfig
+from pe_mujoco.config import EVADER, PURSUER, QLambdaConfig
+from pe_mujoco.policies import FuzzyPolicy, LookupTablePolicy
+from pe_mujoco.storage import PolicyFileError, load_policy, save_controller, save_lookup_table, write_json
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "pe_mujoco", *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_play_classical_prints_the_capture_time_and_writes_the_plot(tmp_path):
+    result = cli("play", "--pursuer", "classical", "--evader", "classical", "--start", "6", "7", "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert "captured at 18.36 s" in result.stdout
+    assert (tmp_path / "paths.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "play.json").read_text())["capture_time_s"] == pytest.approx(18.358, abs=1e-3)
+    assert np.load(tmp_path / "trajectory.npz")["poses"].shape[1:] == (2, 3)
+
+
+def test_play_reports_an_escape_as_an_escape():
+    result = cli("play", "--evader", "sharp-turn", "--max-plays", "2000")
+    assert result.returncode == 0, result.stderr
+    assert "evader escaped" in result.stdout
+
+
+@pytest.mark.parametrize("args, message", [
+    (["play", "--pursuer", "genius"], "unknown policy 'genius'"),
+    (["play", "--pursuer", "sharp-turn"], "evader strategy"),
+    (["play", "--mode", "ideal"], "mode must be one of"),
+    (["reproduce", "--scale", "huge", "--out", "x"], "scale must be one of"),
+    (["reproduce", "--set", "game.pursuer_speed=-1", "--out", "x"], "pursuer_speed"),
+    (["play", "--set", "nonsense"], "KEY=VALUE"),
+])
+def test_user_errors_print_one_line_and_exit_non_zero(args, message, tmp_path):
+    result = cli(*args, cwd=tmp_path)
+    assert result.returncode == 2
+    assert message in result.stderr
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_help_has_an_example():
+    for command in ("reproduce", "play", "bench"):
+        result = cli(command, "--help")
+        assert result.returncode == 0 and "example:" in result.stdout
+
+
+def test_saved_policies_load_back_and_steer_identically(tmp_path, rng):
+    game = GameConfig()
+    params = np.concatenate([rng.uniform(-1, 1, 6), rng.uniform(0.2, 1, 6), rng.uniform(-0.5, 0.5, 9)])
+    save_controller(tmp_path / "p.json", PURSUER, params, game, "qlbgfc")
+    loaded = load_policy(str(tmp_path / "p.json"), PURSUER, game)
+    assert isinstance(loaded, FuzzyPolicy)
+    np.testing.assert_array_equal(loaded.params, params)
+    steering = rng.uniform(-1, 1, 121)
+    save_lookup_table(tmp_path / "q.json", EVADER, steering, np.zeros((121, 21)), game, QLambdaConfig())
+    table = load_policy(str(tmp_path / "q.json"), EVADER, game)
+    assert isinstance(table, LookupTablePolicy)
+    np.testing.assert_array_equal(table.greedy_steering, steering)
+
+
+def test_corrupt_or_foreign_policy_files_give_clear_errors(tmp_path):
+    game = GameConfig()
+    save_controller(tmp_path / "p.json", PURSUER, np.full(21, 0.3), game, "qlbgfc")
+    text = (tmp_path / "p.json").read_text()
+    (tmp_path / "cut.json").write_text(text[: len(text) // 2])
+    with pytest.raises(PolicyFileError, match="not valid JSON"):
+        load_policy(str(tmp_path / "cut.json"), PURSUER, game)
+    with pytest.raises(PolicyFileError, match="steers the pursuer"):
+        load_policy(str(tmp_path / "p.json"), EVADER, game)
+    data = json.loads(text)
+    data["format_version"] = 99
+    write_json(tmp_path / "v99.json", data)
+    with pytest.raises(PolicyFileError, match="format version 99"):
+        load_policy(str(tmp_path / "v99.json"), PURSUER, game)
+    write_json(tmp_path / "other.json", {"hello": 1})
+    with pytest.raises(PolicyFileError, match="not a pe-mujoco policy"):
+        load_policy(str(tmp_path / "other.json"), PURSUER, game)
+    with pytest.warns(UserWarning, match="other game parameters"):
+        load_policy(str(tmp_path / "p.json"), PURSUER, GameConfig(pursuer_speed=2.0))
+
+
+def test_atomic_write_leaves_no_partial_file(tmp_path):
+    with pytest.raises(TypeError):
+        write_json(tmp_path / "r.json", {"bad": object()})
+    assert list(tmp_path.iterdir()) == []
