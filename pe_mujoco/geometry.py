@@ -88,3 +88,19 @@ def line_of_sight(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     delta = np.mod(bearing[:, None] - poses[:, :, 2] + np.pi, TWO_PI) - np.pi   # [-pi, pi)
     delta[delta <= -np.pi] += TWO_PI                                           # (-pi, pi]
     return delta, np.hypot(dx, dy)
+
+
+@njit(cache=True)
+def first_hit_along(relative, radius, active, fraction):
+    """Capture fraction of a period from relative positions (B, K + 1, 2) sampled at K + 1 evenly
+    spaced instants (segment by segment), -1.0 where the distance stays above `radius`."""
+    segments = relative.shape[1] - 1
+    for b in range(relative.shape[0]):
+        fraction[b] = -1.0
+        if not active[b]:
+            continue
+        for k in range(segments):
+            s = segment_first_hit(relative[b, k, 0], relative[b, k, 1], relative[b, k + 1, 0], relative[b, k + 1, 1], radius)
+            if s >= 0.0:
+                fraction[b] = (k + s) / segments
+                break
