@@ -22,6 +22,7 @@ WHEELBASE = 1.0          # m, the paper's R
 TRACK = 0.8              # m
 WHEEL_RADIUS = 0.2       # m
 CHASSIS_HEIGHT = 0.2     # m, height of the reference site (rear axle centre)
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
 def arena_mjcf(*, timestep: float = 0.005, collide_cars: bool = False) -> mjcf.RootElement:

@@ -16,9 +16,7 @@ import numpy as np
 
 from ..config import ConfigError, GameConfig
 from ..geometry import first_hit_along
-from .model import CarIndex, ackermann_angles, compile_model, mujoco
-
-STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+from .model import CHASSIS_HEIGHT, STATE_SPEC, CarIndex, ackermann_angles, compile_model, mujoco
 
 
 class PhysicsSimulator:
@@ -48,7 +46,7 @@ class PhysicsSimulator:
         self._states = np.zeros((batch_size, self.substeps, self.nstate))
         self._fraction = np.empty(batch_size)
         from mujoco import rollout
-        self._rollout = rollout.Rollout(nthread=threads) if hasattr(rollout, "Rollout") else None
+        self._rollout = rollout.Rollout(nthread=threads)
 
     # -- state -------------------------------------------------------------------------------
     def set_poses(self, poses: np.ndarray) -> None:
@@ -62,8 +60,22 @@ class PhysicsSimulator:
         self.poses[:] = poses
         self.failed[:] = False
 
+    def _poses_from_states(self, states: np.ndarray) -> np.ndarray:
+        """(n, 2, 3) reference-point poses from full-physics states (n, nstate): the site sits at
+        (0, 0, CHASSIS_HEIGHT) in the free body's frame, so it follows from qpos exactly."""
+        out = np.empty((states.shape[0], 2, 3))
+        for r, car in enumerate(self.cars):
+            start = 1 + car.qpos_root                     # state = [time, qpos, qvel, ...]
+            position, (w, x, y, z) = states[:, start: start + 3], states[:, start + 3: start + 7].T
+            h = CHASSIS_HEIGHT
+            out[:, r, 0] = position[:, 0] + h * 2 * (x * z + w * y)
+            out[:, r, 1] = position[:, 1] + h * 2 * (y * z - w * x)
+            out[:, r, 2] = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))     # the body x axis
+        return out
+
     def _poses_from_sensors(self, sensors: np.ndarray) -> np.ndarray:
-        """(..., 2, 3) reference-point poses from sensor rows (..., nsensordata)."""
+        """(..., 2, 3) reference-point poses from sensor rows (..., nsensordata). Sensors of a step
+        are evaluated before it integrates: row k holds the pose k substeps into the period."""
         out = np.empty(sensors.shape[:-1] + (2, 3))
         for r, car in enumerate(self.cars):
             p, h = car.sensor_position, car.sensor_heading
@@ -82,28 +94,38 @@ class PhysicsSimulator:
             control[:, car.actuator_steer[1]] = right
             control[:, car.actuator_drive] = self.speeds[r]
         start = self.poses.copy()
+        # step only the games still being played: finished ones cost nothing
+        rows = np.flatnonzero(active)
+        self._fraction[:] = -1.0
+        if rows.size == 0:
+            return self.poses, self._fraction
+        every = rows.size == self.batch_size
+        state = self.state if every else self.state[rows]
+        control = self._control if every else self._control[rows]
+        states = self._states if every else np.empty((rows.size,) + self._states.shape[1:])
+        sensors = self._sensors if every else np.empty((rows.size,) + self._sensors.shape[1:])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            if self._rollout is not None:
-                self._rollout.rollout(self.model, self.datas, self.state, self._control, nstep=self.substeps,
-                                      state=self._states, sensordata=self._sensors)
-            else:
-                from mujoco import rollout
-                rollout.rollout(self.model, self.datas, self.state, self._control, nstep=self.substeps,
-                                state=self._states, sensordata=self._sensors, persistent_pool=True)
-        end_state = self._states[:, -1]
-        track = self._poses_from_sensors(self._sensors)                 # (B, substeps, 2, 3)
-        finite = np.isfinite(end_state).all(axis=1) & np.isfinite(track).all(axis=(1, 2, 3))
-        newly_failed = active & ~finite
-        if newly_failed.any():
-            warnings.warn(f"physics diverged in {int(newly_failed.sum())} game(s); they end as failures", RuntimeWarning)
-            self.failed |= newly_failed
-        keep = active & finite
-        self.state[keep] = end_state[keep]
-        self.poses[keep] = track[keep, -1]
-        relative = np.concatenate([start[:, None, 1, :2] - start[:, None, 0, :2],
-                                   track[:, :, 1, :2] - track[:, :, 0, :2]], axis=1)   # (B, substeps + 1, 2)
-        first_hit_along(np.nan_to_num(relative, nan=1e9), self.config.capture_radius, keep, self._fraction)
+            self._rollout.rollout(self.model, self.datas, state, control, nstep=self.substeps,
+                                  state=states, sensordata=sensors)
+        end_state = states[:, -1]
+        track = self._poses_from_sensors(sensors)                       # (n, substeps, 2, 3) at t0 + k dt
+        track = np.concatenate([track[:, 1:], self._poses_from_states(end_state)[:, None]], axis=1)   # t0 + (k + 1) dt
+        # MuJoCo resets a world whose state blew up (its clock restarts), or leaves NaN behind
+        expected_time = state[:, 0] + self.substeps * self.model.opt.timestep
+        finite = (np.isfinite(end_state).all(axis=1) & np.isfinite(track).all(axis=(1, 2, 3))
+                  & np.isclose(end_state[:, 0], expected_time, atol=1e-9))
+        if not finite.all():
+            warnings.warn(f"physics diverged in {int((~finite).sum())} game(s); they end as failures", RuntimeWarning)
+            self.failed[rows[~finite]] = True
+        good = rows[finite]
+        self.state[good] = end_state[finite]
+        self.poses[good] = track[finite, -1]
+        relative = np.concatenate([start[rows, None, 1, :2] - start[rows, None, 0, :2],
+                                   track[:, :, 1, :2] - track[:, :, 0, :2]], axis=1)   # (n, substeps + 1, 2)
+        fraction = np.empty(rows.size)
+        first_hit_along(np.nan_to_num(relative, nan=1e9), self.config.capture_radius, finite, fraction)
+        self._fraction[rows] = fraction
         return self.poses, self._fraction
 
     def close(self) -> None:
