@@ -2,7 +2,7 @@
      (models/car.xml, as "pursuer" and "evader") are attached by pe_mujoco.sim.model. -->
 <mujoco model="pursuit_evasion">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.005" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <option timestep="0.01" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual>
     <global offwidth="1920" offheight="1080"/>
     <quality shadowsize="2048"/>

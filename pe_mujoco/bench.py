@@ -51,6 +51,52 @@ def rollout_rates(config: RunConfig, population: int, plays: int, repeats: int =
     return rates
 
 
+def physics_rates(config: RunConfig, population: int = 100, plays: int = 100) -> dict:
+    """MuJoCo throughput: the dm_control env (one game), the closed-loop batched game of a fuzzy
+    population, and the same worlds stepped open-loop by mujoco.batch (no controller: the limit)."""
+    from mujoco import batch as mujoco_batch
+
+    from . import suite
+    rates = {}
+    for mode in ("kinematic", "physics"):
+        env = suite.load(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1e9)
+        step = env.reset()
+        start = time.perf_counter()
+        for _ in range(plays):
+            step = env.step([np.clip(step.observation[0]["delta"], -0.5, 0.5), np.clip(step.observation[1]["delta"], -1, 1)])
+        rates[f"env_{mode}_steps_per_s"] = plays / (time.perf_counter() - start)
+        env.close()
+    rng = np.random.default_rng(1)
+    game = BatchedGame(config.game, population, "physics")
+    substeps = game.simulator.substeps
+    pursuer = FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(config.game.pursuer_steer_limit), (population, 21)), config.game)
+    evader = FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(config.game.evader_steer_limit), (population, 21)), config.game)
+    far = game.random_evader_starts(rng) * 0 + [1000.0, 0.0]          # no capture: every world runs every play
+    play_games(game, pursuer, evader, far, 5)                         # warm-up
+    rollout, elapsed = _timed(play_games, game, pursuer, evader, far, plays)
+    rates["batched_game_plays_per_s"] = int(rollout.plays.sum()) / elapsed
+    rates["batched_mujoco_steps_per_s"] = rates["batched_game_plays_per_s"] * substeps
+    threads = len(game.simulator.datas)
+    model = game.simulator.model
+    game.close()
+    worlds = mujoco_batch.Batch(model, nsim=population, nthread=threads)
+    worlds.step(nstep=substeps)
+    start = time.perf_counter()
+    for _ in range(plays):
+        worlds.step(nstep=substeps)
+    rates["open_loop_mujoco_steps_per_s"] = population * plays * substeps / (time.perf_counter() - start)
+    rates["closed_over_open_loop"] = rates["batched_mujoco_steps_per_s"] / rates["open_loop_mujoco_steps_per_s"]
+    rates["population"], rates["threads"], rates["substeps"] = population, threads, substeps
+    return rates
+
+
+def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> dict:
+    """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale."""
+    rng = np.random.default_rng(config.seed)
+    result = qlbgfc.train(config.game, config.qlambda, config.stage1, config.stage2, rng, mode="physics", quiet=quiet)
+    return result.learning_time_s
+
+
 def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
     compile_s = warm_up(config)
     rng = np.random.default_rng(config.seed)
@@ -73,7 +119,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
             ("phase 2 stage 2: closed-loop GA", t_stage2, PAPER["learning_time_min"]["stage2"]),
             ("QLBGFC total", t_phase1 + t_stage1 + t_stage2, PAPER["qlbgfc_total_min"]),
             ("reward-based GA", t_reward, PAPER["learning_time_min"]["reward_ga"])]
-    print_fn(f"pe-mujoco bench: kinematic mode, scale {config.scale}, seed {config.seed} "
+    print_fn(f"pe-mujoco bench: learning stages in kinematic mode, scale {config.scale}, seed {config.seed} "
              f"(numba compile/warm-up {compile_s:.1f} s, not counted)")
     print_fn(f"{'stage':34s} {'this machine':>13s} {'paper (MATLAB)':>15s} {'speed-up':>9s}")
     for name, seconds, paper_min in rows:
@@ -82,5 +128,20 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
              f"(ratio {q_rates['fused'] / q_rates['plain']:.0f}x)")
     print_fn(f"closed-loop GA game-plays/s, population {config.stage2.population}: compiled {ga_rates['fused']:,.0f}, "
              f"plain loop {ga_rates['plain']:,.0f} (ratio {ga_rates['fused'] / ga_rates['plain']:.1f}x)")
-    return {"compile_s": compile_s, "phase1_s": t_phase1, "stage1_s": t_stage1, "stage2_s": t_stage2,
-            "reward_ga_s": t_reward, "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates}
+    physics = physics_rates(config)
+    print_fn(f"dm_control env steps/s, one game: kinematic {physics['env_kinematic_steps_per_s']:,.0f}, "
+             f"physics {physics['env_physics_steps_per_s']:,.0f}")
+    print_fn(f"physics, population {physics['population']} on {physics['threads']} threads: closed loop "
+             f"{physics['batched_game_plays_per_s']:,.0f} game-plays/s = {physics['batched_mujoco_steps_per_s']:,.0f} "
+             f"MuJoCo steps/s; open loop (mujoco.batch, no controller) {physics['open_loop_mujoco_steps_per_s']:,.0f} "
+             f"steps/s; closed/open {physics['closed_over_open_loop']:.0%}")
+    figures = {"compile_s": compile_s, "phase1_s": t_phase1, "stage1_s": t_stage1, "stage2_s": t_stage2,
+               "reward_ga_s": t_reward, "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates,
+               "physics": physics}
+    if config.mode == "physics":
+        times = physics_pipeline_time(config, quiet=quiet)
+        total = times["phase1"] + times["stage1"] + times["stage2"]
+        print_fn(f"QLBGFC in physics mode, scale {config.scale}: phase 1 {times['phase1']:.1f} s, stage 1 "
+                 f"{times['stage1']:.1f} s, stage 2 {times['stage2']:.1f} s, total {total / 60:.1f} min")
+        figures["physics_pipeline_s"] = times
+    return figures

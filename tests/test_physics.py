@@ -70,8 +70,8 @@ def test_classical_capture_in_physics_is_within_one_second_of_kinematic():
     assert abs(times["physics"] - times["kinematic"]) < 1.0
 
 
-# Measured: 0.22 m (pursuer) and 0.44 m (evader) for this sequence; the bound leaves ~40% headroom.
-OPEN_LOOP_BOUND_M = 0.6
+# Measured: 0.21 m (pursuer) and 0.20 m (evader) for this sequence at the 10 ms timestep.
+OPEN_LOOP_BOUND_M = 0.4
 
 
 def test_same_open_loop_steering_keeps_both_modes_within_the_documented_bound():
@@ -129,3 +129,19 @@ def test_cars_do_not_collide_by_default():
     for c in data.contact[: data.ncon]:
         names = {model.body(model.geom_bodyid[g]).name.split("/")[0] for g in (c.geom1, c.geom2)}
         assert names != {"pursuer", "evader"}
+
+
+def test_with_collide_cars_contact_counts_as_capture():
+    config = GameConfig(capture_radius=0.01)       # far smaller than the cars: only contact can capture
+    start = np.array([[3.0, 0.0, np.pi]])          # head-on, 3 m apart, closing at 1.5 m/s
+    times = {}
+    for collide in (False, True):
+        game = BatchedGame(config, 1, "physics", collide_cars=collide)
+        game.reset(start, max_plays=30)
+        while not game.done[0]:
+            game.step([0.0], [0.0])
+        times[collide] = game.capture_time[0]
+        game.close()
+    # the chassis boxes (1.25 m ahead of each reference point) meet when the reference points are 2.5 m apart
+    assert times[True] == pytest.approx((3.0 - 2.5) / 1.5, abs=0.02)
+    assert times[False] == pytest.approx((3.0 - 0.01) / 1.5, abs=0.02)   # they pass through each other

@@ -25,7 +25,7 @@ CHASSIS_HEIGHT = 0.2     # m, height of the reference site (rear axle centre)
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
-def arena_mjcf(*, timestep: float = 0.005, collide_cars: bool = False) -> mjcf.RootElement:
+def arena_mjcf(*, timestep: float = 0.01, collide_cars: bool = False) -> mjcf.RootElement:
     """The arena with both cars attached, as a dm_control MJCF element."""
     arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
     arena.option.timestep = timestep
@@ -33,13 +33,15 @@ def arena_mjcf(*, timestep: float = 0.005, collide_cars: bool = False) -> mjcf.R
         car = mjcf.from_path(str(MODELS_DIR / "car.xml"))
         car.model = role
         car.find("geom", "body").rgba = rgba
-        if collide_cars:           # car-car contacts (off by default: the capture radius is far smaller than a car)
-            car.default.find("default", "car").geom.conaffinity = 3
-            car.default.find("default", "car").geom.contype = 3
-            car.find("geom", "body").contype = 2
-            car.find("geom", "body").conaffinity = 2
+        if collide_cars:           # chassis-chassis contacts only (off by default: a car is far larger than l)
+            own, other = (4, 8) if role == "pursuer" else (8, 4)
+            car.find("geom", "body").contype = own
+            car.find("geom", "body").conaffinity = other
         frame = arena.attach(car)
         frame.add("freejoint", name="root")
+    if collide_cars:               # contact between the cars counts as capture: a sensor reports it
+        arena.sensor.add("contact", name="cars_touch", subtree1=arena.find("body", "pursuer/chassis"),
+                         subtree2=arena.find("body", "evader/chassis"), data="found", num=1)
     return arena
 
 

@@ -22,7 +22,7 @@ from .model import CHASSIS_HEIGHT, STATE_SPEC, CarIndex, ackermann_angles, compi
 class PhysicsSimulator:
     mode = "physics"
 
-    def __init__(self, config: GameConfig, batch_size: int, *, timestep: float = 0.005, threads: int | None = None,
+    def __init__(self, config: GameConfig, batch_size: int, *, timestep: float = 0.01, threads: int | None = None,
                  collide_cars: bool = False):
         if not (isinstance(timestep, (int, float)) and 0 < timestep <= config.control_period):
             raise ConfigError(f"timestep must be in (0, control_period], got {timestep!r}")
@@ -34,6 +34,7 @@ class PhysicsSimulator:
         self.substeps = int(round(substeps))
         self.model = compile_model(timestep=timestep, collide_cars=collide_cars)
         self.cars = [CarIndex(self.model, role) for role in ("pursuer", "evader")]
+        self.touch_sensor = int(self.model.sensor_adr[self.model.sensor("cars_touch").id]) if collide_cars else None
         threads = threads or min(os.cpu_count() or 1, max(1, batch_size))
         self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
@@ -125,8 +126,17 @@ class PhysicsSimulator:
                                    track[:, :, 1, :2] - track[:, :, 0, :2]], axis=1)   # (n, substeps + 1, 2)
         fraction = np.empty(rows.size)
         first_hit_along(np.nan_to_num(relative, nan=1e9), self.config.capture_radius, finite, fraction)
+        if self.touch_sensor is not None:                               # car-car contact also captures
+            touching = sensors[:, :, self.touch_sensor] > 0             # row k: k substeps into the period
+            first_touch = np.where(touching.any(axis=1), touching.argmax(axis=1) / self.substeps, np.inf)
+            fraction = np.where(finite & np.isfinite(first_touch),
+                                np.where(fraction >= 0, np.minimum(fraction, first_touch), first_touch), fraction)
         self._fraction[rows] = fraction
         return self.poses, self._fraction
+
+    def write_scene(self, model, data, b: int, steering) -> None:
+        """Copy world b's full MuJoCo state into another MjData of the same scene (for rendering)."""
+        mujoco.mj_setState(model, data, self.state[b], STATE_SPEC)
 
     def close(self) -> None:
         if self._rollout is not None:

@@ -29,7 +29,7 @@ DEFAULT_TIME_LIMIT = 60.0        # s: the GA stages' 600-play games at T = 0.1 s
 OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_position")
 
 
-def get_model_and_assets(*, timestep: float = 0.005, collide_cars: bool = False):
+def get_model_and_assets(*, timestep: float = 0.01, collide_cars: bool = False):
     """The chase scene's MJCF string and assets (the arena with both cars attached)."""
     arena = car_model.arena_mjcf(timestep=timestep, collide_cars=collide_cars)
     return arena.to_xml_string(), arena.get_assets()
@@ -68,7 +68,6 @@ class Chase(base.Task):
         self.game = BatchedGame(self.game_config, 1, mode, **(simulator_options or {}))
         self.pursuer_start = self._check_start("pursuer_start", pursuer_start)
         self.evader_start = None if evader_start is None else self._check_start("evader_start", evader_start)
-        self._scene_cars = None
         self._last_reward = np.zeros(2)
         self._steering = np.zeros(2)
         self.failed = False
@@ -112,20 +111,11 @@ class Chase(base.Task):
         self._write_scene(physics)
 
     def _write_scene(self, physics: Physics) -> None:
-        """Bring the rendered scene to the game's state."""
-        simulator = self.game.simulator
-        if hasattr(simulator, "state"):                      # physics mode: the full MuJoCo state
-            with physics.reset_context():
-                car_model.mujoco.mj_setState(physics.model.ptr, physics.data.ptr, simulator.state[0], car_model.STATE_SPEC)
-        else:                                                # kinematic mode: poses from the integrator
-            with physics.reset_context():
-                qpos, qvel = physics.data.qpos, physics.data.qvel
-                if self._scene_cars is None:
-                    self._scene_cars = [car_model.CarIndex(physics.model.ptr, role) for role in ROLES]
-                for r, index in enumerate(self._scene_cars):
-                    x, y, heading = simulator.poses[0, r]
-                    index.write_pose(qpos, qvel, x, y, heading, self.game_config.speeds[r], self._steering[r])
-                physics.data.time = self.game.plays * self.game_config.control_period
+        """Bring the rendered scene to the game's state (physics: the full MuJoCo state; kinematic:
+        the car poses from the integrator and the wheels at the commanded steering)."""
+        with physics.reset_context():
+            self.game.simulator.write_scene(physics.model.ptr, physics.data.ptr, 0, self._steering)
+            physics.data.time = self.game.plays * self.game_config.control_period
 
     # -- specs -----------------------------------------------------------------------------------
     def action_spec(self, physics: Physics):
@@ -180,7 +170,7 @@ class ChaseEnvironment(control.Environment):
 
 def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.0, 0.0), evader_start=None,
          time_limit: float = DEFAULT_TIME_LIMIT, control_timestep: float = 0.1, random=None,
-         timestep: float = 0.005, collide_cars: bool = False, **overrides) -> ChaseEnvironment:
+         timestep: float = 0.01, collide_cars: bool = False, **overrides) -> ChaseEnvironment:
     """The chase task as a dm_control Environment. `overrides` are GameConfig fields (speeds,
     steering limits, capture_radius, ...); `timestep` and `collide_cars` shape the MuJoCo scene."""
     if task != "chase":
