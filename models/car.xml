@@ -26,7 +26,7 @@
   </default>
   <worldbody>
     <body name="chassis" childclass="car" pos="0 0 0.2">
-      <camera name="chase" mode="track" pos="-4 0 2.2" xyaxes="0 -1 0 0.45 0 0.9"/>
+      <camera name="chase" mode="fixed" pos="-4.5 0 2.0" xyaxes="0 -1 0 0.4 0 0.92" fovy="55"/>
       <geom name="body" type="box" size="0.75 0.32 0.12" pos="0.5 0 0.2" mass="20" rgba="0.8 0.2 0.2 1" contype="0" conaffinity="0"/>
       <geom name="nose" type="box" size="0.1 0.2 0.06" pos="1.3 0 0.22" mass="0.5" rgba="0.95 0.95 0.95 1" contype="0" conaffinity="0"/>
       <site name="reference" pos="0 0 0" size="0.05" rgba="1 1 0 1"/>

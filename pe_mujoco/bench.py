@@ -90,6 +90,28 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 100) ->
     return rates
 
 
+def render_rates(frames: int = 60, width: int = 640, height: int = 480) -> dict:
+    """Frames per second of a top-view chase at each quality, and of writing mp4."""
+    import tempfile
+
+    from .render import QUALITIES, ChaseRenderer, write_video
+    trajectory = np.zeros((frames, 2, 3))
+    trajectory[:, 0, 0] = np.linspace(0, 6, frames)
+    trajectory[:, 1, 0] = np.linspace(8, 11, frames)
+    rates = {}
+    for quality in QUALITIES:
+        with ChaseRenderer(width=width, height=height, quality=quality) as renderer:
+            next(renderer.trajectory_frames(trajectory[:2]))               # warm-up
+            start = time.perf_counter()
+            rendered = list(renderer.trajectory_frames(trajectory))
+            rates[f"{quality}_fps"] = len(rendered) / (time.perf_counter() - start)
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        write_video(f"{folder}/bench.mp4", rendered, fps=10)
+        rates["mp4_write_fps"] = len(rendered) / (time.perf_counter() - start)
+    return rates
+
+
 def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> dict:
     """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale."""
     rng = np.random.default_rng(config.seed)
@@ -135,7 +157,17 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
              f"{physics['batched_game_plays_per_s']:,.0f} game-plays/s = {physics['batched_mujoco_steps_per_s']:,.0f} "
              f"MuJoCo steps/s; open loop (mujoco.batch, no controller) {physics['open_loop_mujoco_steps_per_s']:,.0f} "
              f"steps/s; closed/open {physics['closed_over_open_loop']:.0%}")
-    figures = {"compile_s": compile_s, "phase1_s": t_phase1, "stage1_s": t_stage1, "stage2_s": t_stage2,
+    try:
+        from . import gl
+        backend = gl.configure("auto")
+        render = render_rates()
+        print_fn(f"rendering 640x480 top view ({backend}): " + ", ".join(
+            f"{q} {render[f'{q}_fps']:.0f} frames/s" for q in ("fast", "default", "high"))
+            + f"; mp4 writing {render['mp4_write_fps']:.0f} frames/s")
+    except RuntimeError as error:          # no GL back-end here: say so, keep the other figures
+        render = {"error": str(error)}
+        print_fn(f"rendering: not measured ({error})")
+    figures = {"compile_s": compile_s, "render": render, "phase1_s": t_phase1, "stage1_s": t_stage1, "stage2_s": t_stage2,
                "reward_ga_s": t_reward, "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates,
                "physics": physics}
     if config.mode == "physics":

@@ -46,6 +46,24 @@ def _common(parser: argparse.ArgumentParser, *, out_default: str | None) -> None
                         help="override a parameter, e.g. --set game.capture_radius=0.2 --set stage2.iterations=50")
 
 
+def _video_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--camera", default="follow", help="follow (top view keeping both cars in frame), chase, or a model camera (top, evader/chase)")
+    parser.add_argument("--quality", default="fast", help="fast (no shadows, reflections or multisampling), default, high")
+    parser.add_argument("--fps", type=float, default=None, help="frames per second (default 1/T: one frame per period, real time)")
+    parser.add_argument("--width", type=int, default=640, help="frame width in pixels (default 640)")
+    parser.add_argument("--height", type=int, default=480, help="frame height in pixels (default 480)")
+    parser.add_argument("--gl", default="auto", help="headless OpenGL: auto (EGL, else OSMesa), egl, osmesa")
+    parser.add_argument("--video-seconds", type=float, default=None, help="cut the video after this many seconds of game")
+
+
+def _video_settings(args) -> dict:
+    from .render import QUALITIES
+    if args.quality not in QUALITIES:
+        raise ValueError(f"--quality must be one of {list(QUALITIES)}, got {args.quality!r}")
+    return dict(camera=args.camera, quality=args.quality, fps=args.fps, width=args.width, height=args.height,
+                max_seconds=args.video_seconds)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -55,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
                                epilog=EXAMPLES["reproduce"], formatter_class=formatter)
     _common(reproduce, out_default="runs/reproduce")
     reproduce.add_argument("--scale", default="paper", help="paper (Table I budgets) or quick (~10x smaller)")
+    reproduce.add_argument("--no-video", action="store_true", help="skip the video of QLBGFC from the evaluation start")
+    _video_options(reproduce)
 
     play = sub.add_parser("play", help="play one game between two policies and plot the paths",
                           epilog=EXAMPLES["play"] + "\n         pe-mujoco play --pursuer runs/paper/policies/qlbgfc_pursuer.json "
@@ -64,6 +84,10 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--evader", default="classical", help="classical, sharp-turn, or a saved policy file")
     play.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), default=None, help="evader start (default 6 7)")
     play.add_argument("--max-plays", type=int, default=6000, help="horizon in control periods (default 6000 = 600 s)")
+    play.add_argument("--video", default=None, help="render the game to a .mp4 or .gif file")
+    play.add_argument("--compare-modes", action="store_true",
+                      help="play in kinematic and physics mode; with --video, side by side (kinematic left)")
+    _video_options(play)
 
     bench = sub.add_parser("bench", help="time each learning stage against the paper's, and the fast paths as ratios",
                            epilog=EXAMPLES["bench"], formatter_class=formatter)
@@ -78,9 +102,17 @@ def _config(args, scale: str):
 
 
 def cmd_reproduce(args) -> int:
+    video = None if args.no_video else _video_settings(args)
+    if video is not None:
+        from . import gl
+        try:
+            gl.configure(args.gl)
+        except gl.RenderingUnavailable as error:
+            print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
+            video = None
     from .reproduce import run
     config = _config(args, args.scale)
-    results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print)
+    results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print, video=video)
     times = results["learning_time_s"]
     capture = ", ".join(f"{k} {'escape' if v is None else f'{v:.2f} s'}" for k, v in results["capture_time_s"].items())
     print(f"reproduce ({config.mode}, {config.scale}, seed {config.seed}): QLBGFC learned in "
@@ -90,37 +122,60 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_play(args) -> int:
+    import dataclasses
+
     from . import figures, storage
     from .config import EVADER, PURSUER, RunConfig, with_overrides
+    if args.video:
+        video = _video_settings(args)
+        from . import gl
+        gl.configure(args.gl)
     from .reproduce import evaluate_pair
     config = with_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays), dict(args.overrides))
     pursuer = storage.load_policy(args.pursuer, PURSUER, config.game)
     evader = storage.load_policy(args.evader, EVADER, config.game)
     start = tuple(args.start) if args.start else config.game.eval_evader_start
-    capture, path = evaluate_pair(config, pursuer, evader, start)
-    labels = f"{storage.policy_label(args.pursuer)} vs {storage.policy_label(args.evader)}"
-    outcome = f"captured at {capture:.2f} s" if capture is not None else f"evader escaped (no capture within {config.eval_plays * config.game.control_period:.0f} s)"
-    print(f"{labels} from {start} ({config.mode}): {outcome}")
+    labels = (storage.policy_label(args.pursuer), storage.policy_label(args.evader))
+    modes = ["kinematic", "physics"] if args.compare_modes else [config.mode]
+    games = []
+    for mode in modes:
+        capture, path = evaluate_pair(dataclasses.replace(config, mode=mode), pursuer, evader, start)
+        outcome = f"captured at {capture:.2f} s" if capture is not None else f"evader escaped (no capture within {config.eval_plays * config.game.control_period:.0f} s)"
+        print(f"{labels[0]} vs {labels[1]} from {start} ({mode}): {outcome}")
+        games.append((path, capture, mode, outcome))
     if args.out:
         out = Path(args.out)
         storage.write_json(out / "play.json", {"pursuer": args.pursuer, "evader": args.evader, "start": list(start),
-                                               "mode": config.mode, "capture_time_s": capture, "config": config.to_dict()})
-        storage.write_npz(out / "trajectory.npz", poses=path)
+                                               "modes": modes, "capture_time_s": {m: c for _, c, m, _ in games},
+                                               "config": config.to_dict()})
+        storage.write_npz(out / "trajectory.npz", **{mode: path for path, _, mode, _ in games})
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(6, 5))
-        ax.plot(path[:, 0, 0], path[:, 0, 1], "r-", label="pursuer")
-        ax.plot(path[:, 1, 0], path[:, 1, 1], "b--", label="evader")
-        ax.plot(*path[-1, :, :2].T, "ko", ms=4)
+        for path, _, mode, _ in games:
+            style = "--" if mode == "kinematic" and len(games) > 1 else "-"
+            ax.plot(path[:, 0, 0], path[:, 0, 1], "r" + style, label=f"pursuer ({mode})")
+            ax.plot(path[:, 1, 0], path[:, 1, 1], "b" + style, label=f"evader ({mode})")
+            ax.plot(*path[-1, :, :2].T, "ko", ms=4)
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-        ax.legend()
-        ax.set_title(f"{labels}: {outcome}")
+        ax.legend(fontsize=8)
+        ax.set_title(f"{labels[0]} vs {labels[1]}: " + "; ".join(f"{m}: {o}" for _, _, m, o in games), fontsize=8)
         figures._save(fig, out / "paths.png")
         print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
+    if args.video:
+        from .render import write_chase_video
+        written, count = write_chase_video(args.video, [(p, c, m) for p, c, m, _ in games], labels=labels,
+                                           game=config.game, **video)
+        print(f"wrote {written} ({count} frames{', kinematic left, physics right' if len(games) > 1 else ''})")
     return 0
 
 
 def cmd_bench(args) -> int:
+    from . import gl
+    try:
+        gl.configure("auto")
+    except gl.RenderingUnavailable:
+        pass                                # bench reports rendering as not measured
     from .bench import run_bench
     run_bench(_config(args, args.scale), quiet=args.quiet)
     return 0
@@ -137,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("default")
     try:
         return COMMANDS[args.command](args)
-    except (ConfigError, PolicyFileError, FileNotFoundError, ValueError) as error:
+    except (ConfigError, PolicyFileError, FileNotFoundError, ValueError, RuntimeError) as error:
         print(f"pe-mujoco {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -8,6 +8,7 @@ Output folder layout (each file written atomically as soon as its phase finishes
     history/*.npz               per-episode / per-iteration learning curves
     trajectories.npz            paths from the evaluation start, one (plays + 1, 2, 3) array per technique
     figures/*.png               Fig. 5-10
+    qlbgfc_<mode>.mp4           QLBGFC's pursuer and evader from the evaluation start (first 60 s)
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def evaluate_pair(config: RunConfig, pursuer, evader, start, *, simulator_option
 
 
 def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: dict | None = None,
-        log=print) -> dict:
+        log=print, video: dict | None = None) -> dict:
     """Train, evaluate and write everything into `out`; returns the results dict."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -110,6 +111,14 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
         "path_gap_to_classical_m": {name: figures.path_gap(paths[name], paths["classical"]) for name in TECHNIQUES[1:]},
         "decision_tables": {ROLES[r]: report.decision_table_dict(result.controllers[r]) for r in (PURSUER, EVADER)},
     }
+    if video is not None:
+        from .render import write_chase_video
+        seconds = video.pop("max_seconds", None) or 60.0
+        name = f"qlbgfc_{config.mode}.mp4"
+        write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)], labels=("QLBGFC", "QLBGFC"),
+                          game=game, max_seconds=seconds, **video)
+        results["video"] = name
+        log(f"wrote {out / name}")
     storage.write_json(out / "results.json", results)
     figures.draw_all(out, results, config)
     storage.write_text(out / "tables.md", report.tables_markdown(results, config, result.controllers))

@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-# The GL back-end must be chosen before mujoco or dm_control is imported anywhere.
+# The GL back-end must be chosen before mujoco or dm_control is imported anywhere (see gl.py);
+# PyOpenGL's platform must agree with MuJoCo's.
 os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+    os.environ["PYOPENGL_PLATFORM"] = os.environ["MUJOCO_GL"]
 
 import mujoco  # noqa: E402
 from dm_control import mjcf  # noqa: E402

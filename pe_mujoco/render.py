@@ -1,0 +1,292 @@
+"""Off-screen frames and videos of chases, in both modes through the same MuJoCo scene.
+
+    from pe_mujoco.render import ChaseRenderer
+    with ChaseRenderer(width=640, height=480, quality="fast") as renderer:
+        frames = renderer.trajectory_frames(trajectory)        # trajectory: (T + 1, 2, 3) poses
+        frame = renderer.env_frame(env)                          # a dm_control chase environment
+
+Cameras: "follow" (a top view that keeps both cars in frame, zooming out as they separate),
+"chase" (behind the pursuer), or any camera of the model by name ("top", "evader/chase").
+Each car's path so far is drawn as a trail on the floor, the capture radius as a ring around
+the evader, and a text overlay gives time, distance, mode and the policies; capture is marked.
+Choose the GL back-end with :func:`pe_mujoco.gl.configure` before anything imports mujoco.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .config import GameConfig
+
+QUALITIES = ("fast", "default", "high")
+TRAIL_SEGMENTS = 300
+TRAIL_COLORS = ((0.95, 0.25, 0.2, 0.9), (0.25, 0.5, 1.0, 0.9))
+FIELD_OF_VIEW = 45.0
+
+
+def _mujoco():
+    from .sim import model as car_model   # sets the GL variables first
+    return car_model
+
+
+def follow_camera_target(points: np.ndarray, aspect: float, margin: float = 2.5) -> tuple[np.ndarray, float]:
+    """Look-at point and distance of a straight-down camera that keeps `points` (N, 2) in view."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    center = 0.5 * (low + high)
+    half = 0.5 * (high - low) + margin
+    half_height = max(half[1], half[0] / aspect)
+    return center, max(6.0, half_height / math.tan(math.radians(FIELD_OF_VIEW / 2)))
+
+
+def steering_from_headings(headings: np.ndarray, speeds, wheelbases, period: float) -> np.ndarray:
+    """Steering (T + 1, 2) that turned each robot by its heading change over the next period,
+    u = atan(R dtheta / (V T)), from headings (T + 1, 2); the last sample repeats the one before."""
+    turn = np.diff(np.unwrap(headings, axis=0), axis=0)
+    turn = np.concatenate([turn, turn[-1:]]) if len(turn) else np.zeros_like(headings)
+    return np.arctan(np.asarray(wheelbases) * turn / (np.asarray(speeds) * period))
+
+
+class ChaseRenderer:
+    """Renders the chase scene off-screen; frames are (height, width, 3) uint8 arrays."""
+
+    def __init__(self, *, width: int = 640, height: int = 480, quality: str = "fast", camera: str = "follow",
+                 game: GameConfig | None = None, model=None):
+        if quality not in QUALITIES:
+            raise ValueError(f"quality must be one of {list(QUALITIES)}, got {quality!r}")
+        if not (isinstance(width, int) and isinstance(height, int) and 16 <= width <= 7680 and 16 <= height <= 4320):
+            raise ValueError(f"width and height must be integers in [16, 7680] x [16, 4320], got {width}x{height}")
+        car_model = _mujoco()
+        mujoco = car_model.mujoco
+        self.mujoco, self.car_model = mujoco, car_model
+        self.game = game or GameConfig()
+        self.model = model if model is not None else car_model.compile_model()
+        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+        self.model.vis.quality.offsamples = {"fast": 0, "default": 4, "high": 8}[quality]
+        if quality == "high":
+            self.model.vis.quality.shadowsize = 4096
+        self.quality, self.width, self.height = quality, width, height
+        self.data = mujoco.MjData(self.model)
+        self.cars = [car_model.CarIndex(self.model, role) for role in ("pursuer", "evader")]
+        self._renderer = mujoco.Renderer(self.model, height, width)
+        self._camera = mujoco.MjvCamera()
+        self.camera = camera
+        names = {self.model.camera(i).name for i in range(self.model.ncam)}
+        if camera == "chase":
+            self._camera_id = self.model.camera("pursuer/chase").id
+        elif camera == "follow":
+            self._camera_id = None
+        elif camera in names:
+            self._camera_id = self.model.camera(camera).id
+        else:
+            raise ValueError(f"camera must be 'follow', 'chase' or one of {sorted(names)}, got {camera!r}")
+        self._distance = None
+
+    # -- context -------------------------------------------------------------------------------
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- frames ----------------------------------------------------------------------------------
+    def _update_camera(self, fit_points: np.ndarray):
+        mujoco = self.mujoco
+        if self._camera_id is not None:
+            return self._camera_id
+        center, distance = follow_camera_target(fit_points, self.width / self.height)
+        self._distance = distance if self._distance is None else self._distance + 0.15 * (distance - self._distance)
+        cam = self._camera
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = [center[0], center[1], 0.0]
+        cam.distance, cam.elevation, cam.azimuth = self._distance, -90.0, 90.0
+        return cam
+
+    def _decorate(self, trails, capture_point) -> None:
+        mujoco = self.mujoco
+        scene = self._renderer.scene
+
+        def add(kind, size, pos, rgba, mat=np.eye(3)):
+            if scene.ngeom >= scene.maxgeom:
+                return None
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(geom, kind, np.asarray(size, float), np.asarray(pos, float),
+                                np.asarray(mat, float).ravel(), np.asarray(rgba, np.float32))
+            scene.ngeom += 1
+            return geom
+
+        # trails: lines in the fast look (cheap to rasterise), thin capsules otherwise
+        kind = mujoco.mjtGeom.mjGEOM_LINE if self.quality == "fast" else mujoco.mjtGeom.mjGEOM_CAPSULE
+        width = 3.0 if self.quality == "fast" else 0.04
+        for trail, rgba in zip(trails, TRAIL_COLORS):
+            if len(trail) < 2:
+                continue
+            step = max(1, int(math.ceil((len(trail) - 1) / TRAIL_SEGMENTS)))
+            points = np.concatenate([trail[::step], trail[-1:]])
+            moved = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9
+            for a, b in zip(points[:-1][moved], points[1:][moved]):
+                geom = add(kind, [width, width, width], [0, 0, 0], rgba)
+                if geom is not None:
+                    mujoco.mjv_connector(geom, kind, width, np.array([a[0], a[1], 0.02]), np.array([b[0], b[1], 0.02]))
+        evader = self.data.site("evader/reference").xpos
+        add(mujoco.mjtGeom.mjGEOM_CYLINDER, [self.game.capture_radius, self.game.capture_radius, 0.01],
+            [evader[0], evader[1], 0.03], (1.0, 0.85, 0.1, 0.8))
+        if capture_point is not None:
+            add(mujoco.mjtGeom.mjGEOM_CYLINDER, [0.6, 0.6, 0.005], [capture_point[0], capture_point[1], 0.025],
+                (1.0, 0.85, 0.1, 0.5))
+
+    def _overlay(self, frame: np.ndarray, lines: list[str]) -> np.ndarray:
+        if not lines:
+            return frame
+        from PIL import Image, ImageDraw, ImageFont
+        image = Image.fromarray(frame)
+        draw = ImageDraw.Draw(image)
+        size = max(12, self.height // 32)
+        font = ImageFont.load_default(size=size)
+        y = 6
+        for line in lines:
+            draw.text((9, y + 1), line, fill=(0, 0, 0), font=font)
+            draw.text((8, y), line, fill=(255, 255, 255), font=font)
+            y += size + 4
+        return np.asarray(image)
+
+    def scene_frame(self, *, trails=(), capture_point=None, text=(), fit_points=None) -> np.ndarray:
+        """Render the current self.data."""
+        mujoco = self.mujoco
+        positions = np.array([self.data.site(f"{r}/reference").xpos[:2] for r in ("pursuer", "evader")])
+        fit = positions if fit_points is None else np.concatenate([positions, fit_points])
+        camera = self._update_camera(fit)
+        self._renderer.update_scene(self.data, camera)
+        fast = self.quality == "fast"
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not fast
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = not fast
+        self._decorate(trails, capture_point)
+        return self._overlay(self._renderer.render().copy(), list(text))
+
+    def set_poses(self, poses: np.ndarray, steering=(0.0, 0.0)) -> None:
+        """Place both cars (poses (2, 3)) with their front wheels at `steering` (2,)."""
+        for car, pose, speed, steer in zip(self.cars, poses, self.game.speeds, steering):
+            car.write_pose(self.data.qpos, self.data.qvel, pose[0], pose[1], pose[2], speed, steer)
+        self._place()
+
+    def _place(self) -> None:
+        self.mujoco.mj_kinematics(self.model, self.data)
+        self.mujoco.mj_camlight(self.model, self.data)          # body-attached cameras follow
+
+    def trajectory_frames(self, trajectory: np.ndarray, *, fps: float | None = None, capture_time: float | None = None,
+                          labels: tuple[str, str] = ("", ""), mode: str = "", fit_trajectories=()):
+        """Yield frames of a recorded game, trajectory (T + 1, 2, 3) sampled every period T.
+
+        fps defaults to 1 / T (one frame per period: real time); other rates interpolate the poses.
+        fit_trajectories: other games the follow camera keeps in frame too (side-by-side videos).
+        """
+        period = self.game.control_period
+        fps = 1.0 / period if fps is None else fps
+        if fps <= 0:
+            raise ValueError(f"fps must be > 0, got {fps}")
+        trajectory = np.asarray(trajectory, dtype=float)
+        steering = steering_from_headings(trajectory[:, :, 2], self.game.speeds, self.game.wheelbases, period)
+        duration = (len(trajectory) - 1) * period
+        end_time = duration if capture_time is None else capture_time
+        times = np.arange(0.0, duration + 1e-9, 1.0 / fps)
+        sample = np.arange(len(trajectory)) * period
+        unwrapped = trajectory.copy()
+        unwrapped[:, :, 2] = np.unwrap(trajectory[:, :, 2], axis=0)
+        others = [np.asarray(t, float) for t in fit_trajectories]
+        self._distance = None
+        for t in times:
+            poses = np.array([[np.interp(t, sample, unwrapped[:, r, k]) for k in range(3)] for r in range(2)])
+            index = min(int(t / period + 1e-9), len(trajectory) - 1)
+            self.set_poses(poses, steering[index])
+            trails = [np.concatenate([trajectory[: index + 1, r, :2], poses[None, r, :2]]) for r in range(2)]
+            captured = capture_time is not None and t >= end_time - 1e-9
+            fit = np.concatenate([o[min(index, len(o) - 1), :, :2] for o in others]) if others else None
+            distance = float(np.hypot(*(poses[1, :2] - poses[0, :2])))
+            text = [f"t = {t:5.1f} s   distance {distance:5.2f} m   {mode}",
+                    f"pursuer: {labels[0]}   evader: {labels[1]}"]
+            if captured:
+                text.append(f"CAPTURED at {capture_time:.2f} s")
+            yield self.scene_frame(trails=trails, capture_point=poses[1, :2] if captured else None, text=text, fit_points=fit)
+
+    def env_frame(self, env, *, text=()) -> np.ndarray:
+        """A frame of a dm_control chase environment's current scene."""
+        self.data.qpos[:] = env.physics.data.qpos
+        self.data.qvel[:] = env.physics.data.qvel
+        self._place()
+        return self.scene_frame(text=text)
+
+
+def side_by_side(frames, gap: int = 4) -> np.ndarray:
+    """Frames of the same size in one row, left to right, with thin dark gaps."""
+    spacer = np.zeros((frames[0].shape[0], gap, 3), dtype=np.uint8)
+    parts = [frames[0]]
+    for frame in frames[1:]:
+        parts += [spacer, frame]
+    return np.concatenate(parts, axis=1)
+
+
+def write_video(path, frames, fps: float) -> tuple[Path, int]:
+    """Write frames to .mp4 (ffmpeg, H.264) or .gif; returns the path and the frame count."""
+    import imageio.v2 as imageio
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise ValueError(f"video must end in .mp4 or .gif, got {path.name!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.stem}.partial{suffix}")
+    count = 0
+    if suffix == ".mp4":
+        writer = imageio.get_writer(temporary, format="FFMPEG", fps=fps, codec="libx264", quality=7,
+                                    macro_block_size=2, pixelformat="yuv420p")
+    else:
+        writer = imageio.get_writer(temporary, format="GIF", duration=1000.0 / fps, loop=0)
+    try:
+        for frame in frames:
+            writer.append_data(frame)
+            count += 1
+    finally:
+        writer.close()
+    temporary.replace(path)
+    return path, count
+
+
+def write_chase_video(path, games, *, labels=("", ""), game: GameConfig | None = None, camera: str = "follow",
+                      quality: str = "fast", fps: float | None = None, width: int = 640, height: int = 480,
+                      max_seconds: float | None = None) -> tuple[Path, int]:
+    """A video of one recorded game, or of several side by side with one shared camera.
+
+    games: a list of (trajectory (T + 1, 2, 3), capture_time or None, mode label). Videos play
+    at real time by default (fps = 1 / T); max_seconds cuts long games (escapes).
+    """
+    game = game or GameConfig()
+    fps = 1.0 / game.control_period if fps is None else fps
+    if max_seconds is not None:
+        keep = int(round(max_seconds / game.control_period)) + 1
+        games = [(t[:keep], c if c is None or c <= max_seconds else None, m) for t, c, m in games]
+    renderers = [ChaseRenderer(width=width, height=height, quality=quality, camera=camera, game=game) for _ in games]
+    try:
+        everything = [t for t, _, _ in games]
+        streams = [r.trajectory_frames(t, fps=fps, capture_time=c, labels=labels, mode=m,
+                                       fit_trajectories=[o for o in everything if o is not t])
+                   for r, (t, c, m) in zip(renderers, games)]
+
+        def frames():
+            last = [None] * len(streams)
+            while True:
+                fresh = [next(s, None) for s in streams]
+                if all(f is None for f in fresh):
+                    return
+                last = [f if f is not None else l for f, l in zip(fresh, last)]
+                yield last[0] if len(last) == 1 else side_by_side(last)
+        return write_video(path, frames(), fps)
+    finally:
+        for renderer in renderers:
+            renderer.close()
+
