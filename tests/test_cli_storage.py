@@ -21,8 +21,8 @@ def test_play_classical_prints_the_capture_time_and_writes_the_plot(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "captured at 18.36 s" in result.stdout
     assert (tmp_path / "paths.png").stat().st_size > 1000
-    assert json.loads((tmp_path / "play.json").read_text())["capture_time_s"] == pytest.approx(18.358, abs=1e-3)
-    assert np.load(tmp_path / "trajectory.npz")["poses"].shape[1:] == (2, 3)
+    assert json.loads((tmp_path / "play.json").read_text())["capture_time_s"]["kinematic"] == pytest.approx(18.358, abs=1e-3)
+    assert np.load(tmp_path / "trajectory.npz")["kinematic"].shape[1:] == (2, 3)
 
 
 def test_play_reports_an_escape_as_an_escape():
