@@ -13,6 +13,7 @@ EXAMPLES = {
     "reproduce": "example: pe-mujoco reproduce --out runs/paper --scale paper --seed 0",
     "play": "example: pe-mujoco play --pursuer classical --evader sharp-turn --start 6 7 --out runs/play",
     "bench": "example: pe-mujoco bench --scale paper",
+    "compare": "example: pe-mujoco compare --out runs/compare --seeds 3 --scale quick --jobs 2",
 }
 
 
@@ -88,6 +89,14 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument("--compare-modes", action="store_true",
                       help="play in kinematic and physics mode; with --video, side by side (kinematic left)")
     _video_options(play)
+
+    compare = sub.add_parser("compare", help="train every technique in both modes over seeds; evaluate in both; statistics",
+                             epilog=EXAMPLES["compare"], formatter_class=formatter)
+    _common(compare, out_default="runs/compare")
+    compare.add_argument("--seeds", type=int, default=5, help="seeds per technique and mode (default 5)")
+    compare.add_argument("--scale", default="quick", help="quick (default) or paper")
+    compare.add_argument("--jobs", type=int, default=None, help="parallel jobs (default: all cores)")
+    compare.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
 
     bench = sub.add_parser("bench", help="time each learning stage against the paper's, and the fast paths as ratios",
                            epilog=EXAMPLES["bench"], formatter_class=formatter)
@@ -181,7 +190,19 @@ def cmd_bench(args) -> int:
     return 0
 
 
-COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench}
+def cmd_compare(args) -> int:
+    from .compare import run
+    from .config import preset
+    preset(args.scale)                                    # validates the scale before any work
+    results = run(Path(args.out), seeds=args.seeds, scale=args.scale, workers=args.jobs, horizon_s=args.horizon,
+                  overrides=dict(args.overrides), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print)
+    from .compare_plots import reading
+    print(f"compare ({args.seeds} seeds, {args.scale}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
+          + f" Report: {Path(args.out) / 'report.md'}")
+    return 0
+
+
+COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench, "compare": cmd_compare}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -191,16 +191,17 @@ SCALES = ("paper", "quick")
 
 
 def preset(scale: str = "paper", *, seed: int = 0, mode: str = "kinematic") -> RunConfig:
-    """The paper's scale, or `quick`: the same game with every learning budget cut ~10x."""
+    """The paper's scale, or `quick`: the same game with the learning budgets cut 5-30x
+    (fewer episodes and plays, smaller and shorter GA runs), for iterating and for CI."""
     if scale not in SCALES:
         raise ConfigError(f"scale must be one of {list(SCALES)}, got {scale!r}")
     if scale == "paper":
         return RunConfig(seed=seed, scale=scale, mode=mode)
     return RunConfig(
-        qlambda=QLambdaConfig(episodes=200, max_plays=2000),
-        stage1=GAConfig(iterations=60, population=60, plays=600),
-        stage2=GAConfig(iterations=40, population=40, plays=600, mutation_scale=0.05),
-        reward_ga=GAConfig(iterations=60, population=60, plays=600),
+        qlambda=QLambdaConfig(episodes=100, max_plays=1000),
+        stage1=GAConfig(iterations=60, population=60, plays=300),
+        stage2=GAConfig(iterations=30, population=30, plays=300, mutation_scale=0.05),
+        reward_ga=GAConfig(iterations=30, population=30, plays=300),
         eval_plays=3000, seed=seed, scale=scale, mode=mode)
 
 

@@ -1,9 +1,11 @@
-"""Compiled fast paths for simulators that provide a numba kernel (``jit_advance_game``).
+"""Compiled fast paths for simulators whose period is a numba kernel (``fused_kernels = True``:
+the kinematic one).
 
 They run the very semantics of :meth:`pe_mujoco.game.BatchedGame.step` (observation, eq. 8
 reward, capture between samples) without returning to Python every period; tests check that
-they agree with the plain batched game bit for bit. Simulators without a kernel (physics) take
-the plain path.
+they agree with the plain batched game bit for bit. Other simulators (physics) take the plain
+path. (The kernel is imported, not passed as an argument: numba's on-disk cache of functions
+that take other compiled functions as arguments breaks when several processes share it.)
 """
 from __future__ import annotations
 
@@ -12,10 +14,11 @@ from numba import njit, prange
 
 from .fuzzy import flc_scalar
 from .geometry import line_of_sight_errors, wrap_angle
+from .sim.kinematic import advance_game
 
 
 @njit(cache=True)
-def game_period(advance_game, sim_params, poses, b, steer_p, steer_e, delta_p, delta_e, distance,
+def game_period(sim_params, poses, b, steer_p, steer_e, delta_p, delta_e, distance,
                 control_period, capture_radius, max_closing):
     """One control period of game b. Returns (delta_p, delta_e, rate_p, rate_e, distance, reward, fraction)
     with fraction >= 0 when the evader is captured during the period (distance is then the capture radius)."""
@@ -31,7 +34,7 @@ def game_period(advance_game, sim_params, poses, b, steer_p, steer_e, delta_p, d
 
 
 @njit(cache=True, parallel=True)
-def fuzzy_rollout(advance_game, sim_params, poses, params_p, params_e, limit_p, limit_e, max_plays,
+def fuzzy_rollout(sim_params, poses, params_p, params_e, limit_p, limit_e, max_plays,
                   control_period, capture_radius, max_closing, capture_time, reward_sum, plays):
     """B games of fuzzy controller params_p[b] against params_e[b] (each (B, 21)), from poses (B, 2, 3)
     (advanced in place). Fills capture_time (B,) (NaN = escape), reward_sum (B,) (pursuer's) and plays (B,)."""
@@ -50,7 +53,7 @@ def fuzzy_rollout(advance_game, sim_params, poses, params_p, params_e, limit_p, 
             steer_p = flc_scalar(params_p, b, dp, rate_p, limit_p)
             steer_e = flc_scalar(params_e, b, de, rate_e, limit_e)
             dp, de, rate_p, rate_e, distance, reward, fraction = game_period(
-                advance_game, sim_params, poses, b, steer_p, steer_e, dp, de, distance,
+                sim_params, poses, b, steer_p, steer_e, dp, de, distance,
                 control_period, capture_radius, max_closing)
             reward_sum[b] += reward
             plays[b] = play + 1

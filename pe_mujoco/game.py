@@ -41,6 +41,7 @@ def make_simulator(mode: str, config: GameConfig, batch_size: int, **options):
     """The simulator of `mode` for B games; the only place a mode name is looked at."""
     if mode == "kinematic":
         from .sim.kinematic import KinematicSimulator
+        options.pop("threads", None)           # the kinematic kernels need no thread pool of their own
         if options:
             raise ConfigError(f"kinematic mode takes no simulator options, got {sorted(options)}")
         return KinematicSimulator(config, batch_size)

@@ -27,12 +27,12 @@ def play_games(game: BatchedGame, pursuer, evader, evader_starts, max_plays: int
                fused: bool = True) -> Rollout:
     """Play B games from evader_starts ((B, 2), (B, 3) or one (2,) start for all) until all are over.
 
-    Two fuzzy controllers on a simulator with a numba kernel run as one compiled, multi-threaded
+    Two fuzzy controllers on a simulator with compiled kernels run as one compiled, multi-threaded
     call (same results as the plain loop, which fused=False forces); everything else steps the batched game period by period.
     """
-    kernel = getattr(game.simulator, "jit_advance_game", None)
-    if fused and kernel is not None and not record and isinstance(pursuer, FuzzyPolicy) and isinstance(evader, FuzzyPolicy):
-        return _fused_fuzzy_games(game, kernel, pursuer, evader, evader_starts, max_plays)
+    compiled = getattr(game.simulator, "fused_kernels", False)
+    if fused and compiled and not record and isinstance(pursuer, FuzzyPolicy) and isinstance(evader, FuzzyPolicy):
+        return _fused_fuzzy_games(game, pursuer, evader, evader_starts, max_plays)
     obs = game.reset(evader_starts, max_plays=max_plays)
     reward_sum = np.zeros((game.batch_size, 2))
     plays = np.zeros(game.batch_size, dtype=np.int64)
@@ -49,7 +49,7 @@ def play_games(game: BatchedGame, pursuer, evader, evader_starts, max_plays: int
     return Rollout(game.capture_time.copy(), reward_sum, plays, trajectory)
 
 
-def _fused_fuzzy_games(game: BatchedGame, kernel, pursuer: FuzzyPolicy, evader: FuzzyPolicy, evader_starts,
+def _fused_fuzzy_games(game: BatchedGame, pursuer: FuzzyPolicy, evader: FuzzyPolicy, evader_starts,
                        max_plays: int) -> Rollout:
     game.reset(evader_starts, max_plays=max_plays)            # validates the starts and max_plays
     poses = game.simulator.poses.copy()
@@ -58,7 +58,7 @@ def _fused_fuzzy_games(game: BatchedGame, kernel, pursuer: FuzzyPolicy, evader: 
               for policy in (pursuer, evader)]
     capture_time, reward_sum, plays = np.empty(b), np.empty(b), np.empty(b, dtype=np.int64)
     config = game.config
-    fuzzy_rollout(kernel, game.simulator.params, poses, params[PURSUER], params[EVADER],
+    fuzzy_rollout(game.simulator.params, poses, params[PURSUER], params[EVADER],
                   pursuer.steer_limit, evader.steer_limit, max_plays, config.control_period,
                   config.capture_radius, config.max_closing_distance, capture_time, reward_sum, plays)
     game.simulator.set_poses(poses)

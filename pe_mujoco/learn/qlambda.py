@@ -10,8 +10,8 @@ states carry a trace above 1e-16. The traces are kept as that short list instead
 121 x A table: the update of eq. (15) is then the same to float64 rounding and ~100x cheaper.
 Traces are reset at the start of every episode (Sutton & Barto's Q(lambda)).
 
-Two drivers share the update kernels: a fused numba loop for simulators that provide a numba
-kernel (kinematic), and a plain loop over the batched game (B = 1) for any simulator (physics).
+Two drivers share the update kernels: a fused numba loop for simulators with compiled kernels
+(kinematic), and a plain loop over the batched game (B = 1) for any simulator (physics).
 Both consume the same pre-drawn random numbers, so they give identical tables.
 """
 from __future__ import annotations
@@ -183,7 +183,7 @@ class QLambdaResult:
 
 
 @njit(cache=True)
-def _fused_episode(advance_game, sim_params, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse, tae, tve, nce, ve,
+def _fused_episode(sim_params, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse, tae, tve, nce, ve,
                    draws, first_actions, actions_p, actions_e, alpha, epsilon, discount, trace_decay,
                    trace_floor, limit, step, per_axis, control_period, capture_radius, max_closing):
     """Algorithm 1 step 4 for one episode, simulator and learners in one compiled loop.
@@ -199,7 +199,7 @@ def _fused_episode(advance_game, sim_params, poses, qp, tsp, tap, tvp, ncp, vp, 
     ap, ae = first_actions[0], first_actions[1]
     for play in range(draws.shape[0]):
         ndp, nde, rate_p, rate_e, new_distance, reward, fraction = game_period(
-            advance_game, sim_params, poses, 0, actions_p[ap], actions_e[ae], dp, de, distance,
+            sim_params, poses, 0, actions_p[ap], actions_e[ae], dp, de, distance,
             control_period, capture_radius, max_closing)
         captured = fraction >= 0.0
         nsp = state_index(ndp, rate_p, limit, step, per_axis)
@@ -244,11 +244,11 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
     fused=None uses the compiled loop when the simulator provides a numba kernel.
     """
     game = BatchedGame(game_config, 1, mode, **(simulator_options or {}))
-    kernel = getattr(game.simulator, "jit_advance_game", None)
+    has_kernels = getattr(game.simulator, "fused_kernels", False)
     if fused is None:
-        fused = kernel is not None
-    if fused and kernel is None:
-        raise ValueError(f"fused=True needs a simulator with a numba kernel; {mode} mode has none")
+        fused = has_kernels
+    if fused and not has_kernels:
+        raise ValueError(f"fused=True needs a simulator with compiled kernels; {mode} mode has none")
     n_states = states_per_axis(config) ** 2
     capacity = trace_capacity(config, n_states)
     agents = [TabularAgent(action_values(limit, config.action_step), n_states, capacity)
@@ -271,7 +271,7 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                 poses = game.start_poses(start[None, :])
                 p, e = agents
                 plays[episode], captured[episode] = _fused_episode(
-                    kernel, game.simulator.params, poses,
+                    game.simulator.params, poses,
                     p.q_table, p.trace_state, p.trace_action, p.trace_value, p.trace_count, p.visits,
                     e.q_table, e.trace_state, e.trace_action, e.trace_value, e.trace_count, e.visits,
                     draws, first_actions, p.actions, e.actions, alpha, epsilon, config.discount,

@@ -101,9 +101,9 @@ class KinematicSimulator:
         advance_batch(self.poses, steering, active, self.params, self._fraction)
         return self.poses, self._fraction
 
-    # A numba kernel with the signature of advance_game lets sequential learners fuse their
-    # loop with the simulator (Q(lambda) phase 1); simulators without one use advance().
-    jit_advance_game = staticmethod(advance_game)
+    # advance_game is a numba kernel: the compiled fast paths (pe_mujoco.fused, Q(lambda)'s fused
+    # loop) may run this simulator's periods without returning to Python.
+    fused_kernels = True
 
     def write_scene(self, model, data, b: int, steering) -> None:
         """Pose both cars of the MuJoCo scene (models/) as game b, front wheels at the steering (2,)."""

@@ -1,0 +1,185 @@
+"""Figures and report of a comparison study, drawn from its results.json and paths.npz alone
+(`python experiments/compare_figures.py DIR` redraws them without retraining)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .figures import COLORS, LABELS, _save  # noqa: E402
+
+TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
+
+
+def _entry(results, technique, train_mode, eval_mode):
+    trained = "none" if technique == "classical" else train_mode
+    return results["summary"][f"{technique}|trained:{trained}|evaluated:{eval_mode}"]
+
+
+def _fmt_time(entry) -> str:
+    ct = entry["capture_time_s"]
+    if ct["mean"] is None:
+        return "–"
+    if ct["half_width"] is None:
+        return f"{ct['mean']:.1f}"
+    return f"{ct['mean']:.1f} ± {ct['half_width']:.1f}"
+
+
+def draw_all(out: Path, results: dict) -> list[Path]:
+    out = Path(out)
+    figures = out / "figures"
+    modes = results["modes"]
+    written = []
+
+    paths_file = out / "paths.npz"
+    if paths_file.exists():
+        paths = np.load(paths_file)
+        fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+        for ax, technique in zip(axes, TECHNIQUES):
+            trained = "none" if technique == "classical" else "kinematic"
+            for eval_mode, style in (("kinematic", "--"), ("physics", "-")):
+                key = f"{technique}__{trained}__{eval_mode}"
+                if key not in paths.files:
+                    continue
+                path = paths[key][:601]
+                ax.plot(path[:, 0, 0], path[:, 0, 1], "r" + style, lw=1.2, label=f"pursuer ({eval_mode})")
+                ax.plot(path[:, 1, 0], path[:, 1, 1], "b" + style, lw=1.2, label=f"evader ({eval_mode})")
+            ax.set_title(f"{LABELS[technique]}" + ("" if technique == "classical" else " (trained kinematic)"), fontsize=9)
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle("Paths from (6, 7), seed 0: ideal (dashed) vs physics (solid)")
+        _save(fig, figures / "paths_ideal_vs_physics.png")
+        written.append(figures / "paths_ideal_vs_physics.png")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    width = 0.8 / len(modes)
+    for k, eval_mode in enumerate(modes):
+        means, errors = [], []
+        for technique in TECHNIQUES:
+            ct = _entry(results, technique, eval_mode, eval_mode)["capture_time_s"]
+            means.append(np.nan if ct["mean"] is None else ct["mean"])
+            errors.append(0.0 if ct["half_width"] is None else ct["half_width"])
+        ax.bar(np.arange(len(TECHNIQUES)) + k * width, means, width, yerr=errors, capsize=3, label=f"{eval_mode} (trained and evaluated)")
+    ax.set_xticks(np.arange(len(TECHNIQUES)) + width * (len(modes) - 1) / 2, [LABELS[t] for t in TECHNIQUES], fontsize=8)
+    ax.set_ylabel("capture time (s), mean ± 95% CI")
+    ax.set_title(f"Capture time over {results['seeds']} seeds x {len(results['starts'])} starts (captures only)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    _save(fig, figures / "capture_time_ci.png")
+    written.append(figures / "capture_time_ci.png")
+
+    fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 5), squeeze=False)
+    for ax, eval_mode in zip(axes[0], modes):
+        matrix = results["cross_play"][eval_mode]
+        rates = np.array([[matrix[f"{p}|{e}"]["rate"] for e in TECHNIQUES] for p in TECHNIQUES])
+        image = ax.imshow(rates, vmin=0, vmax=1, cmap="viridis")
+        for i, p in enumerate(TECHNIQUES):
+            for j, e in enumerate(TECHNIQUES):
+                entry = matrix[f"{p}|{e}"]
+                ax.text(j, i, f"{entry['rate']:.0%}\n{_fmt_time(entry)} s", ha="center", va="center", fontsize=7,
+                        color="w" if entry["rate"] < 0.6 else "k")
+        ax.set_xticks(range(4), [LABELS[t] for t in TECHNIQUES], rotation=20, fontsize=7)
+        ax.set_yticks(range(4), [LABELS[t] for t in TECHNIQUES], fontsize=7)
+        ax.set_xlabel("evader")
+        ax.set_ylabel("pursuer")
+        ax.set_title(f"cross-play capture rate, {eval_mode}")
+        fig.colorbar(image, ax=ax, fraction=0.046)
+    _save(fig, figures / "cross_play.png")
+    written.append(figures / "cross_play.png")
+
+    curves = results["learning_curves"]
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for mode in modes:
+        norms = curves.get(f"qlbgfc|{mode}|q_norm")
+        if norms:
+            mean = np.mean(np.array(norms), axis=0)
+            for r, role in enumerate(("pursuer", "evader")):
+                axes[0].plot(mean[:, r], label=f"{role}, {mode}", ls="-" if mode == "physics" else "--")
+        for name, label in (("qlbgfc", "stage 2 (capture time)"), ("reward_ga", "reward GA (reward)")):
+            best = curves.get(f"{name}|{mode}|ga_best")
+            if best:
+                axes[1].plot(np.mean(np.array(best), axis=0)[:, 0], label=f"{label}, {mode}", ls="-" if mode == "physics" else "--")
+    axes[0].set_xlabel("episode")
+    axes[0].set_ylabel("‖Q‖₁ (mean over seeds)")
+    axes[1].set_xlabel("GA iteration")
+    axes[1].set_ylabel("best pursuer fitness (mean over seeds)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Learning curves: ideal (dashed) vs physics (solid)")
+    _save(fig, figures / "learning_curves.png")
+    written.append(figures / "learning_curves.png")
+    return written
+
+
+def reading(results: dict) -> list[str]:
+    """A short plain reading of the tables, generated from the numbers."""
+    modes, lines = results["modes"], []
+    for eval_mode in modes:
+        ranked = sorted(TECHNIQUES, key=lambda t: (-(_entry(results, t, eval_mode, eval_mode)["rate"] or 0),
+                                                   _entry(results, t, eval_mode, eval_mode)["capture_time_s"]["mean"] or np.inf))
+        best = _entry(results, ranked[0], eval_mode, eval_mode)
+        lines.append(f"- In {eval_mode} mode (trained there), {LABELS[ranked[0]]} captures most often "
+                     f"({best['rate']:.0%}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
+    if len(modes) == 2:
+        source, target = modes
+        for technique in TECHNIQUES[1:]:
+            native = _entry(results, technique, target, target)["rate"]
+            transferred = _entry(results, technique, source, target)["rate"]
+            lines.append(f"- {LABELS[technique]} trained in {source} mode captures in {transferred:.0%} of {target} games, "
+                         f"against {native:.0%} when trained in {target}.")
+        worst = max(results["divergence"], key=lambda k: results["divergence"][k]["mean_m"]["mean"] or 0)
+        lines.append(f"- The same controllers drift furthest apart between the two modes for {worst.split('|')[0]} "
+                     f"({results['divergence'][worst]['mean_m']['mean']:.2f} m on average).")
+    for eval_mode in modes:
+        matrix = results["cross_play"][eval_mode]
+        pursuer = max(TECHNIQUES, key=lambda p: np.mean([matrix[f"{p}|{e}"]["rate"] for e in TECHNIQUES]))
+        evader = min(TECHNIQUES, key=lambda e: np.mean([matrix[f"{p}|{e}"]["rate"] for p in TECHNIQUES]))
+        lines.append(f"- Cross-play in {eval_mode} mode: the strongest pursuer is {LABELS[pursuer]}, the hardest evader "
+                     f"to catch {LABELS[evader]}.")
+    return lines
+
+
+def report_markdown(results: dict) -> str:
+    modes = results["modes"]
+    n_starts = len(results["starts"])
+    lines = [f"# Ideal vs physics: {results['seeds']} seeds x {n_starts} starts, scale `{results['scale']}`", "",
+             f"Horizon {results['horizon_s']:.0f} s per game. Capture time: mean ± 95% CI (Student t) over the captured "
+             "games of all seeds and starts; rate: captured / games. Gap: mean capture time minus the classical "
+             "strategy's in the same evaluation mode.", "", "## Reading", ""]
+    lines += reading(results)
+    lines += ["", "## Capture rate and time", "", "| technique | trained in | evaluated in | capture rate | capture time (s) | gap to classical (s) |",
+              "|---|---|---|---|---|---|"]
+    for technique in TECHNIQUES:
+        for train_mode in (["–"] if technique == "classical" else modes):
+            for eval_mode in modes:
+                entry = _entry(results, technique, train_mode, eval_mode)
+                gap = entry["gap_to_classical_s"]
+                lines.append(f"| {LABELS[technique]} | {train_mode} | {eval_mode} | {entry['rate']:.0%} ({entry['captured']}/{entry['games']}) "
+                             f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} |")
+    if results["divergence"]:
+        lines += ["", "## Kinematic vs physics trajectories of the same controllers", "",
+                  "| technique | trained in | mean distance (m) | max distance (m) |", "|---|---|---|---|"]
+        for key, entry in results["divergence"].items():
+            technique, trained = key.split("|trained:")
+            mean = entry["mean_m"]
+            lines.append(f"| {LABELS[technique]} | {trained.replace('none', '–')} | {mean['mean']:.2f} ± {mean['half_width'] or 0:.2f} | {entry['max_m']:.2f} |")
+    for eval_mode in modes:
+        matrix = results["cross_play"][eval_mode]
+        lines += ["", f"## Cross-play, {eval_mode} mode (rows: pursuer, columns: evader; rate, capture time)", "",
+                  "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in TECHNIQUES) + " |", "|---" * 5 + "|"]
+        for p in TECHNIQUES:
+            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{matrix[f'{p}|{e}']['rate']:.0%}, {_fmt_time(matrix[f'{p}|{e}'])} s"
+                                                          for e in TECHNIQUES) + " |")
+    lines += ["", "## Learning time per job (s, mean ± 95% CI over seeds)", "", "| stage | mode | time |", "|---|---|---|"]
+    for key, entry in sorted(results["learning_time_s"].items()):
+        stage, mode = key.split("|")
+        lines.append(f"| {stage} | {mode} | {entry['mean']:.1f}" + (f" ± {entry['half_width']:.1f}" if entry["half_width"] else "") + " |")
+    lines += ["", "Figures: `figures/paths_ideal_vs_physics.png`, `figures/capture_time_ci.png`, `figures/cross_play.png`, "
+              "`figures/learning_curves.png`."]
+    return "\n".join(lines) + "\n"
