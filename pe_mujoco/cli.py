@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(reproduce, out_default="runs/reproduce")
     reproduce.add_argument("--scale", default="paper", help="paper (Table I budgets) or quick (~10x smaller)")
     reproduce.add_argument("--no-video", action="store_true", help="skip the video of QLBGFC from the evaluation start")
+    reproduce.add_argument("--resume", action="store_true",
+                           help="continue the interrupted run in --out from its checkpoints (with its saved config)")
     _video_options(reproduce)
 
     play = sub.add_parser("play", help="play one game between two policies and plot the paths",
@@ -97,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--scale", default="quick", help="quick (default) or paper")
     compare.add_argument("--jobs", type=int, default=None, help="parallel jobs (default: all cores)")
     compare.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
+    compare.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
 
     bench = sub.add_parser("bench", help="time each learning stage against the paper's, and the fast paths as ratios",
                            epilog=EXAMPLES["bench"], formatter_class=formatter)
@@ -121,12 +124,13 @@ def cmd_reproduce(args) -> int:
             video = None
     from .reproduce import run
     config = _config(args, args.scale)
-    results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print, video=video)
+    results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print, video=video,
+                  resume=args.resume)
     times = results["learning_time_s"]
     capture = ", ".join(f"{k} {'escape' if v is None else f'{v:.2f} s'}" for k, v in results["capture_time_s"].items())
-    print(f"reproduce ({config.mode}, {config.scale}, seed {config.seed}): QLBGFC learned in "
+    print(f"reproduce ({results['mode']}, {results['scale']}, seed {results['seed']}): QLBGFC learned in "
           f"{times['phase1'] + times['stage1'] + times['stage2']:.1f} s, reward-based GA in {times['reward_ga']:.1f} s; "
-          f"capture from {tuple(config.game.eval_evader_start)}: {capture}. Report: {Path(args.out) / 'report.md'}")
+          f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
     return 0
 
 
@@ -195,7 +199,8 @@ def cmd_compare(args) -> int:
     from .config import preset
     preset(args.scale)                                    # validates the scale before any work
     results = run(Path(args.out), seeds=args.seeds, scale=args.scale, workers=args.jobs, horizon_s=args.horizon,
-                  overrides=dict(args.overrides), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print)
+                  overrides=dict(args.overrides), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print,
+                  resume=args.resume)
     from .compare_plots import reading
     print(f"compare ({args.seeds} seeds, {args.scale}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
           + f" Report: {Path(args.out) / 'report.md'}")

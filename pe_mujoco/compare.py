@@ -179,8 +179,8 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
                 key = f"{technique}__{train_mode}"
                 means, maxima = [], []
                 for s in range(seeds):
-                    a = np.load(study / "jobs" / eval_name(modes[0], s) / "trajectories.npz")
-                    b = np.load(study / "jobs" / eval_name(modes[1], s) / "trajectories.npz")
+                    a = storage.read_npz(study / "jobs" / eval_name(modes[0], s) / "trajectories.npz")
+                    b = storage.read_npz(study / "jobs" / eval_name(modes[1], s) / "trajectories.npz")
                     m, x = trajectory_divergence(a[key], a[f"{key}__plays"], b[key], b[f"{key}__plays"])
                     means.append(m)
                     maxima.append(x)
@@ -197,8 +197,8 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
         cross[eval_mode] = matrix
     curves = {}
     for result in train_results:
-        data = np.load(study / "jobs" / train_name(result["technique"], result["mode"], result["seed"]) / "curves.npz")
-        for name in data.files:
+        data = storage.read_npz(study / "jobs" / train_name(result["technique"], result["mode"], result["seed"]) / "curves.npz")
+        for name in data:
             curves.setdefault(f"{result['technique']}|{result['mode']}|{name}", []).append(data[name].tolist())
     learning = {}
     for result in train_results:
@@ -214,8 +214,8 @@ def save_paths(study: Path, seeds: int, modes=MODES) -> None:
     """Paths from the paper's start (start 0) for seed 0, every pair, both evaluation modes."""
     paths = {}
     for eval_mode in modes:
-        data = np.load(Path(study) / "jobs" / eval_name(eval_mode, 0) / "trajectories.npz")
-        for key in data.files:
+        data = storage.read_npz(Path(study) / "jobs" / eval_name(eval_mode, 0) / "trajectories.npz")
+        for key in data:
             if key.endswith("__plays"):
                 continue
             length = int(data[f"{key}__plays"][0]) + 1
@@ -224,8 +224,10 @@ def save_paths(study: Path, seeds: int, modes=MODES) -> None:
 
 
 def run(out: Path, *, seeds: int = 5, scale: str = "quick", workers: int | None = None, horizon_s: float = 60.0,
-        overrides: dict | None = None, quiet: bool = True, submit=None, modes=MODES, log=print) -> dict:
-    """The whole study: train, evaluate, aggregate, report; resumes from the job files in `out`."""
+        overrides: dict | None = None, quiet: bool = True, submit=None, modes=MODES, log=print,
+        resume: bool = True) -> dict:
+    """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
+    finished jobs in `out` are kept; without, earlier jobs there are removed first."""
     if not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
     config = study_config(scale, 0, "kinematic", overrides)
@@ -234,6 +236,10 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", workers: int | None 
         raise ValueError(f"horizon must be at least one control period, got {horizon_s!r} s")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    if not resume and (out / "jobs").is_dir():
+        import shutil
+        log(f"starting over: removing the earlier jobs in {out / 'jobs'} (pass --resume to keep them)")
+        shutil.rmtree(out / "jobs")
     workers = job_runner.default_workers() if workers is None else workers
     threads = max(1, job_runner.default_workers() // max(1, workers))
     storage.write_json(out / "study.json", {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes),

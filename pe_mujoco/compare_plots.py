@@ -10,7 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .figures import COLORS, LABELS, _save  # noqa: E402
+from .figures import LABELS, _save  # noqa: E402
+from .storage import read_npz  # noqa: E402
 
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
 
@@ -37,13 +38,13 @@ def draw_all(out: Path, results: dict) -> list[Path]:
 
     paths_file = out / "paths.npz"
     if paths_file.exists():
-        paths = np.load(paths_file)
+        paths = read_npz(paths_file)
         fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
         for ax, technique in zip(axes, TECHNIQUES):
             trained = "none" if technique == "classical" else "kinematic"
             for eval_mode, style in (("kinematic", "--"), ("physics", "-")):
                 key = f"{technique}__{trained}__{eval_mode}"
-                if key not in paths.files:
+                if key not in paths:
                     continue
                 path = paths[key][:601]
                 ax.plot(path[:, 0, 0], path[:, 0, 1], "r" + style, lw=1.2, label=f"pursuer ({eval_mode})")

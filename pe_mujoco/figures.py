@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 from .config import ROLES  # noqa: E402
 from .fuzzy import membership_functions  # noqa: E402
-from .storage import read_json  # noqa: E402
+from .storage import read_json, read_npz, save_figure  # noqa: E402
 
 LABELS = {"classical": "classical (optimal)", "qlambda": "Q(λ) only", "reward_ga": "reward-based GA",
           "qlbgfc": "QLBGFC", "classical_vs_sharp_turn": "classical vs sharp-turn evader"}
@@ -49,9 +49,8 @@ def plot_paths(ax, paths: dict, names, *, title: str, max_samples: int = 601) ->
 
 
 def _save(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -60,7 +59,7 @@ def draw_all(out: Path, results: dict | None = None, config=None) -> list[Path]:
     out = Path(out)
     figures = out / "figures"
     written = []
-    paths = dict(np.load(out / "trajectories.npz"))
+    paths = read_npz(out / "trajectories.npz")
     tag = f"({results['mode']}, seed {results['seed']})" if results else ""
 
     fig, ax = plt.subplots(figsize=(6, 5))
@@ -71,7 +70,7 @@ def draw_all(out: Path, results: dict | None = None, config=None) -> list[Path]:
     _save(fig, figures / "fig8_paths_techniques.png")
     written += [figures / "fig7_paths_qlambda.png", figures / "fig8_paths_techniques.png"]
 
-    history = np.load(out / "history" / "phase1.npz")
+    history = read_npz(out / "history" / "phase1.npz")
     episodes = np.arange(1, len(history["q_norm"]) + 1)
     fig, ax = plt.subplots(figsize=(6, 4))
     for r, role in enumerate(ROLES):

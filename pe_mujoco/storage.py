@@ -28,6 +28,10 @@ class PolicyFileError(ValueError):
     """A saved policy cannot be used: missing, corrupt, of another format, or for the other robot."""
 
 
+class CorruptFileError(PolicyFileError):
+    """A result or checkpoint file is truncated or corrupt."""
+
+
 def _atomic_write(path: Path, write) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -72,6 +76,11 @@ def write_npz(path, **arrays) -> Path:
     return _atomic_write(Path(path), lambda stream: np.savez(stream, **arrays))
 
 
+def save_figure(figure, path) -> Path:
+    """Save a matplotlib figure as PNG atomically."""
+    return _atomic_write(Path(path), lambda stream: figure.savefig(stream, format="png", dpi=120))
+
+
 def write_text(path, text: str) -> Path:
     return _atomic_write(Path(path), lambda stream: stream.write(text.encode()))
 
@@ -83,7 +92,20 @@ def read_json(path) -> dict:
     try:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise PolicyFileError(f"{path} is not valid JSON (truncated or corrupt?): {error}") from None
+        raise CorruptFileError(f"{path} is not valid JSON (truncated or corrupt?): {error}") from None
+
+
+def read_npz(path) -> dict:
+    """All arrays of an .npz file, loaded now; a truncated or corrupt file is a CorruptFileError."""
+    import zipfile
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such file: {path}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {key: data[key] for key in data.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as error:
+        raise CorruptFileError(f"{path} is not a readable .npz file (truncated or corrupt?): {error}") from None
 
 
 # --- policies ------------------------------------------------------------------------------

@@ -175,6 +175,19 @@ class QLambdaResult:
     episode_captured: np.ndarray        # (episodes,) bool
     config: QLambdaConfig
 
+    def arrays(self) -> dict:
+        return {"q_pursuer": self.q_tables[PURSUER], "q_evader": self.q_tables[EVADER],
+                "visits_pursuer": self.visits[PURSUER], "visits_evader": self.visits[EVADER],
+                "q_norm": self.q_norm, "q_min": self.q_min, "q_max": self.q_max,
+                "episode_plays": self.episode_plays, "episode_captured": self.episode_captured}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, config: QLambdaConfig, game: GameConfig) -> "QLambdaResult":
+        actions = [action_values(limit, config.action_step) for limit in game.steer_limits]
+        return cls([arrays["q_pursuer"], arrays["q_evader"]], actions, [arrays["visits_pursuer"], arrays["visits_evader"]],
+                    arrays["q_norm"], arrays["q_min"], arrays["q_max"], arrays["episode_plays"],
+                    arrays["episode_captured"], config)
+
     def lookup_table(self, role: int) -> dict:
         """Algorithm 1 steps 7-8: each state's greedy action, and whether the state was visited."""
         index = greedy_actions(self.q_tables[role], self.actions[role])

@@ -56,7 +56,8 @@ def stage1(lookup_tables: list[dict], game: GameConfig, config: GAConfig, rng: n
 
 
 def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfig, rng: np.random.Generator,
-           *, mode: str = "kinematic", simulator_options: dict | None = None, quiet: bool = True) -> CoevolutionResult:
+           *, mode: str = "kinematic", simulator_options: dict | None = None, quiet: bool = True,
+           resume: CoevolutionResult | None = None, on_checkpoint=None) -> CoevolutionResult:
     """Algorithm 2 stage 2: start from the best `population` controllers of stage 1 (step 1), then
     co-evolve on the capture time, ascending for the pursuer and descending for the evader."""
     populations = []
@@ -66,7 +67,8 @@ def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfi
     game = BatchedGame(game_config, config.population, mode, **(simulator_options or {}))
     try:
         return coevolve(game, populations, config, rng, capture_time_fitness(config.plays * game_config.control_period),
-                        minimize=(True, False), desc="stage 2: closed-loop GA", quiet=quiet)
+                        minimize=(True, False), desc="stage 2: closed-loop GA", quiet=quiet, resume=resume,
+                        on_checkpoint=on_checkpoint)
     finally:
         game.close()
 

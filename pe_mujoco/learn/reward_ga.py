@@ -12,12 +12,13 @@ from .ga import initial_population
 
 
 def train(game_config: GameConfig, config: GAConfig, rng: np.random.Generator, *, mode: str = "kinematic",
-          simulator_options: dict | None = None, quiet: bool = True) -> CoevolutionResult:
-    populations = [initial_population(rng, *parameter_bounds(limit), config.population)
-                   for limit in game_config.steer_limits]
+          simulator_options: dict | None = None, quiet: bool = True, resume: CoevolutionResult | None = None,
+          on_checkpoint=None) -> CoevolutionResult:
+    populations = None if resume is not None else [initial_population(rng, *parameter_bounds(limit), config.population)
+                                                   for limit in game_config.steer_limits]
     game = BatchedGame(game_config, config.population, mode, **(simulator_options or {}))
     try:
-        return coevolve(game, populations, config, rng, reward_fitness, minimize=(False, False),
-                        desc="reward-based GA", quiet=quiet)
+        return coevolve(game, populations or resume.populations, config, rng, reward_fitness, minimize=(False, False),
+                        desc="reward-based GA", quiet=quiet, resume=resume, on_checkpoint=on_checkpoint)
     finally:
         game.close()

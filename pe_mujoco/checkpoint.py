@@ -1,0 +1,52 @@
+"""Checkpoints of a long run: arrays, metadata and the random generator's state in one file.
+
+Each checkpoint is `<folder>/<name>.npz`, written atomically, holding its arrays and a JSON
+metadata entry (with the numpy Generator's bit-generator state). Loading one restores the
+generator, so a resumed run draws the same numbers an uninterrupted one would have drawn.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .storage import CorruptFileError, read_npz, write_npz
+
+META = "__meta__"
+
+
+class Checkpoint:
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+
+    def path(self, name: str) -> Path:
+        return self.folder / f"{name}.npz"
+
+    def has(self, name: str) -> bool:
+        return self.path(name).is_file()
+
+    def save(self, name: str, rng: np.random.Generator, arrays: dict | None = None, **meta) -> None:
+        meta = dict(meta, rng=rng.bit_generator.state)
+        write_npz(self.path(name), **{META: np.array(json.dumps(meta))}, **(arrays or {}))
+
+    def load(self, name: str, rng: np.random.Generator) -> tuple[dict, dict]:
+        """(arrays, metadata) of a checkpoint; `rng` continues from the saved state."""
+        data = read_npz(self.path(name))
+        if META not in data:
+            raise CorruptFileError(f"{self.path(name)} is not a pe-mujoco checkpoint")
+        meta = json.loads(str(data.pop(META)))
+        state = meta.pop("rng")
+        if state.get("bit_generator") != type(rng.bit_generator).__name__:
+            raise CorruptFileError(f"{self.path(name)} holds a {state.get('bit_generator')} state, not {type(rng.bit_generator).__name__}")
+        rng.bit_generator.state = state
+        return data, meta
+
+    def exists(self) -> bool:
+        return self.folder.is_dir() and any(self.folder.glob("*.npz"))
+
+    def clear(self) -> None:
+        for path in self.folder.glob("*.npz"):
+            path.unlink()
+        if self.folder.is_dir() and not any(self.folder.iterdir()):
+            self.folder.rmdir()
