@@ -159,7 +159,9 @@ class BatchedGame:
         failed = getattr(self.simulator, "failed", None)
         self.plays += 1
         reward = np.zeros((b, 2))
-        reward[:, 0] = np.where(active, closing_reward(previous_distance, self.distance, self.config.max_closing_distance), 0.0)
+        # eq. (8); exact arcs keep |r| <= 1, physics cars can pass their speed by a fraction of a percent: clip
+        reward[:, 0] = np.where(active, np.clip(closing_reward(previous_distance, self.distance,
+                                                               self.config.max_closing_distance), -1.0, 1.0), 0.0)
         reward[:, 1] = -reward[:, 0]
         self.captured |= captured_now
         self.done |= captured_now

@@ -1,0 +1,109 @@
+"""Faults survived and runs reproducible: a real kill and resume, corrupt files, threads."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+
+import numpy as np
+import pytest
+
+from pe_mujoco import preset
+from pe_mujoco.checkpoint import Checkpoint
+from pe_mujoco.config import with_overrides
+from pe_mujoco.reproduce import run
+from pe_mujoco.storage import CorruptFileError, read_npz, write_npz
+
+SETTINGS = {"qlambda.episodes": 40, "qlambda.max_plays": 500, "stage1.iterations": 30, "stage1.population": 30,
+            "stage2.iterations": 60, "stage2.population": 20, "stage2.plays": 300,
+            "reward_ga.iterations": 150, "reward_ga.population": 20, "reward_ga.plays": 300, "eval_plays": 600}
+
+
+def cli_args(out):
+    sets = [a for k, v in SETTINGS.items() for a in ("--set", f"{k}={v}")]
+    return [sys.executable, "-m", "pe_mujoco", "reproduce", "--scale", "quick", "--seed", "3", "--no-video", "--quiet",
+            "--out", str(out), *sets]
+
+
+def results_without_times(out):
+    data = json.loads((out / "results.json").read_text())
+    data.pop("learning_time_s")
+    return data
+
+
+def test_a_killed_reproduce_resumes_to_the_same_results(tmp_path):
+    complete, killed = tmp_path / "complete", tmp_path / "killed"
+    assert subprocess.run(cli_args(complete), capture_output=True, timeout=600).returncode == 0
+    process = subprocess.Popen(cli_args(killed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    checkpoint = killed / "checkpoint" / "stage2.npz"
+    deadline = time.time() + 300
+    while not checkpoint.exists() and process.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    process.send_signal(signal.SIGKILL)                       # a real signal to a real process, part way
+    process.wait()
+    assert process.returncode == -signal.SIGKILL
+    assert not (killed / "results.json").exists(), "the run finished before the kill; make it longer"
+    resumed = subprocess.run(cli_args(killed)[:3] + ["reproduce", "--out", str(killed), "--resume", "--no-video", "--quiet"],
+                             capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr
+    assert results_without_times(killed) == results_without_times(complete)
+    for name in ("qlbgfc_pursuer.json", "reward_ga_evader.json"):
+        assert json.loads((killed / "policies" / name).read_text()) == json.loads((complete / "policies" / name).read_text())
+
+
+def test_resume_needs_a_run_to_resume(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "reproduce", "--out", str(tmp_path / "none"), "--resume"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "nothing to resume" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_truncated_npz_and_foreign_checkpoints_give_clear_errors(tmp_path):
+    write_npz(tmp_path / "a.npz", x=np.arange(1000.0))
+    data = (tmp_path / "a.npz").read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(CorruptFileError, match="truncated or corrupt"):
+        read_npz(tmp_path / "cut.npz")
+    with pytest.raises(CorruptFileError, match="not a pe-mujoco checkpoint"):
+        Checkpoint(tmp_path).load("a", np.random.default_rng(0))
+    assert zipfile.is_zipfile(tmp_path / "a.npz")
+
+
+def test_checkpoint_restores_the_random_state(tmp_path):
+    rng = np.random.default_rng(5)
+    rng.random(17)
+    Checkpoint(tmp_path).save("s", rng, {"v": np.ones(3)}, step=4)
+    expected = rng.random(5)
+    other = np.random.default_rng(99)
+    arrays, meta = Checkpoint(tmp_path).load("s", other)
+    np.testing.assert_array_equal(other.random(5), expected)
+    assert meta == {"step": 4} and arrays["v"].tolist() == [1.0, 1.0, 1.0]
+
+
+def tiny(mode):
+    return with_overrides(preset("quick", seed=1, mode=mode), {
+        "qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 4, "stage1.population": 8,
+        "stage2.iterations": 3, "stage2.population": 6, "stage2.plays": 60, "reward_ga.iterations": 3,
+        "reward_ga.population": 6, "reward_ga.plays": 60, "eval_plays": 150})
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "physics"])
+def test_same_seed_same_results_on_any_number_of_threads(tmp_path, mode):
+    import numba
+    outcomes = []
+    for threads in (1, 2):
+        numba.set_num_threads(threads)
+        try:
+            run(tiny(mode), tmp_path / f"t{threads}", log=lambda *a: None, simulator_options={"threads": threads} if mode == "physics" else None)
+        finally:
+            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        outcomes.append(results_without_times(tmp_path / f"t{threads}"))
+    assert outcomes[0] == outcomes[1]
+
+
+def test_checkpoints_are_written_during_a_run(tmp_path):
+    run(tiny("kinematic"), tmp_path, log=lambda *a: None)
+    names = sorted(p.name for p in (tmp_path / "checkpoint").glob("*.npz"))
+    assert names == ["phase1.npz", "reward_ga.npz", "stage1.npz", "stage2.npz"]
+    assert not any(name.endswith(".tmp") for name in os.listdir(tmp_path))
