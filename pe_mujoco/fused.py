@@ -27,7 +27,7 @@ def game_period(sim_params, poses, b, steer_p, steer_e, delta_p, delta_e, distan
                                                         poses[b, 1, 0], poses[b, 1, 1], poses[b, 1, 2])
     if fraction >= 0.0:
         new_distance = capture_radius
-    reward = (distance - new_distance) / max_closing                                   # eq. (8)
+    reward = min(max((distance - new_distance) / max_closing, -1.0), 1.0)              # eq. (8), as BatchedGame
     rate_p = wrap_angle(new_dp - delta_p) / control_period
     rate_e = wrap_angle(new_de - delta_e) / control_period
     return new_dp, new_de, rate_p, rate_e, new_distance, reward, fraction
