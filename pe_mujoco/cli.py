@@ -14,6 +14,7 @@ EXAMPLES = {
     "play": "example: pe-mujoco play --pursuer classical --evader sharp-turn --start 6 7 --out runs/play",
     "bench": "example: pe-mujoco bench --scale paper",
     "compare": "example: pe-mujoco compare --out runs/compare --seeds 3 --scale quick --jobs 2",
+    "sweep": "example: pe-mujoco sweep --seeds 4 --techniques qlbgfc,reward_ga --modes kinematic --out runs/sweep --backend ray",
 }
 
 
@@ -100,6 +101,19 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--jobs", type=int, default=None, help="parallel jobs (default: all cores)")
     compare.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
     compare.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+
+    sweep = sub.add_parser("sweep", help="technique x mode x seed jobs, locally or on a Ray cluster, aggregated like compare",
+                           epilog=EXAMPLES["sweep"], formatter_class=formatter)
+    _common(sweep, out_default="runs/sweep")
+    sweep.add_argument("--seeds", type=int, default=5, help="seeds per technique and mode (default 5)")
+    sweep.add_argument("--techniques", default="qlambda,reward_ga,qlbgfc", help="comma-separated: qlambda, reward_ga, qlbgfc (classical is always evaluated)")
+    sweep.add_argument("--modes", default="kinematic,physics", help="comma-separated: kinematic, physics")
+    sweep.add_argument("--scale", default="quick", help="quick (default) or paper")
+    sweep.add_argument("--backend", default="local", help="local (a process pool here) or ray")
+    sweep.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    sweep.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
+    sweep.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
+    sweep.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
 
     bench = sub.add_parser("bench", help="time each learning stage against the paper's, and the fast paths as ratios",
                            epilog=EXAMPLES["bench"], formatter_class=formatter)
@@ -207,7 +221,23 @@ def cmd_compare(args) -> int:
     return 0
 
 
-COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench, "compare": cmd_compare}
+def cmd_sweep(args) -> int:
+    from . import sweep
+    from .compare import LEARNED
+    from .config import MODES, preset
+    preset(args.scale)
+    techniques = sweep.parse_list("--techniques", args.techniques, LEARNED)
+    modes = sweep.parse_list("--modes", args.modes, MODES)
+    sweep.run(Path(args.out), seeds=args.seeds, techniques=techniques, modes=modes, backend=args.backend,
+              address=args.address, scale=args.scale, workers=args.jobs, horizon_s=args.horizon,
+              overrides=dict(args.overrides), quiet=args.quiet, resume=args.resume,
+              log=(lambda *a: None) if args.quiet else print)
+    print(f"sweep ({args.backend}, {args.seeds} seeds, {', '.join(techniques)} in {', '.join(modes)}): "
+          f"results in {Path(args.out) / 'results.json'}, report {Path(args.out) / 'report.md'}")
+    return 0
+
+
+COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench, "compare": cmd_compare, "sweep": cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

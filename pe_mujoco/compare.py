@@ -80,19 +80,23 @@ def train_name(technique: str, mode: str, seed: int) -> str:
     return f"train_{technique}_{mode}_s{seed}"
 
 
-def load_players(study: Path, train_mode: str, seed: int, game) -> dict:
+def trainer_of(technique: str) -> str:
+    return "reward_ga" if technique == "reward_ga" else "qlbgfc"
+
+
+def load_players(study: Path, train_mode: str, seed: int, game, techniques=TECHNIQUES) -> dict:
     """(pursuer, evader) per technique, the learned ones as trained in `train_mode` with `seed`."""
     players = {"classical": (ClassicalPolicy(PURSUER, game), ClassicalPolicy(EVADER, game))}
-    for technique in LEARNED:
-        trainer = "reward_ga" if technique == "reward_ga" else "qlbgfc"
-        folder = Path(study) / "jobs" / train_name(trainer, train_mode, seed)
+    for technique in [t for t in techniques if t != "classical"]:
+        folder = Path(study) / "jobs" / train_name(trainer_of(technique), train_mode, seed)
         players[technique] = tuple(storage.load_policy(str(folder / f"{technique}_{ROLES[r]}.json"), r, game)
                                    for r in (PURSUER, EVADER))
     return players
 
 
 def eval_job(folder: Path, *, study: str, mode: str, seed: int, scale: str, horizon_plays: int,
-             overrides: dict | None = None, threads: int | None = None, train_modes=MODES) -> dict:
+             overrides: dict | None = None, threads: int | None = None, train_modes=MODES,
+             techniques=TECHNIQUES) -> dict:
     """Evaluate, in `mode`, every pair trained with `seed` (in both modes) and the classical one
     from all starts, and the cross-play of the pairs trained in `mode`."""
     config = study_config(scale, seed, mode, overrides)
@@ -101,9 +105,9 @@ def eval_job(folder: Path, *, study: str, mode: str, seed: int, scale: str, hori
     self_play, trajectories = {}, {}
     try:
         train_modes = list(dict.fromkeys(train_modes))
-        players = {train_mode: load_players(Path(study), train_mode, seed, config.game) for train_mode in train_modes}
+        players = {train_mode: load_players(Path(study), train_mode, seed, config.game, techniques) for train_mode in train_modes}
         for train_mode in train_modes:
-            for technique in TECHNIQUES:
+            for technique in techniques:
                 if technique == "classical" and train_mode != train_modes[0]:
                     continue
                 key = f"{technique}__{'none' if technique == 'classical' else train_mode}"
@@ -112,8 +116,8 @@ def eval_job(folder: Path, *, study: str, mode: str, seed: int, scale: str, hori
                 trajectories[key] = rollout.trajectory.astype(np.float32)
                 trajectories[f"{key}__plays"] = rollout.plays
         cross_play = {}
-        for pursuer in TECHNIQUES:
-            for evader in TECHNIQUES:
+        for pursuer in techniques:
+            for evader in techniques:
                 rollout = play_games(game, players[mode][pursuer][PURSUER], players[mode][evader][EVADER], starts, horizon_plays)
                 cross_play[f"{pursuer}__{evader}"] = rollout.capture_time.tolist()
     finally:
@@ -128,13 +132,15 @@ def eval_name(mode: str, seed: int) -> str:
 
 
 def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, overrides: dict | None = None,
-               threads: int | None = None, modes=MODES, techniques=TRAINERS) -> tuple[list, list]:
+               threads: int | None = None, modes=MODES, techniques=TECHNIQUES) -> tuple[list, list]:
+    trainers = list(dict.fromkeys(trainer_of(t) for t in techniques if t != "classical"))
     train = {train_name(t, m, s): job_runner.Job(train_name(t, m, s), "pe_mujoco.compare:train_job",
                                                  dict(technique=t, mode=m, seed=s, scale=scale, overrides=overrides, threads=threads))
-             for s in range(seeds) for m in modes for t in techniques}
+             for s in range(seeds) for m in modes for t in trainers}
     evaluate = {eval_name(m, s): job_runner.Job(eval_name(m, s), "pe_mujoco.compare:eval_job",
                                                 dict(study=str(study), mode=m, seed=s, scale=scale, horizon_plays=horizon_plays,
-                                                     overrides=overrides, threads=threads, train_modes=list(modes)))
+                                                     overrides=overrides, threads=threads, train_modes=list(modes),
+                                                     techniques=list(techniques)))
                 for s in range(seeds) for m in modes}
     return list(train.values()), list(evaluate.values())
 
@@ -156,7 +162,8 @@ def _capture_summary(times) -> dict:
     return {**stats.capture_rate(times), "capture_time_s": stats.mean_ci(times)}
 
 
-def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: list[dict], modes=MODES) -> dict:
+def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: list[dict], modes=MODES,
+              techniques=TECHNIQUES) -> dict:
     """The study's numbers, computed from the job results alone."""
     study = Path(study)
     by_eval = {(r["mode"], r["seed"]): r for r in eval_results}
@@ -164,7 +171,7 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
     for eval_mode in modes:
         classical = np.concatenate([by_eval[(eval_mode, s)]["self_play"]["classical__none"] for s in range(seeds)])
         classical_mean = stats.mean_ci(classical)["mean"]
-        for technique in TECHNIQUES:
+        for technique in techniques:
             for train_mode in (["none"] if technique == "classical" else modes):
                 times = np.concatenate([by_eval[(eval_mode, s)]["self_play"][f"{technique}__{train_mode}"]
                                         for s in range(seeds)]).astype(float)
@@ -174,7 +181,7 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
                 summary[f"{technique}|trained:{train_mode}|evaluated:{eval_mode}"] = entry
     divergence = {}
     if len(modes) == 2:
-        for technique in TECHNIQUES:
+        for technique in techniques:
             for train_mode in (["none"] if technique == "classical" else modes):
                 key = f"{technique}__{train_mode}"
                 means, maxima = [], []
@@ -189,8 +196,8 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
     cross = {}
     for eval_mode in modes:
         matrix = {}
-        for pursuer in TECHNIQUES:
-            for evader in TECHNIQUES:
+        for pursuer in techniques:
+            for evader in techniques:
                 times = np.concatenate([by_eval[(eval_mode, s)]["cross_play"][f"{pursuer}__{evader}"]
                                         for s in range(seeds)]).astype(float)
                 matrix[f"{pursuer}|{evader}"] = _capture_summary(times)
@@ -204,7 +211,7 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
     for result in train_results:
         for stage, seconds in result["learning_time_s"].items():
             learning.setdefault(f"{stage}|{result['mode']}", []).append(seconds)
-    return {"seeds": seeds, "modes": list(modes), "starts": evaluation_starts().tolist(),
+    return {"seeds": seeds, "modes": list(modes), "techniques": list(techniques), "starts": evaluation_starts().tolist(),
             "horizon_s": eval_results[0]["horizon_s"], "summary": summary, "divergence": divergence,
             "cross_play": cross, "learning_curves": curves,
             "learning_time_s": {k: stats.mean_ci(v) for k, v in learning.items()}}
@@ -225,7 +232,7 @@ def save_paths(study: Path, seeds: int, modes=MODES) -> None:
 
 def run(out: Path, *, seeds: int = 5, scale: str = "quick", workers: int | None = None, horizon_s: float = 60.0,
         overrides: dict | None = None, quiet: bool = True, submit=None, modes=MODES, log=print,
-        resume: bool = True) -> dict:
+        resume: bool = True, techniques=TECHNIQUES) -> dict:
     """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
     finished jobs in `out` are kept; without, earlier jobs there are removed first."""
     if not isinstance(seeds, int) or seeds < 1:
@@ -242,14 +249,16 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", workers: int | None 
         shutil.rmtree(out / "jobs")
     workers = job_runner.default_workers() if workers is None else workers
     threads = max(1, job_runner.default_workers() // max(1, workers))
+    techniques = ["classical", *[t for t in LEARNED if t in techniques]]
     storage.write_json(out / "study.json", {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes),
+                                            "techniques": techniques,
                                             "overrides": overrides or {}, "config": config.to_dict()})
-    train, evaluate = study_jobs(out, seeds, scale, horizon_plays, overrides, threads, modes=modes)
+    train, evaluate = study_jobs(out, seeds, scale, horizon_plays, overrides, threads, modes=modes, techniques=techniques)
     train_results = job_runner.run_jobs(train, out, workers=workers, quiet=quiet, desc="compare: training", submit=submit)
     log(f"training done ({len(train)} jobs)")
     eval_results = job_runner.run_jobs(evaluate, out, workers=workers, quiet=quiet, desc="compare: evaluation", submit=submit)
     log(f"evaluation done ({len(evaluate)} jobs)")
-    results = aggregate(out, seeds, train_results, eval_results, modes=modes)
+    results = aggregate(out, seeds, train_results, eval_results, modes=modes, techniques=techniques)
     results.update(scale=scale, overrides=overrides or {})
     storage.write_json(out / "results.json", results)
     if len(modes) == 2:

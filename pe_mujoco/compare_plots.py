@@ -13,7 +13,11 @@ import numpy as np  # noqa: E402
 from .figures import LABELS, _save  # noqa: E402
 from .storage import read_npz  # noqa: E402
 
-TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
+ALL_TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
+
+
+def _techniques(results) -> tuple:
+    return tuple(results.get("techniques", ALL_TECHNIQUES))
 
 
 def _entry(results, technique, train_mode, eval_mode):
@@ -31,6 +35,7 @@ def _fmt_time(entry) -> str:
 
 
 def draw_all(out: Path, results: dict) -> list[Path]:
+    techniques = _techniques(results)
     out = Path(out)
     figures = out / "figures"
     modes = results["modes"]
@@ -39,8 +44,9 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     paths_file = out / "paths.npz"
     if paths_file.exists():
         paths = read_npz(paths_file)
-        fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
-        for ax, technique in zip(axes, TECHNIQUES):
+        fig, axes = plt.subplots(1, len(techniques), figsize=(4 * len(techniques), 4.2), squeeze=False)
+        axes = axes[0]
+        for ax, technique in zip(axes, techniques):
             trained = "none" if technique == "classical" else "kinematic"
             for eval_mode, style in (("kinematic", "--"), ("physics", "-")):
                 key = f"{technique}__{trained}__{eval_mode}"
@@ -61,12 +67,12 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     width = 0.8 / len(modes)
     for k, eval_mode in enumerate(modes):
         means, errors = [], []
-        for technique in TECHNIQUES:
+        for technique in techniques:
             ct = _entry(results, technique, eval_mode, eval_mode)["capture_time_s"]
             means.append(np.nan if ct["mean"] is None else ct["mean"])
             errors.append(0.0 if ct["half_width"] is None else ct["half_width"])
-        ax.bar(np.arange(len(TECHNIQUES)) + k * width, means, width, yerr=errors, capsize=3, label=f"{eval_mode} (trained and evaluated)")
-    ax.set_xticks(np.arange(len(TECHNIQUES)) + width * (len(modes) - 1) / 2, [LABELS[t] for t in TECHNIQUES], fontsize=8)
+        ax.bar(np.arange(len(techniques)) + k * width, means, width, yerr=errors, capsize=3, label=f"{eval_mode} (trained and evaluated)")
+    ax.set_xticks(np.arange(len(techniques)) + width * (len(modes) - 1) / 2, [LABELS[t] for t in techniques], fontsize=8)
     ax.set_ylabel("capture time (s), mean ± 95% CI")
     ax.set_title(f"Capture time over {results['seeds']} seeds x {len(results['starts'])} starts (captures only)")
     ax.legend(fontsize=8)
@@ -77,15 +83,15 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 5), squeeze=False)
     for ax, eval_mode in zip(axes[0], modes):
         matrix = results["cross_play"][eval_mode]
-        rates = np.array([[matrix[f"{p}|{e}"]["rate"] for e in TECHNIQUES] for p in TECHNIQUES])
+        rates = np.array([[matrix[f"{p}|{e}"]["rate"] for e in techniques] for p in techniques])
         image = ax.imshow(rates, vmin=0, vmax=1, cmap="viridis")
-        for i, p in enumerate(TECHNIQUES):
-            for j, e in enumerate(TECHNIQUES):
+        for i, p in enumerate(techniques):
+            for j, e in enumerate(techniques):
                 entry = matrix[f"{p}|{e}"]
                 ax.text(j, i, f"{entry['rate']:.0%}\n{_fmt_time(entry)} s", ha="center", va="center", fontsize=7,
                         color="w" if entry["rate"] < 0.6 else "k")
-        ax.set_xticks(range(4), [LABELS[t] for t in TECHNIQUES], rotation=20, fontsize=7)
-        ax.set_yticks(range(4), [LABELS[t] for t in TECHNIQUES], fontsize=7)
+        ax.set_xticks(range(len(techniques)), [LABELS[t] for t in techniques], rotation=20, fontsize=7)
+        ax.set_yticks(range(len(techniques)), [LABELS[t] for t in techniques], fontsize=7)
         ax.set_xlabel("evader")
         ax.set_ylabel("pursuer")
         ax.set_title(f"cross-play capture rate, {eval_mode}")
@@ -120,16 +126,17 @@ def draw_all(out: Path, results: dict) -> list[Path]:
 
 def reading(results: dict) -> list[str]:
     """A short plain reading of the tables, generated from the numbers."""
+    techniques = _techniques(results)
     modes, lines = results["modes"], []
     for eval_mode in modes:
-        ranked = sorted(TECHNIQUES, key=lambda t: (-(_entry(results, t, eval_mode, eval_mode)["rate"] or 0),
+        ranked = sorted(techniques, key=lambda t: (-(_entry(results, t, eval_mode, eval_mode)["rate"] or 0),
                                                    _entry(results, t, eval_mode, eval_mode)["capture_time_s"]["mean"] or np.inf))
         best = _entry(results, ranked[0], eval_mode, eval_mode)
         lines.append(f"- In {eval_mode} mode (trained there), {LABELS[ranked[0]]} captures most often "
                      f"({best['rate']:.0%}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
-    if len(modes) == 2:
+    if len(modes) == 2 and results["divergence"]:
         source, target = modes
-        for technique in TECHNIQUES[1:]:
+        for technique in techniques[1:]:
             native = _entry(results, technique, target, target)["rate"]
             transferred = _entry(results, technique, source, target)["rate"]
             lines.append(f"- {LABELS[technique]} trained in {source} mode captures in {transferred:.0%} of {target} games, "
@@ -139,14 +146,15 @@ def reading(results: dict) -> list[str]:
                      f"({results['divergence'][worst]['mean_m']['mean']:.2f} m on average).")
     for eval_mode in modes:
         matrix = results["cross_play"][eval_mode]
-        pursuer = max(TECHNIQUES, key=lambda p: np.mean([matrix[f"{p}|{e}"]["rate"] for e in TECHNIQUES]))
-        evader = min(TECHNIQUES, key=lambda e: np.mean([matrix[f"{p}|{e}"]["rate"] for p in TECHNIQUES]))
+        pursuer = max(techniques, key=lambda p: np.mean([matrix[f"{p}|{e}"]["rate"] for e in techniques]))
+        evader = min(techniques, key=lambda e: np.mean([matrix[f"{p}|{e}"]["rate"] for p in techniques]))
         lines.append(f"- Cross-play in {eval_mode} mode: the strongest pursuer is {LABELS[pursuer]}, the hardest evader "
                      f"to catch {LABELS[evader]}.")
     return lines
 
 
 def report_markdown(results: dict) -> str:
+    techniques = _techniques(results)
     modes = results["modes"]
     n_starts = len(results["starts"])
     lines = [f"# Ideal vs physics: {results['seeds']} seeds x {n_starts} starts, scale `{results['scale']}`", "",
@@ -156,7 +164,7 @@ def report_markdown(results: dict) -> str:
     lines += reading(results)
     lines += ["", "## Capture rate and time", "", "| technique | trained in | evaluated in | capture rate | capture time (s) | gap to classical (s) |",
               "|---|---|---|---|---|---|"]
-    for technique in TECHNIQUES:
+    for technique in techniques:
         for train_mode in (["–"] if technique == "classical" else modes):
             for eval_mode in modes:
                 entry = _entry(results, technique, train_mode, eval_mode)
@@ -173,10 +181,10 @@ def report_markdown(results: dict) -> str:
     for eval_mode in modes:
         matrix = results["cross_play"][eval_mode]
         lines += ["", f"## Cross-play, {eval_mode} mode (rows: pursuer, columns: evader; rate, capture time)", "",
-                  "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in TECHNIQUES) + " |", "|---" * 5 + "|"]
-        for p in TECHNIQUES:
+                  "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in techniques) + " |", "|---" * (len(techniques) + 1) + "|"]
+        for p in techniques:
             lines.append(f"| {LABELS[p]} | " + " | ".join(f"{matrix[f'{p}|{e}']['rate']:.0%}, {_fmt_time(matrix[f'{p}|{e}'])} s"
-                                                          for e in TECHNIQUES) + " |")
+                                                          for e in techniques) + " |")
     lines += ["", "## Learning time per job (s, mean ± 95% CI over seeds)", "", "| stage | mode | time |", "|---|---|---|"]
     for key, entry in sorted(results["learning_time_s"].items()):
         stage, mode = key.split("|")
