@@ -36,3 +36,26 @@ def check_action(name: str, value, limit: float) -> np.ndarray:
     if not np.isfinite(array).all():
         raise ValueError(f"{name} action must be finite (no NaN or inf)")
     return array
+
+
+class RenderedChase:
+    """render() as rgb_array frames of the wrapped dm_control environment (self.env), and close()."""
+
+    render_mode: str | None = None
+    _renderer = None
+    _render_size = (640, 480)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            from .render import ChaseRenderer
+            width, height = self._render_size
+            self._renderer = ChaseRenderer(width=width, height=height, game=self.env.task.game_config)
+        return self._renderer.env_frame(self.env)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.env.close()

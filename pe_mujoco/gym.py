@@ -15,11 +15,11 @@ import numpy as np
 from gymnasium import spaces
 
 from . import suite
-from .adapters import check_action, flatten, observation_bounds, seed_task
+from .adapters import RenderedChase, check_action, flatten, observation_bounds, seed_task
 from .config import PURSUER, ROLES
 
 
-class ChaseEnv(gymnasium.Env):
+class ChaseEnv(RenderedChase, gymnasium.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, learner: str = "pursuer", mode: str = "kinematic", opponent="classical",
@@ -58,21 +58,6 @@ class ChaseEnv(gymnasium.Env):
         truncated = step.last() and not captured
         info = {"captured": bool(captured), "time": float(self.env.physics.data.time)}
         return flatten(step.observation[self.role]), float(step.reward[self.role]), bool(captured), bool(truncated), info
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        if self._renderer is None:
-            from .render import ChaseRenderer
-            width, height = self._render_size
-            self._renderer = ChaseRenderer(width=width, height=height, game=self.env.task.game_config)
-        return self._renderer.env_frame(self.env)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.env.close()
 
 
 def _register() -> None:

@@ -13,11 +13,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from . import suite
-from .adapters import check_action, flatten, observation_bounds, seed_task
+from .adapters import RenderedChase, check_action, flatten, observation_bounds, seed_task
 from .config import ROLES
 
 
-class ChaseParallelEnv(ParallelEnv):
+class ChaseParallelEnv(RenderedChase, ParallelEnv):
     metadata = {"name": "pe_mujoco_chase_v0", "render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, mode: str = "kinematic", render_mode: str | None = None, *, render_width: int = 640,
@@ -67,21 +67,6 @@ class ChaseParallelEnv(ParallelEnv):
         if over:
             self.agents = []
         return observations, rewards, terminations, truncations, infos
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        if self._renderer is None:
-            from .render import ChaseRenderer
-            width, height = self._render_size
-            self._renderer = ChaseRenderer(width=width, height=height, game=self.env.task.game_config)
-        return self._renderer.env_frame(self.env)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.env.close()
 
 
 def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **task_options) -> ChaseParallelEnv:
