@@ -76,7 +76,7 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 100) ->
     rollout, elapsed = _timed(play_games, game, pursuer, evader, far, plays)
     rates["batched_game_plays_per_s"] = int(rollout.plays.sum()) / elapsed
     rates["batched_mujoco_steps_per_s"] = rates["batched_game_plays_per_s"] * substeps
-    threads = len(game.simulator.datas)
+    threads = game.simulator.threads
     model = game.simulator.model
     game.close()
     worlds = mujoco_batch.Batch(model, nsim=population, nthread=threads)

@@ -1,9 +1,10 @@
 """Physics mode: B MuJoCo worlds of two cars, advanced one control period at a time.
 
 Each period the steering angles become Ackermann wheel targets, each car's drive servo holds
-its paper speed, and all B worlds are stepped `substeps` times by ``mujoco.rollout`` on a
-persistent thread pool (one MjData per thread). The reference sites' positions at every
-substep give capture between samples, exactly as in kinematic mode.
+its paper speed, and the worlds still in play are stepped `substeps` times by
+``mujoco.batch.Batch`` on its thread pool, recording each world's qpos after every substep.
+The reference points follow from qpos exactly, so capture is checked on every substep and
+between them, as in kinematic mode.
 
 ``poses (B, 2, 3)``: (game, robot [pursuer, evader], x/y/theta) of the reference points.
 """
@@ -16,7 +17,9 @@ import numpy as np
 
 from ..config import ConfigError, GameConfig
 from ..geometry import first_hit_along
-from .model import CHASSIS_HEIGHT, STATE_SPEC, CarIndex, ackermann_angles, compile_model, mujoco
+from .model import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco
+
+BATCH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION      # what a mujoco.batch row holds
 
 
 class PhysicsSimulator:
@@ -24,6 +27,7 @@ class PhysicsSimulator:
 
     def __init__(self, config: GameConfig, batch_size: int, *, timestep: float = 0.01, threads: int | None = None,
                  collide_cars: bool = False):
+        from mujoco import batch as mujoco_batch
         if not (isinstance(timestep, (int, float)) and 0 < timestep <= config.control_period):
             raise ConfigError(f"timestep must be in (0, control_period], got {timestep!r}")
         substeps = config.control_period / timestep
@@ -35,99 +39,81 @@ class PhysicsSimulator:
         self.model = compile_model(timestep=timestep, collide_cars=collide_cars)
         self.cars = [CarIndex(self.model, role) for role in ("pursuer", "evader")]
         self.touch_sensor = int(self.model.sensor_adr[self.model.sensor("cars_touch").id]) if collide_cars else None
-        threads = threads or min(os.cpu_count() or 1, max(1, batch_size))
-        self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
-        self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
-        self.state = np.zeros((batch_size, self.nstate))
+        self.threads = threads or min(os.cpu_count() or 1, max(1, batch_size))
+        self.worlds = mujoco_batch.Batch(self.model, nsim=batch_size, nthread=self.threads)
+        self._qpos, self._qvel, self._ctrl = (self.worlds.bind(name) for name in ("qpos", "qvel", "ctrl"))
+        self._record = ("qpos", "sensordata") if collide_cars else ("qpos",)
         self.poses = np.zeros((batch_size, 2, 3))
         self.failed = np.zeros(batch_size, dtype=bool)
         self.speeds = config.speeds
-        self._control = np.zeros((batch_size, 1, self.model.nu))
-        self._sensors = np.zeros((batch_size, self.substeps, self.model.nsensordata))
-        self._states = np.zeros((batch_size, self.substeps, self.nstate))
         self._fraction = np.empty(batch_size)
-        from mujoco import rollout
-        self._rollout = rollout.Rollout(nthread=threads)
+
+    @property
+    def state(self) -> np.ndarray:
+        """(B, nstate) each world's mjSTATE_INTEGRATION row (a live view)."""
+        return self.worlds.state
 
     # -- state -------------------------------------------------------------------------------
     def set_poses(self, poses: np.ndarray) -> None:
-        data = self.datas[0]
+        self.worlds.reset(stage=mujoco.mjtStage.mjSTAGE_NONE.value)
         for b in range(self.batch_size):
-            mujoco.mj_resetData(self.model, data)
             for car, pose, speed in zip(self.cars, poses[b], self.speeds):
-                car.write_pose(data.qpos, data.qvel, pose[0], pose[1], pose[2], speed, 0.0)
-            mujoco.mj_forward(self.model, data)
-            mujoco.mj_getState(self.model, data, self.state[b], STATE_SPEC)
+                car.write_pose(self._qpos[b], self._qvel[b], pose[0], pose[1], pose[2], speed, 0.0)
+        self.worlds.forward()
         self.poses[:] = poses
         self.failed[:] = False
 
-    def _poses_from_states(self, states: np.ndarray) -> np.ndarray:
-        """(n, 2, 3) reference-point poses from full-physics states (n, nstate): the site sits at
-        (0, 0, CHASSIS_HEIGHT) in the free body's frame, so it follows from qpos exactly."""
-        out = np.empty((states.shape[0], 2, 3))
+    def _poses_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
+        """(..., 2, 3) reference-point poses from qpos (..., nq): the site sits at (0, 0, CHASSIS_HEIGHT)
+        in the free body's frame, so it follows from the free joint's position and quaternion exactly."""
+        out = np.empty(qpos.shape[:-1] + (2, 3))
         for r, car in enumerate(self.cars):
-            start = 1 + car.qpos_root                     # state = [time, qpos, qvel, ...]
-            position, (w, x, y, z) = states[:, start: start + 3], states[:, start + 3: start + 7].T
-            h = CHASSIS_HEIGHT
-            out[:, r, 0] = position[:, 0] + h * 2 * (x * z + w * y)
-            out[:, r, 1] = position[:, 1] + h * 2 * (y * z - w * x)
-            out[:, r, 2] = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))     # the body x axis
-        return out
-
-    def _poses_from_sensors(self, sensors: np.ndarray) -> np.ndarray:
-        """(..., 2, 3) reference-point poses from sensor rows (..., nsensordata). Sensors of a step
-        are evaluated before it integrates: row k holds the pose k substeps into the period."""
-        out = np.empty(sensors.shape[:-1] + (2, 3))
-        for r, car in enumerate(self.cars):
-            p, h = car.sensor_position, car.sensor_heading
-            out[..., r, 0] = sensors[..., p]
-            out[..., r, 1] = sensors[..., p + 1]
-            out[..., r, 2] = np.arctan2(sensors[..., h + 1], sensors[..., h])
+            start = car.qpos_root
+            w, x, y, z = (qpos[..., start + 3 + k] for k in range(4))
+            out[..., r, 0] = qpos[..., start] + CHASSIS_HEIGHT * 2 * (x * z + w * y)
+            out[..., r, 1] = qpos[..., start + 1] + CHASSIS_HEIGHT * 2 * (y * z - w * x)
+            out[..., r, 2] = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))       # the body x axis
         return out
 
     # -- one control period -------------------------------------------------------------------
     def advance(self, steering: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """steering (B, 2) held for one period; returns poses (B, 2, 3) and capture fraction (B,), -1 = none."""
-        control = self._control[:, 0]
+        from mujoco.batch import SimulationError
         for r, car in enumerate(self.cars):
             left, right = ackermann_angles(steering[:, r])
-            control[:, car.actuator_steer[0]] = left
-            control[:, car.actuator_steer[1]] = right
-            control[:, car.actuator_drive] = self.speeds[r]
-        start = self.poses.copy()
-        # step only the games still being played: finished ones cost nothing
-        rows = np.flatnonzero(active)
+            self._ctrl[:, car.actuator_steer[0]] = left
+            self._ctrl[:, car.actuator_steer[1]] = right
+            self._ctrl[:, car.actuator_drive] = self.speeds[r]
         self._fraction[:] = -1.0
+        rows = np.flatnonzero(active)                     # finished games cost nothing
         if rows.size == 0:
             return self.poses, self._fraction
-        every = rows.size == self.batch_size
-        state = self.state if every else self.state[rows]
-        control = self._control if every else self._control[rows]
-        states = self._states if every else np.empty((rows.size,) + self._states.shape[1:])
-        sensors = self._sensors if every else np.empty((rows.size,) + self._sensors.shape[1:])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            self._rollout.rollout(self.model, self.datas, state, control, nstep=self.substeps,
-                                  state=states, sensordata=sensors)
-        end_state = states[:, -1]
-        track = self._poses_from_sensors(sensors)                       # (n, substeps, 2, 3) at t0 + k dt
-        track = np.concatenate([track[:, 1:], self._poses_from_states(end_state)[:, None]], axis=1)   # t0 + (k + 1) dt
-        # MuJoCo resets a world whose state blew up (its clock restarts), or leaves NaN behind
-        expected_time = state[:, 0] + self.substeps * self.model.opt.timestep
-        finite = (np.isfinite(end_state).all(axis=1) & np.isfinite(track).all(axis=(1, 2, 3))
-                  & np.isclose(end_state[:, 0], expected_time, atol=1e-9))
-        if not finite.all():
-            warnings.warn(f"physics diverged in {int((~finite).sum())} game(s); they end as failures", RuntimeWarning)
-            self.failed[rows[~finite]] = True
-        good = rows[finite]
-        self.state[good] = end_state[finite]
-        self.poses[good] = track[finite, -1]
-        relative = np.concatenate([start[rows, None, 1, :2] - start[rows, None, 0, :2],
+        ids = None if rows.size == self.batch_size else rows
+        warnings_before = self.worlds.warning[rows, :, 1].sum(axis=1)        # mjWarningStat.number per world
+        start = self.poses[rows].copy()
+        records = {"qpos": np.empty((rows.size, self.substeps, self.model.nq))}
+        if self.touch_sensor is not None:
+            records["sensordata"] = np.empty((rows.size, self.substeps, self.model.nsensordata))
+        raised = np.zeros(rows.size, dtype=bool)
+        try:
+            self.worlds.rollout(self.substeps, record=self._record, ids=ids, out=records)
+        except SimulationError as error:              # those worlds kept their state; the others ran
+            raised = np.isin(rows, error.ids)
+        track = self._poses_from_qpos(records["qpos"])                        # (n, substeps, 2, 3) after each substep
+        # MuJoCo warns (and the batch stops the world) when its state blows up
+        diverged = (raised | (self.worlds.warning[rows, :, 1].sum(axis=1) > warnings_before)
+                    | ~np.isfinite(track).all(axis=(1, 2, 3)))
+        if diverged.any():
+            warnings.warn(f"physics diverged in {int(diverged.sum())} game(s); they end as failures", RuntimeWarning)
+            self.failed[rows[diverged]] = True
+        finite = ~diverged
+        self.poses[rows[finite]] = track[finite, -1]
+        relative = np.concatenate([start[:, None, 1, :2] - start[:, None, 0, :2],
                                    track[:, :, 1, :2] - track[:, :, 0, :2]], axis=1)   # (n, substeps + 1, 2)
         fraction = np.empty(rows.size)
         first_hit_along(np.nan_to_num(relative, nan=1e9), self.config.capture_radius, finite, fraction)
-        if self.touch_sensor is not None:                               # car-car contact also captures
-            touching = sensors[:, :, self.touch_sensor] > 0             # row k: k substeps into the period
+        if self.touch_sensor is not None:                                       # car-car contact also captures
+            touching = records["sensordata"][:, :, self.touch_sensor] > 0      # row k: k substeps into the period
             first_touch = np.where(touching.any(axis=1), touching.argmax(axis=1) / self.substeps, np.inf)
             fraction = np.where(finite & np.isfinite(first_touch),
                                 np.where(fraction >= 0, np.minimum(fraction, first_touch), first_touch), fraction)
@@ -135,10 +121,9 @@ class PhysicsSimulator:
         return self.poses, self._fraction
 
     def write_scene(self, model, data, b: int, steering) -> None:
-        """Copy world b's full MuJoCo state into another MjData of the same scene (for rendering)."""
-        mujoco.mj_setState(model, data, self.state[b], STATE_SPEC)
+        """Copy world b's MuJoCo state into another MjData of the same scene (for rendering)."""
+        mujoco.mj_setState(model, data, self.worlds.state[b], BATCH_STATE)
+        mujoco.mj_forward(model, data)
 
     def close(self) -> None:
-        if self._rollout is not None:
-            self._rollout.close()
-            self._rollout = None
+        self.worlds = None
