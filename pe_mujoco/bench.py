@@ -51,9 +51,10 @@ def rollout_rates(config: RunConfig, population: int, plays: int, repeats: int =
     return rates
 
 
-def physics_rates(config: RunConfig, population: int = 100, plays: int = 100) -> dict:
+def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rounds: int = 5) -> dict:
     """MuJoCo throughput: the dm_control env (one game), the closed-loop batched game of a fuzzy
-    population, and the same worlds stepped open-loop by mujoco.batch (no controller: the limit)."""
+    population, and the same worlds stepped open-loop by mujoco.batch (no controller: the limit);
+    the two batched figures are medians of `rounds` alternating measurements."""
     from mujoco import batch as mujoco_batch
 
     from . import suite
@@ -72,19 +73,22 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 100) ->
     pursuer = FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(config.game.pursuer_steer_limit), (population, 21)), config.game)
     evader = FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(config.game.evader_steer_limit), (population, 21)), config.game)
     far = game.random_evader_starts(rng) * 0 + [1000.0, 0.0]          # no capture: every world runs every play
+    worlds = mujoco_batch.Batch(game.simulator.model, nsim=population, nthread=game.simulator.threads)
     play_games(game, pursuer, evader, far, 5)                         # warm-up
-    rollout, elapsed = _timed(play_games, game, pursuer, evader, far, plays)
-    rates["batched_game_plays_per_s"] = int(rollout.plays.sum()) / elapsed
-    rates["batched_mujoco_steps_per_s"] = rates["batched_game_plays_per_s"] * substeps
-    threads = game.simulator.threads
-    model = game.simulator.model
-    game.close()
-    worlds = mujoco_batch.Batch(model, nsim=population, nthread=threads)
     worlds.step(nstep=substeps)
-    start = time.perf_counter()
-    for _ in range(plays):
-        worlds.step(nstep=substeps)
-    rates["open_loop_mujoco_steps_per_s"] = population * plays * substeps / (time.perf_counter() - start)
+    closed, opened = [], []
+    for _ in range(rounds):                                           # alternate, so both see the same machine
+        rollout, elapsed = _timed(play_games, game, pursuer, evader, far, plays)
+        closed.append(int(rollout.plays.sum()) * substeps / elapsed)
+        start = time.perf_counter()
+        for _ in range(plays):
+            worlds.step(nstep=substeps)
+        opened.append(population * plays * substeps / (time.perf_counter() - start))
+    rates["batched_mujoco_steps_per_s"] = float(np.median(closed))
+    rates["batched_game_plays_per_s"] = rates["batched_mujoco_steps_per_s"] / substeps
+    rates["open_loop_mujoco_steps_per_s"] = float(np.median(opened))
+    threads = game.simulator.threads
+    game.close()
     rates["closed_over_open_loop"] = rates["batched_mujoco_steps_per_s"] / rates["open_loop_mujoco_steps_per_s"]
     rates["population"], rates["threads"], rates["substeps"] = population, threads, substeps
     return rates
