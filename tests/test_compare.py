@@ -82,11 +82,21 @@ def test_study_numbers_are_computed_from_the_job_files(kinematic_study):
     assert (out / "figures" / "cross_play.png").is_file()
 
 
-def test_divergence_is_zero_when_both_modes_are_kinematic(kinematic_study):
-    _, results = kinematic_study
+def test_divergence_is_zero_when_both_modes_are_kinematic(kinematic_study, tmp_path):
+    out, results = kinematic_study
     assert results["divergence"]
     for entry in results["divergence"].values():
         assert entry["mean_m"]["mean"] == 0.0 and entry["max_m"] == 0.0
+    # and from two separate kinematic evaluations of the same controllers, not one file read twice
+    again = compare.eval_job(tmp_path, study=str(out), mode="kinematic", seed=1, scale="quick", horizon_plays=150,
+                             overrides=TINY, train_modes=["kinematic"])
+    first = np.load(out / "jobs" / "eval_kinematic_s1" / "trajectories.npz")
+    second = np.load(tmp_path / "trajectories.npz")
+    for key in ("qlbgfc__kinematic", "reward_ga__kinematic", "qlambda__kinematic", "classical__none"):
+        means, maxima = compare.trajectory_divergence(first[key], first[f"{key}__plays"], second[key], second[f"{key}__plays"])
+        assert means.shape == (25,) and np.all(maxima == 0.0)
+    saved = json.loads((out / "jobs" / "eval_kinematic_s1" / "result.json").read_text())["self_play"]["qlbgfc__kinematic"]
+    np.testing.assert_array_equal(np.array(again["self_play"]["qlbgfc__kinematic"], dtype=float), np.array(saved, dtype=float))
 
 
 def test_a_resumed_study_gives_the_same_results_as_an_uninterrupted_one(kinematic_study, tmp_path):
