@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import EVADER, PURSUER, ROLES, GameConfig, QLambdaConfig
+from .config import EVADER, ROLES, GameConfig, QLambdaConfig
 from .fuzzy import N_PARAMS
 from .policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy, SharpTurnEvader
 
@@ -169,5 +169,5 @@ def policy_label(spec: str) -> str:
     return spec if spec in BUILTIN_POLICIES else Path(spec).stem
 
 
-__all__ = ["PURSUER", "EVADER", "PolicyFileError", "load_policy", "save_controller", "save_lookup_table",
-           "write_json", "write_npz", "write_text", "read_json"]
+__all__ = ["CorruptFileError", "PolicyFileError", "load_policy", "policy_label", "read_json", "read_npz",
+           "save_controller", "save_figure", "save_lookup_table", "write_json", "write_npz", "write_text"]
