@@ -154,6 +154,8 @@ def cmd_play(args) -> int:
     from . import figures, storage
     from .config import EVADER, PURSUER, RunConfig, with_overrides
     if args.video:
+        if Path(args.video).suffix.lower() not in (".mp4", ".gif"):
+            raise ValueError(f"--video must end in .mp4 or .gif, got {args.video!r}")
         video = _video_settings(args)
         from . import gl
         gl.configure(args.gl)
