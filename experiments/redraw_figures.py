@@ -19,7 +19,7 @@ def main() -> None:
     config = RunConfig.from_dict(storage.read_json(args.run / "config.json"))
     controllers = [np.asarray(storage.read_json(args.run / "policies" / f"qlbgfc_{role}.json")["params"])
                    for role in ("pursuer", "evader")]
-    for path in figures.draw_all(args.run, results, config):
+    for path in figures.draw_all(args.run, results):
         print(path)
     storage.write_text(args.run / "tables.md", report.tables_markdown(results, config, controllers))
     storage.write_text(args.run / "report.md", report.report_markdown(results, config))

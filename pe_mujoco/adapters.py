@@ -28,7 +28,7 @@ def seed_task(env, seed: int | None) -> None:
         env.task._random = np.random.RandomState(seed)
 
 
-def check_action(name: str, value, limit: float) -> np.ndarray:
+def check_action(name: str, value) -> np.ndarray:
     """A (1,) steering action; beyond the limit is clipped by the task, NaN and wrong shapes are refused."""
     array = np.asarray(value, dtype=np.float64).reshape(-1)
     if array.shape != (1,):

@@ -217,7 +217,7 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
             "learning_time_s": {k: stats.mean_ci(v) for k, v in learning.items()}}
 
 
-def save_paths(study: Path, seeds: int, modes=MODES) -> None:
+def save_paths(study: Path, modes=MODES) -> None:
     """Paths from the paper's start (start 0) for seed 0, every pair, both evaluation modes."""
     paths = {}
     for eval_mode in modes:
@@ -262,7 +262,7 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", workers: int | None 
     results.update(scale=scale, overrides=overrides or {})
     storage.write_json(out / "results.json", results)
     if len(modes) == 2:
-        save_paths(out, seeds, modes)
+        save_paths(out, modes)
     from . import compare_plots
     compare_plots.draw_all(out, results)
     storage.write_text(out / "report.md", compare_plots.report_markdown(results))

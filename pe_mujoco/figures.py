@@ -54,7 +54,7 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def draw_all(out: Path, results: dict | None = None, config=None) -> list[Path]:
+def draw_all(out: Path, results: dict | None = None) -> list[Path]:
     """Draw Fig. 5-10 into out/figures from out's history, trajectories and policies."""
     out = Path(out)
     figures = out / "figures"

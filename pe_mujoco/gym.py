@@ -50,7 +50,7 @@ class ChaseEnv(RenderedChase, gymnasium.Env):
         return flatten(step.observation[self.role]), {}
 
     def step(self, action):
-        own = check_action(ROLES[self.role], action, self.limit)
+        own = check_action(ROLES[self.role], action)
         other = np.asarray(self.opponent(self.env.task.game.observation()), dtype=np.float64).reshape(1)
         actions = [own, other] if self.role == PURSUER else [other, own]
         step = self.env.step(actions)

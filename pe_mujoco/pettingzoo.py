@@ -56,7 +56,7 @@ class ChaseParallelEnv(RenderedChase, ParallelEnv):
         missing = set(self.agents) - set(actions)
         if missing:
             raise ValueError(f"actions must name every live agent, missing {sorted(missing)}")
-        step = self.env.step([check_action(agent, actions[agent], self._limits[agent]) for agent in ROLES])
+        step = self.env.step([check_action(agent, actions[agent]) for agent in ROLES])
         observations = {agent: flatten(obs) for agent, obs in zip(ROLES, step.observation)}
         rewards = dict(zip(ROLES, (float(r) for r in step.reward)))
         over = step.last()

@@ -15,10 +15,6 @@ PAPER = {
 }
 
 
-def decision_table_dict(params: np.ndarray) -> dict:
-    return decision_table(np.asarray(params))
-
-
 def _seconds(value) -> str:
     return "escape (no capture)" if value is None else f"{value:.2f} s"
 

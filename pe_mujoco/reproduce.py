@@ -20,6 +20,7 @@ import numpy as np
 
 from . import figures, report, storage
 from .config import EVADER, PURSUER, ROLES, RunConfig
+from .fuzzy import decision_table
 from .game import BatchedGame
 from .checkpoint import Checkpoint
 from .learn import qlambda, qlbgfc, reward_ga
@@ -158,7 +159,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
         "phase1_capture_rate": float(phase1.episode_captured.mean()),
         "stage1_mse_final": {ROLES[r]: float(stage1.best_mse[-1, r]) for r in (PURSUER, EVADER)},
         "path_gap_to_classical_m": {name: figures.path_gap(paths[name], paths["classical"]) for name in TECHNIQUES[1:]},
-        "decision_tables": {ROLES[r]: report.decision_table_dict(controllers[r]) for r in (PURSUER, EVADER)},
+        "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:
         from .render import write_chase_video
@@ -169,7 +170,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
         results["video"] = name
         log(f"wrote {out / name}")
     storage.write_json(out / "results.json", results)
-    figures.draw_all(out, results, config)
+    figures.draw_all(out, results)
     storage.write_text(out / "tables.md", report.tables_markdown(results, config, controllers))
     storage.write_text(out / "report.md", report.report_markdown(results, config))
     return results

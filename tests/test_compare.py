@@ -47,7 +47,8 @@ def test_divergence_of_identical_trajectories_is_zero(rng):
     shifted = trajectory.copy()
     shifted[..., 0] += 0.5
     means, maxima = compare.trajectory_divergence(trajectory, np.array([10, 4, 7]), shifted, np.array([10, 4, 7]))
-    np.testing.assert_allclose(means, 0.5) and np.testing.assert_allclose(maxima, 0.5)
+    np.testing.assert_allclose(means, 0.5)
+    np.testing.assert_allclose(maxima, 0.5)
 
 
 def strip_times(results):

@@ -1,6 +1,5 @@
 """The GA stages, the fused rollouts, and the whole reproduce pipeline at a tiny scale."""
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
