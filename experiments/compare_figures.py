@@ -6,7 +6,9 @@ retraining.
 import argparse
 from pathlib import Path
 
-from pe_mujoco import compare_plots, storage
+from pe_mujoco.study import compare_plots
+from pe_mujoco.core import files as storage
+from pe_mujoco.control import policy_files
 
 
 def main() -> None:

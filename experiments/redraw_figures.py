@@ -7,8 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pe_mujoco import figures, report, storage
-from pe_mujoco.config import RunConfig
+from pe_mujoco.study import figures
+from pe_mujoco.study import report
+from pe_mujoco.core import files as storage
+from pe_mujoco.control import policy_files
+from pe_mujoco.core.config import RunConfig
 
 
 def main() -> None:

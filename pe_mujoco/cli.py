@@ -59,7 +59,7 @@ def _video_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _video_settings(args) -> dict:
-    from .render import QUALITIES
+    from .envs.render import QUALITIES
     if args.quality not in QUALITIES:
         raise ValueError(f"--quality must be one of {list(QUALITIES)}, got {args.quality!r}")
     return dict(camera=args.camera, quality=args.quality, fps=args.fps, width=args.width, height=args.height,
@@ -123,20 +123,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args, scale: str):
-    from .config import preset, with_overrides
+    from .core.config import preset, with_overrides
     return with_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides))
 
 
 def cmd_reproduce(args) -> int:
     video = None if args.no_video else _video_settings(args)
     if video is not None:
-        from . import gl
+        from .envs import gl
         try:
             gl.configure(args.gl)
         except gl.RenderingUnavailable as error:
             print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
             video = None
-    from .reproduce import run
+    from .study.reproduce import run
     config = _config(args, args.scale)
     results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print, video=video,
                   resume=args.resume)
@@ -151,20 +151,22 @@ def cmd_reproduce(args) -> int:
 def cmd_play(args) -> int:
     import dataclasses
 
-    from . import figures, storage
-    from .config import EVADER, PURSUER, RunConfig, with_overrides
+    from .study import figures
+    from .control import policy_files
+    from .core import files as storage
+    from .core.config import EVADER, PURSUER, RunConfig, with_overrides
     if args.video:
         if Path(args.video).suffix.lower() not in (".mp4", ".gif"):
             raise ValueError(f"--video must end in .mp4 or .gif, got {args.video!r}")
         video = _video_settings(args)
-        from . import gl
+        from .envs import gl
         gl.configure(args.gl)
-    from .reproduce import evaluate_pair
+    from .study.reproduce import evaluate_pair
     config = with_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays), dict(args.overrides))
-    pursuer = storage.load_policy(args.pursuer, PURSUER, config.game)
-    evader = storage.load_policy(args.evader, EVADER, config.game)
+    pursuer = policy_files.load_policy(args.pursuer, PURSUER, config.game)
+    evader = policy_files.load_policy(args.evader, EVADER, config.game)
     start = tuple(args.start) if args.start else config.game.eval_evader_start
-    labels = (storage.policy_label(args.pursuer), storage.policy_label(args.evader))
+    labels = (policy_files.policy_label(args.pursuer), policy_files.policy_label(args.evader))
     modes = ["kinematic", "physics"] if args.compare_modes else [config.mode]
     games = []
     for mode in modes:
@@ -189,10 +191,10 @@ def cmd_play(args) -> int:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         ax.set_title(f"{labels[0]} vs {labels[1]}: " + "; ".join(f"{m}: {o}" for _, _, m, o in games), fontsize=8)
-        figures._save(fig, out / "paths.png")
+        figures.save(fig, out / "paths.png")
         print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
     if args.video:
-        from .render import write_chase_video
+        from .envs.render import write_chase_video
         written, count = write_chase_video(args.video, [(p, c, m) for p, c, m, _ in games], labels=labels,
                                            game=config.game, **video)
         print(f"wrote {written} ({count} frames{', kinematic left, physics right' if len(games) > 1 else ''})")
@@ -200,33 +202,33 @@ def cmd_play(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from . import gl
+    from .envs import gl
     try:
         gl.configure("auto")
     except gl.RenderingUnavailable:
         pass                                # bench reports rendering as not measured
-    from .bench import run_bench
+    from .study.bench import run_bench
     run_bench(_config(args, args.scale), quiet=args.quiet)
     return 0
 
 
 def cmd_compare(args) -> int:
-    from .compare import run
-    from .config import preset
+    from .study.compare import run
+    from .core.config import preset
     preset(args.scale)                                    # validates the scale before any work
     results = run(Path(args.out), seeds=args.seeds, scale=args.scale, workers=args.jobs, horizon_s=args.horizon,
                   overrides=dict(args.overrides), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print,
                   resume=args.resume)
-    from .compare_plots import reading
+    from .study.compare_plots import reading
     print(f"compare ({args.seeds} seeds, {args.scale}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
           + f" Report: {Path(args.out) / 'report.md'}")
     return 0
 
 
 def cmd_sweep(args) -> int:
-    from . import sweep
-    from .compare import LEARNED
-    from .config import MODES, preset
+    from .study import sweep
+    from .study.compare import LEARNED
+    from .core.config import MODES, preset
     preset(args.scale)
     techniques = sweep.parse_list("--techniques", args.techniques, LEARNED)
     modes = sweep.parse_list("--modes", args.modes, MODES)
@@ -243,14 +245,15 @@ COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench, "c
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .config import ConfigError
-    from .storage import PolicyFileError
+    from .core.config import ConfigError
+    from .control.policy_files import PolicyFileError
+    from .core.files import CorruptFileError
     parser = build_parser()
     args = parser.parse_args(argv)
     warnings.simplefilter("default")
     try:
         return COMMANDS[args.command](args)
-    except (ConfigError, PolicyFileError, FileNotFoundError, ValueError, RuntimeError) as error:
+    except (ConfigError, PolicyFileError, CorruptFileError, FileNotFoundError, ValueError, RuntimeError) as error:
         print(f"pe-mujoco {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

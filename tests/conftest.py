@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pe_mujoco.config import GameConfig
+from pe_mujoco.core.config import GameConfig
 
 
 @pytest.fixture

@@ -82,7 +82,7 @@ def test_gymnasium_view_against_the_classical_opponent_captures():
 
 def test_gymnasium_opponent_can_be_a_saved_policy(tmp_path):
     from pe_mujoco import GameConfig
-    from pe_mujoco.storage import save_controller
+    from pe_mujoco.control.policy_files import save_controller
     params = np.array([-1.0, 0.0, 1.0, -1.0, 0.0, 1.0] + [0.4] * 6 + [0.0] * 9)        # runs straight
     save_controller(tmp_path / "evader.json", 1, params, GameConfig(), "test")
     env = gymnasium.make("pe_mujoco/PursuerChase-v0", opponent=str(tmp_path / "evader.json"), evader_start=(3.0, 0.0, 0.0))

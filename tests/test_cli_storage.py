@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from pe_mujoco import GameConfig
-from pe_mujoco.config import EVADER, PURSUER, QLambdaConfig
-from pe_mujoco.policies import FuzzyPolicy, LookupTablePolicy
-from pe_mujoco.storage import PolicyFileError, load_policy, save_controller, save_lookup_table, write_json
+from pe_mujoco.core.config import EVADER, PURSUER, QLambdaConfig
+from pe_mujoco.control.policies import FuzzyPolicy, LookupTablePolicy
+from pe_mujoco.core.files import write_json
+from pe_mujoco.control.policy_files import PolicyFileError, load_policy, save_controller, save_lookup_table
 
 
 def cli(*args, cwd=None):

@@ -7,7 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from pe_mujoco import compare, jobs, stats
+from pe_mujoco.study import compare
+from pe_mujoco.study import jobs
+from pe_mujoco.study import stats
 
 TINY = {"qlambda.episodes": 6, "qlambda.max_plays": 200, "stage1.iterations": 4, "stage1.population": 8,
         "stage2.iterations": 2, "stage2.population": 6, "stage2.plays": 80, "reward_ga.iterations": 2,

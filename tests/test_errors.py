@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco import BatchedGame, ConfigError, GameConfig
-from pe_mujoco.config import GAConfig, QLambdaConfig, RunConfig, preset, with_overrides
+from pe_mujoco.core.config import GAConfig, QLambdaConfig, RunConfig, preset, with_overrides
 
 
 @pytest.mark.parametrize("kwargs, name", [

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from pe_mujoco.config import GAConfig
-from pe_mujoco.fuzzy import decision_table, flc_on_points, flc_output, parameter_bounds
+from pe_mujoco.core.config import GAConfig
+from pe_mujoco.control.fuzzy import decision_table, flc_on_points, flc_output, parameter_bounds
 from pe_mujoco.learn.ga import initial_population, next_generation
 
 

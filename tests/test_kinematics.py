@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from pe_mujoco import BatchedGame, GameConfig
-from pe_mujoco.geometry import line_of_sight, wrap_angle
-from pe_mujoco.policies import ClassicalPolicy, SharpTurnEvader
-from pe_mujoco.rollout import play_games
+from pe_mujoco.core.geometry import line_of_sight, wrap_angle
+from pe_mujoco.control.policies import ClassicalPolicy, SharpTurnEvader
+from pe_mujoco.control.rollout import play_games
 
 
 def drive(config, pursuer_u, evader_u, evader_start, plays):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from pe_mujoco import BatchedGame, GameConfig
-from pe_mujoco.policies import ClassicalPolicy
-from pe_mujoco.rollout import play_games
-from pe_mujoco.sim.model import ackermann_angles, compile_model
+from pe_mujoco.control.policies import ClassicalPolicy
+from pe_mujoco.control.rollout import play_games
+from pe_mujoco.core.scene import ackermann_angles, compile_model
 
 mujoco = pytest.importorskip("mujoco")
 

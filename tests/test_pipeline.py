@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from pe_mujoco import BatchedGame, GameConfig, preset
-from pe_mujoco.config import GAConfig, QLambdaConfig, with_overrides
-from pe_mujoco.fuzzy import parameter_bounds
+from pe_mujoco.core.config import GAConfig, QLambdaConfig, with_overrides
+from pe_mujoco.control.fuzzy import parameter_bounds
 from pe_mujoco.learn import qlambda, qlbgfc, reward_ga
-from pe_mujoco.policies import FuzzyPolicy
-from pe_mujoco.reproduce import run
-from pe_mujoco.rollout import play_games
+from pe_mujoco.control.policies import FuzzyPolicy
+from pe_mujoco.study.reproduce import run
+from pe_mujoco.control.rollout import play_games
 
 
 def random_population(rng, size, config):
@@ -35,7 +35,7 @@ def test_stage1_fits_a_lookup_table_that_an_flc_can_represent(rng):
     config = GameConfig()
     states = qlambda.state_centers(QLambdaConfig())
     target_params = random_population(rng, 1, config)[0][0]
-    from pe_mujoco.fuzzy import flc_on_points
+    from pe_mujoco.control.fuzzy import flc_on_points
     actions = flc_on_points(target_params[None], states, 0.5)[0]
     table = {"states": states, "action": actions, "visited": np.ones(121, dtype=bool)}
     ga = GAConfig(iterations=150, population=80)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from pe_mujoco import BatchedGame, ConfigError, GameConfig, suite
-from pe_mujoco.fuzzy import flc_output, parameter_bounds
+from pe_mujoco.control.fuzzy import flc_output, parameter_bounds
 
 B = 4
 steering = arrays(np.float64, (B,), elements=st.floats(-3.0, 3.0))

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco import GameConfig
-from pe_mujoco.config import QLambdaConfig
+from pe_mujoco.core.config import QLambdaConfig
 from pe_mujoco.learn import qlambda
 
 

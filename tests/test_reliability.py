@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from pe_mujoco import preset
-from pe_mujoco.checkpoint import Checkpoint
-from pe_mujoco.config import with_overrides
-from pe_mujoco.reproduce import run
-from pe_mujoco.storage import CorruptFileError, read_npz, write_npz
+from pe_mujoco.study.checkpoint import Checkpoint
+from pe_mujoco.core.config import with_overrides
+from pe_mujoco.study.reproduce import run
+from pe_mujoco.core.files import CorruptFileError, read_npz, write_npz
 
 SETTINGS = {"qlambda.episodes": 40, "qlambda.max_plays": 500, "stage1.iterations": 30, "stage1.population": 30,
             "stage2.iterations": 60, "stage2.population": 20, "stage2.plays": 300,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco import GameConfig
-from pe_mujoco.render import FIELD_OF_VIEW, ChaseRenderer, follow_camera_target, side_by_side, write_video
+from pe_mujoco.envs.render import FIELD_OF_VIEW, ChaseRenderer, follow_camera_target, side_by_side, write_video
 
 W, H = 320, 240
 
@@ -97,11 +97,11 @@ def test_cli_play_writes_side_by_side_video(tmp_path):
 
 
 SNIPPET = """
-import pe_mujoco.gl as gl
+import pe_mujoco.envs.gl as gl
 {patch}
 print(gl.configure("auto"))
 import numpy as np
-from pe_mujoco.render import ChaseRenderer
+from pe_mujoco.envs.render import ChaseRenderer
 with ChaseRenderer(width=64, height=48) as r:
     r.set_poses(np.array([[0, 0, 0], [3, 0, 0.0]]))
     print(r.scene_frame().std() > 5)

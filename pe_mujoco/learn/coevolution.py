@@ -9,12 +9,12 @@ from typing import Callable
 
 import numpy as np
 
-from ..config import EVADER, PURSUER, GAConfig
-from ..fuzzy import parameter_bounds
-from ..game import BatchedGame
-from ..policies import FuzzyPolicy
-from ..progress import progress_bar
-from ..rollout import Rollout, play_games
+from ..core.config import EVADER, PURSUER, GAConfig
+from ..control.fuzzy import parameter_bounds
+from ..core.game import BatchedGame
+from ..control.policies import FuzzyPolicy
+from ..core.progress import progress_bar
+from ..control.rollout import Rollout, play_games
 from .ga import next_generation
 
 # A fitness maps the iteration's rollout to (pursuer fitness (P,), evader fitness (P,)).

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import GAConfig
+from ..core.config import GAConfig
 
 
 def initial_population(rng: np.random.Generator, low: np.ndarray, high: np.ndarray, size: int) -> np.ndarray:

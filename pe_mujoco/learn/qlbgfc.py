@@ -8,10 +8,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import EVADER, PURSUER, GAConfig, GameConfig, QLambdaConfig
-from ..fuzzy import flc_on_points, parameter_bounds
-from ..game import BatchedGame
-from ..progress import progress_bar
+from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, QLambdaConfig
+from ..control.fuzzy import flc_on_points, parameter_bounds
+from ..core.game import BatchedGame
+from ..core.progress import progress_bar
 from . import qlambda
 from .coevolution import CoevolutionResult, capture_time_fitness, coevolve
 from .ga import initial_population, next_generation, rank

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import GAConfig, GameConfig
-from ..fuzzy import parameter_bounds
-from ..game import BatchedGame
+from ..core.config import GAConfig, GameConfig
+from ..control.fuzzy import parameter_bounds
+from ..core.game import BatchedGame
 from .coevolution import CoevolutionResult, coevolve, reward_fitness
 from .ga import initial_population
 

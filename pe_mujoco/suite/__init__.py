@@ -1,4 +1,4 @@
 """dm_control tasks of pe-mujoco: ``pe_mujoco.suite.load(task="chase", mode=...)``."""
-from .chase import Chase, ChaseEnvironment, Physics, load
+from ..envs.chase import Chase, ChaseEnvironment, Physics, load
 
 __all__ = ["Chase", "ChaseEnvironment", "Physics", "load"]

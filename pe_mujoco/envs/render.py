@@ -1,6 +1,6 @@
 """Off-screen frames and videos of chases, in both modes through the same MuJoCo scene.
 
-    from pe_mujoco.render import ChaseRenderer
+    from pe_mujoco.envs.render import ChaseRenderer
     with ChaseRenderer(width=640, height=480, quality="fast") as renderer:
         frames = renderer.trajectory_frames(trajectory)        # trajectory: (T + 1, 2, 3) poses
         frame = renderer.env_frame(env)                          # a dm_control chase environment
@@ -9,7 +9,7 @@ Cameras: "follow" (a top view that keeps both cars in frame, zooming out as they
 "chase" (behind the pursuer), or any camera of the model by name ("top", "evader/chase").
 Each car's path so far is drawn as a trail on the floor, the capture radius as a ring around
 the evader, and a text overlay gives time, distance, mode and the policies; capture is marked.
-Choose the GL back-end with :func:`pe_mujoco.gl.configure` before anything imports mujoco.
+Choose the GL back-end with :func:`pe_mujoco.envs.gl.configure` before anything imports mujoco.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import GameConfig
+from ..core.config import GameConfig
 
 QUALITIES = ("fast", "default", "high")
 TRAIL_SEGMENTS = 300
@@ -27,7 +27,7 @@ FIELD_OF_VIEW = 45.0
 
 
 def _mujoco():
-    from .sim import model as car_model   # sets the GL variables first
+    from ..core import scene as car_model   # sets the GL variables first
     return car_model
 
 

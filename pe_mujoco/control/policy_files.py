@@ -1,4 +1,4 @@
-"""Files: atomic writes, and saved policies (lookup tables, fuzzy controllers) that `play` loads.
+"""Saved policies (lookup tables, fuzzy controllers) that `play`, `compare` and the adapters load.
 
 A saved policy is one JSON file carrying a format version and the game parameters it was
 trained with; loading one trained under other parameters warns.
@@ -6,16 +6,13 @@ trained with; loading one trained under other parameters warns.
 from __future__ import annotations
 
 import dataclasses
-import json
-import math
-import os
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from .config import EVADER, ROLES, GameConfig, QLambdaConfig
+from ..core.config import EVADER, ROLES, GameConfig, QLambdaConfig
+from ..core.files import CorruptFileError, jsonable, read_json, write_json
 from .fuzzy import N_PARAMS
 from .policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy, SharpTurnEvader
 
@@ -28,87 +25,6 @@ class PolicyFileError(ValueError):
     """A saved policy cannot be used: missing, corrupt, of another format, or for the other robot."""
 
 
-class CorruptFileError(PolicyFileError):
-    """A result or checkpoint file is truncated or corrupt."""
-
-
-def _atomic_write(path: Path, write) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
-    return path
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.floating, float)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def write_json(path, data) -> Path:
-    """Write JSON atomically (temporary file, then rename); NaN and inf become null."""
-    text = json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n"
-    return _atomic_write(Path(path), lambda stream: stream.write(text.encode()))
-
-
-def write_npz(path, **arrays) -> Path:
-    return _atomic_write(Path(path), lambda stream: np.savez(stream, **arrays))
-
-
-def save_figure(figure, path) -> Path:
-    """Save a matplotlib figure as PNG atomically."""
-    return _atomic_write(Path(path), lambda stream: figure.savefig(stream, format="png", dpi=120))
-
-
-def write_text(path, text: str) -> Path:
-    return _atomic_write(Path(path), lambda stream: stream.write(text.encode()))
-
-
-def read_json(path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no such file: {path}")
-    try:
-        return json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as error:
-        raise CorruptFileError(f"{path} is not valid JSON (truncated or corrupt?): {error}") from None
-
-
-def read_npz(path) -> dict:
-    """All arrays of an .npz file, loaded now; a truncated or corrupt file is a CorruptFileError."""
-    import zipfile
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no such file: {path}")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            return {key: data[key] for key in data.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as error:
-        raise CorruptFileError(f"{path} is not a readable .npz file (truncated or corrupt?): {error}") from None
-
-
-# --- policies ------------------------------------------------------------------------------
 def _policy_header(kind: str, role: int, game: GameConfig) -> dict:
     return {"format": POLICY_FORMAT, "format_version": POLICY_FORMAT_VERSION, "kind": kind,
             "role": ROLES[role], "game": dataclasses.asdict(game)}
@@ -138,7 +54,10 @@ def load_policy(spec: str, role: int, game: GameConfig):
     path = Path(spec)
     if not path.exists():
         raise PolicyFileError(f"unknown policy {spec!r}: expected one of {list(BUILTIN_POLICIES)} or a saved policy file")
-    data = read_json(path)
+    try:
+        data = read_json(path)
+    except CorruptFileError as error:            # a corrupt policy file is a policy that cannot be used
+        raise PolicyFileError(str(error)) from None
     if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT:
         raise PolicyFileError(f"{path} is not a pe-mujoco policy file")
     if data.get("format_version") != POLICY_FORMAT_VERSION:
@@ -147,7 +66,7 @@ def load_policy(spec: str, role: int, game: GameConfig):
         raise PolicyFileError(f"{path} steers the {data.get('role')}, not the {ROLES[role]}")
     trained = data.get("game", {})
     current = dataclasses.asdict(game)
-    differing = sorted(k for k in current if k in trained and _jsonable(current[k]) != trained[k])
+    differing = sorted(k for k in current if k in trained and jsonable(current[k]) != trained[k])
     if differing:
         warnings.warn(f"{path} was trained with other game parameters ({', '.join(differing)})", stacklevel=2)
     try:
@@ -169,5 +88,3 @@ def policy_label(spec: str) -> str:
     return spec if spec in BUILTIN_POLICIES else Path(spec).stem
 
 
-__all__ = ["CorruptFileError", "PolicyFileError", "load_policy", "policy_label", "read_json", "read_npz",
-           "save_controller", "save_figure", "save_lookup_table", "write_json", "write_npz", "write_text"]

@@ -16,14 +16,14 @@ import warnings
 
 import numpy as np
 
-from ..sim import model as car_model  # sets MUJOCO_GL before dm_control is imported
+from ..core import scene as car_model  # sets MUJOCO_GL before dm_control is imported
 from dm_control import mujoco  # noqa: E402
 from dm_control.rl import control  # noqa: E402
 from dm_control.suite import base  # noqa: E402
 from dm_env import specs  # noqa: E402
 
-from ..config import EVADER, PURSUER, ROLES, GameConfig  # noqa: E402
-from ..game import BatchedGame, check_steering  # noqa: E402
+from ..core.config import EVADER, PURSUER, ROLES, GameConfig  # noqa: E402
+from ..core.game import BatchedGame, check_steering  # noqa: E402
 
 DEFAULT_TIME_LIMIT = 60.0        # s: the GA stages' 600-play games at T = 0.1 s
 OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_position")

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import EVADER, PURSUER, RunConfig
-from .fuzzy import decision_table
+from ..core.config import EVADER, PURSUER, RunConfig
+from ..control.fuzzy import decision_table
 
 # What the paper reports (section VII, Table I, Fig. 8-10).
 PAPER = {

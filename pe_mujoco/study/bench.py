@@ -6,13 +6,13 @@ import time
 
 import numpy as np
 
-from .config import EVADER, PURSUER, RunConfig
-from .fuzzy import parameter_bounds
-from .game import BatchedGame
-from .learn import qlambda, qlbgfc, reward_ga
-from .policies import FuzzyPolicy
+from ..core.config import EVADER, PURSUER, RunConfig
+from ..control.fuzzy import parameter_bounds
+from ..core.game import BatchedGame
+from ..learn import qlambda, qlbgfc, reward_ga
+from ..control.policies import FuzzyPolicy
 from .report import PAPER
-from .rollout import play_games
+from ..control.rollout import play_games
 
 
 def _timed(function, *args, **kwargs):
@@ -57,10 +57,10 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rou
     the two batched figures are medians of `rounds` alternating measurements."""
     from mujoco import batch as mujoco_batch
 
-    from . import suite
+    from ..envs.chase import load as load_chase
     rates = {}
     for mode in ("kinematic", "physics"):
-        env = suite.load(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1e9)
+        env = load_chase(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1e9)
         step = env.reset()
         start = time.perf_counter()
         for _ in range(plays):
@@ -98,7 +98,7 @@ def render_rates(frames: int = 60, width: int = 640, height: int = 480) -> dict:
     """Frames per second of a top-view chase at each quality, and of writing mp4."""
     import tempfile
 
-    from .render import QUALITIES, ChaseRenderer, write_video
+    from ..envs.render import QUALITIES, ChaseRenderer, write_video
     trajectory = np.zeros((frames, 2, 3))
     trajectory[:, 0, 0] = np.linspace(0, 6, frames)
     trajectory[:, 1, 0] = np.linspace(8, 11, frames)
@@ -162,7 +162,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
              f"MuJoCo steps/s; open loop (mujoco.batch, no controller) {physics['open_loop_mujoco_steps_per_s']:,.0f} "
              f"steps/s; closed/open {physics['closed_over_open_loop']:.0%}")
     try:
-        from . import gl
+        from ..envs import gl
         backend = gl.configure("auto")
         render = render_rates()
         print_fn(f"rendering 640x480 top view ({backend}): " + ", ".join(

@@ -13,8 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from . import compare, jobs
-from .config import MODES
-from .progress import progress_bar
+from ..core.config import MODES
+from ..core.progress import progress_bar
 
 BACKENDS = ("local", "ray")
 

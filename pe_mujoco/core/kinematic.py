@@ -11,8 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ..config import GameConfig
-from ..geometry import segment_first_hit, wrap_angle
+from .config import GameConfig
+from .geometry import segment_first_hit, wrap_angle
 
 # params layout for the numba kernels: [V_p, V_e, R_p, R_e, T, capture_radius]
 REFINE_SUBSTEPS = 16
@@ -107,7 +107,7 @@ class KinematicSimulator:
 
     def write_scene(self, model, data, b: int, steering) -> None:
         """Pose both cars of the MuJoCo scene (models/) as game b, front wheels at the steering (2,)."""
-        from .model import CarIndex
+        from .scene import CarIndex
         if getattr(self, "_scene_model", None) is not model:
             self._scene_model, self._scene_cars = model, [CarIndex(model, role) for role in ("pursuer", "evader")]
         for r, car in enumerate(self._scene_cars):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .storage import CorruptFileError, read_npz, write_npz
+from ..core.files import CorruptFileError, read_npz, write_npz
 
 META = "__meta__"
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,8 @@ if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
 import mujoco  # noqa: E402
 from dm_control import mjcf  # noqa: E402
 
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+# models/ sits at the top of the source tree and is installed as the package data pe_mujoco.models
+MODELS_DIR = Path(str(resources.files("pe_mujoco.models")))
 ROLE_COLORS = {"pursuer": (0.85, 0.15, 0.15, 1.0), "evader": (0.15, 0.35, 0.9, 1.0)}
 WHEELBASE = 1.0          # m, the paper's R
 TRACK = 0.8              # m

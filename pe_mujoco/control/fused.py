@@ -1,7 +1,7 @@
 """Compiled fast paths for simulators whose period is a numba kernel (``fused_kernels = True``:
 the kinematic one).
 
-They run the very semantics of :meth:`pe_mujoco.game.BatchedGame.step` (observation, eq. 8
+They run the very semantics of :meth:`pe_mujoco.core.game.BatchedGame.step` (observation, eq. 8
 reward, capture between samples) without returning to Python every period; tests check that
 they agree with the plain batched game bit for bit. Other simulators (physics) take the plain
 path. (The kernel is imported, not passed as an argument: numba's on-disk cache of functions
@@ -13,8 +13,8 @@ import numpy as np
 from numba import njit, prange
 
 from .fuzzy import flc_scalar
-from .geometry import line_of_sight_errors, wrap_angle
-from .sim.kinematic import advance_game
+from ..core.geometry import line_of_sight_errors, wrap_angle
+from ..core.kinematic import advance_game
 
 
 @njit(cache=True)

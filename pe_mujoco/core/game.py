@@ -40,13 +40,13 @@ class StepResult:
 def make_simulator(mode: str, config: GameConfig, batch_size: int, **options):
     """The simulator of `mode` for B games; the only place a mode name is looked at."""
     if mode == "kinematic":
-        from .sim.kinematic import KinematicSimulator
+        from .kinematic import KinematicSimulator
         options.pop("threads", None)           # the kinematic kernels need no thread pool of their own
         if options:
             raise ConfigError(f"kinematic mode takes no simulator options, got {sorted(options)}")
         return KinematicSimulator(config, batch_size)
     if mode == "physics":
-        from .sim.physics import PhysicsSimulator
+        from .physics import PhysicsSimulator
         return PhysicsSimulator(config, batch_size, **options)
     raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
 

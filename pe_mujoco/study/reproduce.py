@@ -18,15 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import figures, report, storage
-from .config import EVADER, PURSUER, ROLES, RunConfig
-from .fuzzy import decision_table
-from .game import BatchedGame
+from . import figures, report
+from ..control import policy_files
+from ..core import files as storage
+from ..core.config import EVADER, PURSUER, ROLES, RunConfig
+from ..control.fuzzy import decision_table
+from ..core.game import BatchedGame
 from .checkpoint import Checkpoint
-from .learn import qlambda, qlbgfc, reward_ga
-from .learn.coevolution import CoevolutionResult
-from .policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy, SharpTurnEvader
-from .rollout import play_games
+from ..learn import qlambda, qlbgfc, reward_ga
+from ..learn.coevolution import CoevolutionResult
+from ..control.policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy, SharpTurnEvader
+from ..control.rollout import play_games
 
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
 
@@ -119,11 +121,11 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
     controllers = stage2.best
     for role in (PURSUER, EVADER):
         name = ROLES[role]
-        storage.save_lookup_table(out / "policies" / f"qlambda_{name}.json", role, tables[role]["action"],
+        policy_files.save_lookup_table(out / "policies" / f"qlambda_{name}.json", role, tables[role]["action"],
                                   phase1.q_tables[role], game, config.qlambda)
-        storage.save_controller(out / "policies" / f"qlbgfc_{name}.json", role, controllers[role], game, "qlbgfc")
-        storage.save_controller(out / "policies" / f"stage1_{name}.json", role, stage1.best[role], game, "qlbgfc-stage1")
-        storage.save_controller(out / "policies" / f"reward_ga_{name}.json", role, baseline.best[role], game, "reward_ga")
+        policy_files.save_controller(out / "policies" / f"qlbgfc_{name}.json", role, controllers[role], game, "qlbgfc")
+        policy_files.save_controller(out / "policies" / f"stage1_{name}.json", role, stage1.best[role], game, "qlbgfc-stage1")
+        policy_files.save_controller(out / "policies" / f"reward_ga_{name}.json", role, baseline.best[role], game, "reward_ga")
     storage.write_npz(out / "history" / "phase1.npz", q_norm=phase1.q_norm, q_min=phase1.q_min, q_max=phase1.q_max,
                       episode_plays=phase1.episode_plays, episode_captured=phase1.episode_captured,
                       visits_pursuer=phase1.visits[PURSUER], visits_evader=phase1.visits[EVADER])
@@ -162,7 +164,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:
-        from .render import write_chase_video
+        from ..envs.render import write_chase_video
         seconds = video.pop("max_seconds", None) or 60.0
         name = f"qlbgfc_{config.mode}.mp4"
         write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)], labels=("QLBGFC", "QLBGFC"),

@@ -3,7 +3,7 @@
 Each learned technique (Q(lambda) only, reward-based GA, QLBGFC) is trained in kinematic and in
 physics mode for N seeds; every trained pair of controllers, and the classical strategy, is
 then evaluated in both modes from the same starts: the paper's (6, 7) and a grid of evader
-starts at 4, 8 and 12 m on 8 bearings. Jobs are files (see :mod:`pe_mujoco.jobs`), so a study
+starts at 4, 8 and 12 m on 8 bearings. Jobs are files (see :mod:`pe_mujoco.study.jobs`), so a study
 runs its jobs in parallel and resumes where it stopped.
 
 Output: results.json, report.md, paths.npz, figures/ (see :mod:`pe_mujoco.compare_plots`),
@@ -17,11 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from . import jobs as job_runner
-from . import stats, storage
-from .config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
-from .game import BatchedGame
-from .policies import ClassicalPolicy
-from .rollout import play_games
+from . import stats
+from ..control import policy_files
+from ..core import files as storage
+from ..core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
+from ..core.game import BatchedGame
+from ..control.policies import ClassicalPolicy
+from ..control.rollout import play_games
 
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
 LEARNED = ("qlambda", "reward_ga", "qlbgfc")
@@ -49,7 +51,7 @@ def _simulator_options(mode: str, threads: int | None) -> dict:
 def train_job(folder: Path, *, technique: str, mode: str, seed: int, scale: str, overrides: dict | None = None,
               threads: int | None = None) -> dict:
     """Train one technique in one mode; save its policies and learning curves into `folder`."""
-    from .learn import qlbgfc, reward_ga
+    from ..learn import qlbgfc, reward_ga
     config = study_config(scale, seed, mode, overrides)
     game, options = config.game, _simulator_options(mode, threads)
     if technique == "qlbgfc":
@@ -58,9 +60,9 @@ def train_job(folder: Path, *, technique: str, mode: str, seed: int, scale: str,
         phase1 = result.phase1
         for role in (PURSUER, EVADER):
             table = phase1.lookup_table(role)
-            storage.save_lookup_table(folder / f"qlambda_{ROLES[role]}.json", role, table["action"], phase1.q_tables[role],
+            policy_files.save_lookup_table(folder / f"qlambda_{ROLES[role]}.json", role, table["action"], phase1.q_tables[role],
                                       game, config.qlambda)
-            storage.save_controller(folder / f"qlbgfc_{ROLES[role]}.json", role, result.controllers[role], game, "qlbgfc")
+            policy_files.save_controller(folder / f"qlbgfc_{ROLES[role]}.json", role, result.controllers[role], game, "qlbgfc")
         storage.write_npz(folder / "curves.npz", q_norm=phase1.q_norm, ga_best=result.stage2.best_fitness)
         times = result.learning_time_s
     elif technique == "reward_ga":
@@ -69,7 +71,7 @@ def train_job(folder: Path, *, technique: str, mode: str, seed: int, scale: str,
         result = reward_ga.train(game, config.reward_ga, np.random.default_rng([seed, 1]), mode=mode, simulator_options=options)
         times = {"reward_ga": time.perf_counter() - start}
         for role in (PURSUER, EVADER):
-            storage.save_controller(folder / f"reward_ga_{ROLES[role]}.json", role, result.best[role], game, "reward_ga")
+            policy_files.save_controller(folder / f"reward_ga_{ROLES[role]}.json", role, result.best[role], game, "reward_ga")
         storage.write_npz(folder / "curves.npz", ga_best=result.best_fitness)
     else:
         raise ValueError(f"technique must be one of {list(TRAINERS)}, got {technique!r}")
@@ -89,7 +91,7 @@ def load_players(study: Path, train_mode: str, seed: int, game, techniques=TECHN
     players = {"classical": (ClassicalPolicy(PURSUER, game), ClassicalPolicy(EVADER, game))}
     for technique in [t for t in techniques if t != "classical"]:
         folder = Path(study) / "jobs" / train_name(trainer_of(technique), train_mode, seed)
-        players[technique] = tuple(storage.load_policy(str(folder / f"{technique}_{ROLES[r]}.json"), r, game)
+        players[technique] = tuple(policy_files.load_policy(str(folder / f"{technique}_{ROLES[r]}.json"), r, game)
                                    for r in (PURSUER, EVADER))
     return players
 
@@ -134,10 +136,10 @@ def eval_name(mode: str, seed: int) -> str:
 def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, overrides: dict | None = None,
                threads: int | None = None, modes=MODES, techniques=TECHNIQUES) -> tuple[list, list]:
     trainers = list(dict.fromkeys(trainer_of(t) for t in techniques if t != "classical"))
-    train = {train_name(t, m, s): job_runner.Job(train_name(t, m, s), "pe_mujoco.compare:train_job",
+    train = {train_name(t, m, s): job_runner.Job(train_name(t, m, s), "pe_mujoco.study.compare:train_job",
                                                  dict(technique=t, mode=m, seed=s, scale=scale, overrides=overrides, threads=threads))
              for s in range(seeds) for m in modes for t in trainers}
-    evaluate = {eval_name(m, s): job_runner.Job(eval_name(m, s), "pe_mujoco.compare:eval_job",
+    evaluate = {eval_name(m, s): job_runner.Job(eval_name(m, s), "pe_mujoco.study.compare:eval_job",
                                                 dict(study=str(study), mode=m, seed=s, scale=scale, horizon_plays=horizon_plays,
                                                      overrides=overrides, threads=threads, train_modes=list(modes),
                                                      techniques=list(techniques)))

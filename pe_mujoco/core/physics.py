@@ -15,9 +15,9 @@ import warnings
 
 import numpy as np
 
-from ..config import ConfigError, GameConfig
-from ..geometry import first_hit_along
-from .model import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco
+from .config import ConfigError, GameConfig
+from .geometry import first_hit_along
+from .scene import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco
 
 BATCH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION      # what a mujoco.batch row holds
 

@@ -5,9 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import EVADER, PURSUER
+from ..core.config import EVADER, PURSUER
 from .fused import fuzzy_rollout
-from .game import BatchedGame
+from ..core.game import BatchedGame
 from .policies import FuzzyPolicy
 
 

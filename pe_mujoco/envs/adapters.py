@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .suite.chase import OBSERVATION_KEYS
+from .chase import OBSERVATION_KEYS
 
 OBSERVATION_SIZE = 8          # delta, delta_rate, distance, x, y, theta, opponent x, opponent y
 

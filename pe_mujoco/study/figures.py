@@ -10,9 +10,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .config import ROLES  # noqa: E402
-from .fuzzy import membership_functions  # noqa: E402
-from .storage import read_json, read_npz, save_figure  # noqa: E402
+from ..core.config import ROLES  # noqa: E402
+from ..control.fuzzy import membership_functions  # noqa: E402
+from ..core.files import read_json, read_npz, save_figure  # noqa: E402
 
 LABELS = {"classical": "classical (optimal)", "qlambda": "Q(λ) only", "reward_ga": "reward-based GA",
           "qlbgfc": "QLBGFC", "classical_vs_sharp_turn": "classical vs sharp-turn evader"}
@@ -48,7 +48,8 @@ def plot_paths(ax, paths: dict, names, *, title: str, max_samples: int = 601) ->
     ax.set_title(title)
 
 
-def _save(fig, path: Path) -> None:
+def save(fig, path: Path) -> None:
+    """Lay out, save atomically as PNG and close a figure."""
     fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
@@ -64,10 +65,10 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(6, 5))
     plot_paths(ax, paths, ["qlambda"], title=f"Fig. 7: paths with Q(λ)-learning only {tag}")
-    _save(fig, figures / "fig7_paths_qlambda.png")
+    save(fig, figures / "fig7_paths_qlambda.png")
     fig, ax = plt.subplots(figsize=(6, 5))
     plot_paths(ax, paths, ["classical", "reward_ga", "qlbgfc"], title=f"Fig. 8: paths of the techniques {tag}")
-    _save(fig, figures / "fig8_paths_techniques.png")
+    save(fig, figures / "fig8_paths_techniques.png")
     written += [figures / "fig7_paths_qlambda.png", figures / "fig8_paths_techniques.png"]
 
     history = read_npz(out / "history" / "phase1.npz")
@@ -80,7 +81,7 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
     ax.set_title("Fig. 9: convergence of Q(λ)-learning")
     ax.legend()
     ax.grid(alpha=0.3)
-    _save(fig, figures / "fig9_q_norm.png")
+    save(fig, figures / "fig9_q_norm.png")
     fig, ax = plt.subplots(figsize=(6, 4))
     for r, role in enumerate(ROLES):
         ax.plot(episodes, history["q_max"][:, r], label=f"{role} max")
@@ -90,7 +91,7 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
     ax.set_title("Fig. 10: upper and lower bounds of the Q values")
     ax.legend()
     ax.grid(alpha=0.3)
-    _save(fig, figures / "fig10_q_range.png")
+    save(fig, figures / "fig10_q_range.png")
     written += [figures / "fig9_q_norm.png", figures / "fig10_q_range.png"]
 
     x = np.linspace(-1, 1, 201)
@@ -107,6 +108,6 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
             ax.grid(alpha=0.3)
         fig.suptitle(f"Fig. {number}: tuned MFs of the {role}'s controller")
         path = figures / f"fig{number}_{role}_mfs.png"
-        _save(fig, path)
+        save(fig, path)
         written.append(path)
     return written

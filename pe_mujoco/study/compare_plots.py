@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .figures import LABELS, _save  # noqa: E402
-from .storage import read_npz  # noqa: E402
+from .figures import LABELS, save  # noqa: E402
+from ..core.files import read_npz  # noqa: E402
 
 ALL_TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
 
@@ -60,7 +60,7 @@ def draw_all(out: Path, results: dict) -> list[Path]:
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
         fig.suptitle("Paths from (6, 7), seed 0: ideal (dashed) vs physics (solid)")
-        _save(fig, figures / "paths_ideal_vs_physics.png")
+        save(fig, figures / "paths_ideal_vs_physics.png")
         written.append(figures / "paths_ideal_vs_physics.png")
 
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -77,7 +77,7 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     ax.set_title(f"Capture time over {results['seeds']} seeds x {len(results['starts'])} starts (captures only)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
-    _save(fig, figures / "capture_time_ci.png")
+    save(fig, figures / "capture_time_ci.png")
     written.append(figures / "capture_time_ci.png")
 
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 5), squeeze=False)
@@ -96,7 +96,7 @@ def draw_all(out: Path, results: dict) -> list[Path]:
         ax.set_ylabel("pursuer")
         ax.set_title(f"cross-play capture rate, {eval_mode}")
         fig.colorbar(image, ax=ax, fraction=0.046)
-    _save(fig, figures / "cross_play.png")
+    save(fig, figures / "cross_play.png")
     written.append(figures / "cross_play.png")
 
     curves = results["learning_curves"]
@@ -119,7 +119,7 @@ def draw_all(out: Path, results: dict) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle("Learning curves: ideal (dashed) vs physics (solid)")
-    _save(fig, figures / "learning_curves.png")
+    save(fig, figures / "learning_curves.png")
     written.append(figures / "learning_curves.png")
     return written
 

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import EVADER, PURSUER, GameConfig, QLambdaConfig
+from ..core.config import EVADER, PURSUER, GameConfig, QLambdaConfig
+from ..core.game import Observation
 from .fuzzy import flc_output
-from .game import Observation
+from .tabular import state_indices, states_per_axis
 
 
 class ClassicalPolicy:
@@ -48,7 +49,6 @@ class LookupTablePolicy:
     name = "qlambda"
 
     def __init__(self, role: int, greedy_steering: np.ndarray, qlambda: QLambdaConfig):
-        from .learn.qlambda import states_per_axis
         self.role = role
         self.greedy_steering = np.asarray(greedy_steering, dtype=float)
         self.qlambda = qlambda
@@ -57,7 +57,6 @@ class LookupTablePolicy:
                              f"got shape {self.greedy_steering.shape}")
 
     def __call__(self, obs: Observation) -> np.ndarray:
-        from .learn.qlambda import state_indices
         return self.greedy_steering[state_indices(obs.delta[:, self.role], obs.delta_rate[:, self.role], self.qlambda)]
 
 
