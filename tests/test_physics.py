@@ -136,7 +136,7 @@ def test_with_collide_cars_contact_counts_as_capture():
     start = np.array([[3.0, 0.0, np.pi]])          # head-on, 3 m apart, closing at 1.5 m/s
     times = {}
     for collide in (False, True):
-        game = BatchedGame(config, 1, "physics", collide_cars=collide)
+        game = BatchedGame(config, 1, "physics", {"collide_cars": collide})
         game.reset(start, max_plays=30)
         while not game.done[0]:
             game.step([0.0], [0.0])

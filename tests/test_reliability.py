@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco import preset
+from pe_mujoco.core.config import with_overrides
 from pe_mujoco.study.checkpoint import Checkpoint
 from pe_mujoco.core.config import with_overrides
 from pe_mujoco.study.reproduce import run
@@ -95,7 +96,7 @@ def test_same_seed_same_results_on_any_number_of_threads(tmp_path, mode):
     for threads in (1, 2):
         numba.set_num_threads(threads)
         try:
-            run(tiny(mode), tmp_path / f"t{threads}", log=lambda *a: None, simulator_options={"threads": threads} if mode == "physics" else None)
+            run(with_overrides(tiny(mode), {"physics.threads": threads}), tmp_path / f"t{threads}", log=lambda *a: None)
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
         outcomes.append(results_without_times(tmp_path / f"t{threads}"))

@@ -152,6 +152,47 @@ class GAConfig:
 
 
 @dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo options of physics mode (kinematic mode ignores them); saved in every config.json.
+
+    The defaults are the paper-faithful model: the cars follow eq. (1) to within 0.01%.
+    """
+
+    timestep: float = 0.01              # s; control_period / timestep must be a whole number
+    collide_cars: bool = False          # chassis-chassis contact (which then also counts as capture)
+    threads: int = 0                    # mujoco.batch thread pool; 0 = all cores (results do not depend on it)
+
+    def __post_init__(self) -> None:
+        _check_positive("physics.timestep", self.timestep)
+        if not isinstance(self.collide_cars, bool):
+            raise ConfigError(f"physics.collide_cars must be true or false, got {self.collide_cars!r}")
+        _check_count("physics.threads", self.threads, minimum=0)
+
+    def substeps(self, control_period: float) -> int:
+        """MuJoCo steps per control period, or a ConfigError naming physics.timestep."""
+        ratio = control_period / self.timestep
+        if self.timestep > control_period or abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(f"physics.timestep must divide game.control_period = {control_period:g} s into a whole "
+                              f"number of steps, got {self.timestep!r}")
+        return int(round(ratio))
+
+    @classmethod
+    def coerce(cls, value: "PhysicsConfig | dict | None") -> "PhysicsConfig":
+        """A PhysicsConfig from itself, a dict of its fields (unknown names refused) or None (defaults)."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            known = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ConfigError(f"unknown physics parameter(s) {unknown}; allowed: {sorted(known)}")
+            return cls(**value)
+        raise ConfigError(f"physics must be a PhysicsConfig, a dict of its fields or None, got {type(value).__name__}")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything one `reproduce` run needs; written to the run's folder."""
 
@@ -160,6 +201,7 @@ class RunConfig:
     stage1: GAConfig = field(default_factory=lambda: GAConfig(iterations=300, population=200, plays=600))
     stage2: GAConfig = field(default_factory=lambda: GAConfig(iterations=200, population=100, plays=600, mutation_scale=0.05))
     reward_ga: GAConfig = field(default_factory=lambda: GAConfig(iterations=500, population=200, plays=600))
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     eval_plays: int = 6000              # evaluation horizon from (6, 7): 600 s at T = 0.1 s
     seed: int = 0
     scale: str = "paper"
@@ -183,7 +225,7 @@ class RunConfig:
         game = GameConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.pop("game").items()})
         return cls(game=game, qlambda=QLambdaConfig(**data.pop("qlambda")),
                    stage1=GAConfig(**data.pop("stage1")), stage2=GAConfig(**data.pop("stage2")),
-                   reward_ga=GAConfig(**data.pop("reward_ga")), **data)
+                   reward_ga=GAConfig(**data.pop("reward_ga")), physics=PhysicsConfig(**data.pop("physics", {})), **data)
 
 
 MODES = ("kinematic", "physics")

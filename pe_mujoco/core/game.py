@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import MODES, ConfigError, GameConfig
+from .config import MODES, ConfigError, GameConfig, PhysicsConfig
 from .geometry import closing_reward, observe_batch
 
 
@@ -37,17 +37,16 @@ class StepResult:
     done: np.ndarray          # (B,) bool, game over (captured earlier, now, or out of plays)
 
 
-def make_simulator(mode: str, config: GameConfig, batch_size: int, **options):
-    """The simulator of `mode` for B games; the only place a mode name is looked at."""
+def make_simulator(mode: str, config: GameConfig, batch_size: int, physics: PhysicsConfig | dict | None = None):
+    """The simulator of `mode` for B games; the only place a mode name is looked at.
+    `physics` (MuJoCo options) shapes physics mode; kinematic mode has none to take."""
+    physics = PhysicsConfig.coerce(physics)
     if mode == "kinematic":
         from .kinematic import KinematicSimulator
-        options.pop("threads", None)           # the kinematic kernels need no thread pool of their own
-        if options:
-            raise ConfigError(f"kinematic mode takes no simulator options, got {sorted(options)}")
         return KinematicSimulator(config, batch_size)
     if mode == "physics":
         from .physics import PhysicsSimulator
-        return PhysicsSimulator(config, batch_size, **options)
+        return PhysicsSimulator(config, batch_size, physics)
     raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
 
 
@@ -70,13 +69,16 @@ def check_steering(name: str, value, batch_size: int) -> np.ndarray:
 class BatchedGame:
     """B independent games of one mode. Steering beyond a robot's limit is clipped."""
 
-    def __init__(self, config: GameConfig, batch_size: int, mode: str = "kinematic", **simulator_options):
+    def __init__(self, config: GameConfig, batch_size: int, mode: str = "kinematic",
+                 physics: PhysicsConfig | dict | None = None, *, simulator=None):
+        """`simulator` (optional) is a ready simulator of `mode` for these B games, e.g. one that
+        steps a given MjModel/MjData; by default the mode's own is built."""
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ConfigError(f"batch_size must be an integer >= 1, got {batch_size!r}")
         self.config = config
         self.batch_size = batch_size
         self.mode = mode
-        self.simulator = make_simulator(mode, config, batch_size, **simulator_options)
+        self.simulator = simulator if simulator is not None else make_simulator(mode, config, batch_size, physics)
         self.steer_limits = np.array(config.steer_limits)
         b = batch_size
         self.delta = np.zeros((b, 2))

@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from .config import ConfigError, GameConfig
+from .config import GameConfig, PhysicsConfig
 from .geometry import first_hit_along
 from .scene import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco
 
@@ -25,21 +25,18 @@ BATCH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION      # what a mujoco.batch row
 class PhysicsSimulator:
     mode = "physics"
 
-    def __init__(self, config: GameConfig, batch_size: int, *, timestep: float = 0.01, threads: int | None = None,
-                 collide_cars: bool = False):
+    def __init__(self, config: GameConfig, batch_size: int, physics: PhysicsConfig | None = None):
         from mujoco import batch as mujoco_batch
-        if not (isinstance(timestep, (int, float)) and 0 < timestep <= config.control_period):
-            raise ConfigError(f"timestep must be in (0, control_period], got {timestep!r}")
-        substeps = config.control_period / timestep
-        if abs(substeps - round(substeps)) > 1e-9:
-            raise ConfigError(f"control_period / timestep must be a whole number, got {substeps:g}")
+        physics = physics or PhysicsConfig()
+        collide_cars = physics.collide_cars
         self.config = config
+        self.physics = physics
         self.batch_size = batch_size
-        self.substeps = int(round(substeps))
-        self.model = compile_model(timestep=timestep, collide_cars=collide_cars)
+        self.substeps = physics.substeps(config.control_period)
+        self.model = compile_model(timestep=physics.timestep, collide_cars=collide_cars)
         self.cars = [CarIndex(self.model, role) for role in ("pursuer", "evader")]
         self.touch_sensor = int(self.model.sensor_adr[self.model.sensor("cars_touch").id]) if collide_cars else None
-        self.threads = threads or min(os.cpu_count() or 1, max(1, batch_size))
+        self.threads = physics.threads or min(os.cpu_count() or 1, max(1, batch_size))
         self.worlds = mujoco_batch.Batch(self.model, nsim=batch_size, nthread=self.threads)
         self._qpos, self._qvel, self._ctrl = (self.worlds.bind(name) for name in ("qpos", "qvel", "ctrl"))
         self._record = ("qpos", "sensordata") if collide_cars else ("qpos",)

@@ -22,16 +22,17 @@ from dm_control.rl import control  # noqa: E402
 from dm_control.suite import base  # noqa: E402
 from dm_env import specs  # noqa: E402
 
-from ..core.config import EVADER, PURSUER, ROLES, GameConfig  # noqa: E402
+from ..core.config import EVADER, PURSUER, ROLES, GameConfig, PhysicsConfig  # noqa: E402
 from ..core.game import BatchedGame, check_steering  # noqa: E402
 
 DEFAULT_TIME_LIMIT = 60.0        # s: the GA stages' 600-play games at T = 0.1 s
 OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_position")
 
 
-def get_model_and_assets(*, timestep: float = 0.01, collide_cars: bool = False):
+def get_model_and_assets(physics: PhysicsConfig | dict | None = None):
     """The chase scene's MJCF string and assets (the arena with both cars attached)."""
-    arena = car_model.arena_mjcf(timestep=timestep, collide_cars=collide_cars)
+    physics = PhysicsConfig.coerce(physics)
+    arena = car_model.arena_mjcf(timestep=physics.timestep, collide_cars=physics.collide_cars)
     return arena.to_xml_string(), arena.get_assets()
 
 
@@ -61,11 +62,11 @@ class Chase(base.Task):
     """Pursuer and evader; rewards by eq. (8); capture ends the episode with discount 0."""
 
     def __init__(self, mode: str = "kinematic", game: GameConfig | None = None, *,
-                 pursuer_start=(0.0, 0.0, 0.0), evader_start=None, random=None, simulator_options: dict | None = None):
+                 pursuer_start=(0.0, 0.0, 0.0), evader_start=None, random=None, physics: PhysicsConfig | dict | None = None):
         super().__init__(random=random)
         self.game_config = game or GameConfig()
         self.mode = mode
-        self.game = BatchedGame(self.game_config, 1, mode, **(simulator_options or {}))
+        self.game = BatchedGame(self.game_config, 1, mode, physics)
         self.pursuer_start = self._check_start("pursuer_start", pursuer_start)
         self.evader_start = None if evader_start is None else self._check_start("evader_start", evader_start)
         self._last_reward = np.zeros(2)
@@ -170,14 +171,14 @@ class ChaseEnvironment(control.Environment):
 
 def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.0, 0.0), evader_start=None,
          time_limit: float = DEFAULT_TIME_LIMIT, control_timestep: float = 0.1, random=None,
-         timestep: float = 0.01, collide_cars: bool = False, **overrides) -> ChaseEnvironment:
+         physics: PhysicsConfig | dict | None = None, **overrides) -> ChaseEnvironment:
     """The chase task as a dm_control Environment. `overrides` are GameConfig fields (speeds,
-    steering limits, capture_radius, ...); `timestep` and `collide_cars` shape the MuJoCo scene."""
+    steering limits, capture_radius, ...); `physics` (a PhysicsConfig or a dict of its fields,
+    e.g. {"timestep": 0.005, "collide_cars": True}) shapes the MuJoCo scene."""
     if task != "chase":
         raise ValueError(f"task must be 'chase', got {task!r}")
     game = GameConfig(control_period=control_timestep, **overrides)
-    physics = Physics.from_xml_string(*get_model_and_assets(timestep=timestep, collide_cars=collide_cars))
-    options = {"timestep": timestep, "collide_cars": collide_cars} if mode == "physics" else {}
-    chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random,
-                  simulator_options=options)
-    return ChaseEnvironment(physics, chase, time_limit=time_limit, control_timestep=control_timestep)
+    physics = PhysicsConfig.coerce(physics)
+    scene = Physics.from_xml_string(*get_model_and_assets(physics))
+    chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random, physics=physics)
+    return ChaseEnvironment(scene, chase, time_limit=time_limit, control_timestep=control_timestep)

@@ -25,7 +25,7 @@ from numba import njit
 from ..control.fused import game_period
 from ..control.tabular import (action_values, greedy_actions, state_centers, state_index, state_indices,
                                states_per_axis)
-from ..core.config import EVADER, PURSUER, GameConfig, QLambdaConfig
+from ..core.config import EVADER, PURSUER, GameConfig, PhysicsConfig, QLambdaConfig
 from ..core.game import BatchedGame
 from ..core.geometry import line_of_sight_errors
 from ..core.progress import progress_bar
@@ -213,12 +213,12 @@ def _plain_episode(game: BatchedGame, agents, start, draws, first_actions, alpha
 
 
 def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generator, *, mode: str = "kinematic",
-          simulator_options: dict | None = None, fused: bool | None = None, quiet: bool = True) -> QLambdaResult:
+          physics: PhysicsConfig | None = None, fused: bool | None = None, quiet: bool = True) -> QLambdaResult:
     """Run Algorithm 1 for both robots; return their tables and the per-episode history (Fig. 9, 10).
 
     fused=None uses the compiled loop when the simulator provides a numba kernel.
     """
-    game = BatchedGame(game_config, 1, mode, **(simulator_options or {}))
+    game = BatchedGame(game_config, 1, mode, physics)
     has_kernels = getattr(game.simulator, "fused_kernels", False)
     if fused is None:
         fused = has_kernels

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, QLambdaConfig
+from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig, QLambdaConfig
 from ..control.fuzzy import flc_on_points, parameter_bounds
 from ..core.game import BatchedGame
 from ..core.progress import progress_bar
@@ -56,7 +56,7 @@ def stage1(lookup_tables: list[dict], game: GameConfig, config: GAConfig, rng: n
 
 
 def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfig, rng: np.random.Generator,
-           *, mode: str = "kinematic", simulator_options: dict | None = None, quiet: bool = True,
+           *, mode: str = "kinematic", physics: PhysicsConfig | None = None, quiet: bool = True,
            resume: CoevolutionResult | None = None, on_checkpoint=None) -> CoevolutionResult:
     """Algorithm 2 stage 2: start from the best `population` controllers of stage 1 (step 1), then
     co-evolve on the capture time, ascending for the pursuer and descending for the evader."""
@@ -64,7 +64,7 @@ def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfi
     for population in stage1_result.populations:
         take = np.arange(config.population) % population.shape[0]
         populations.append(population[take])
-    game = BatchedGame(game_config, config.population, mode, **(simulator_options or {}))
+    game = BatchedGame(game_config, config.population, mode, physics)
     try:
         return coevolve(game, populations, config, rng, capture_time_fitness(config.plays * game_config.control_period),
                         minimize=(True, False), desc="stage 2: closed-loop GA", quiet=quiet, resume=resume,
@@ -86,18 +86,18 @@ class QLBGFCResult:
 
 
 def train(game: GameConfig, qlambda_config: QLambdaConfig, stage1_config: GAConfig, stage2_config: GAConfig,
-          rng: np.random.Generator, *, mode: str = "kinematic", simulator_options: dict | None = None,
+          rng: np.random.Generator, *, mode: str = "kinematic", physics: PhysicsConfig | None = None,
           quiet: bool = True, phase1: qlambda.QLambdaResult | None = None) -> QLBGFCResult:
     """The whole QLBGFC pipeline: phase 1, stage 1, stage 2, each timed."""
     times = {}
     start = time.perf_counter()
     if phase1 is None:
-        phase1 = qlambda.train(game, qlambda_config, rng, mode=mode, simulator_options=simulator_options, quiet=quiet)
+        phase1 = qlambda.train(game, qlambda_config, rng, mode=mode, physics=physics, quiet=quiet)
         times["phase1"] = time.perf_counter() - start
     start = time.perf_counter()
     s1 = stage1([phase1.lookup_table(PURSUER), phase1.lookup_table(EVADER)], game, stage1_config, rng, quiet=quiet)
     times["stage1"] = time.perf_counter() - start
     start = time.perf_counter()
-    s2 = stage2(s1, game, stage2_config, rng, mode=mode, simulator_options=simulator_options, quiet=quiet)
+    s2 = stage2(s1, game, stage2_config, rng, mode=mode, physics=physics, quiet=quiet)
     times["stage2"] = time.perf_counter() - start
     return QLBGFCResult(phase1, s1, s2, times)

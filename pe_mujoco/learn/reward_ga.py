@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.config import GAConfig, GameConfig
+from ..core.config import GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import parameter_bounds
 from ..core.game import BatchedGame
 from .coevolution import CoevolutionResult, coevolve, reward_fitness
@@ -12,11 +12,11 @@ from .ga import initial_population
 
 
 def train(game_config: GameConfig, config: GAConfig, rng: np.random.Generator, *, mode: str = "kinematic",
-          simulator_options: dict | None = None, quiet: bool = True, resume: CoevolutionResult | None = None,
+          physics: PhysicsConfig | None = None, quiet: bool = True, resume: CoevolutionResult | None = None,
           on_checkpoint=None) -> CoevolutionResult:
     populations = None if resume is not None else [initial_population(rng, *parameter_bounds(limit), config.population)
                                                    for limit in game_config.steer_limits]
-    game = BatchedGame(game_config, config.population, mode, **(simulator_options or {}))
+    game = BatchedGame(game_config, config.population, mode, physics)
     try:
         return coevolve(game, populations or resume.populations, config, rng, reward_fitness, minimize=(False, False),
                         desc="reward-based GA", quiet=quiet, resume=resume, on_checkpoint=on_checkpoint)

@@ -39,12 +39,12 @@ def evaluation_starts(paper_start=(6.0, 7.0)) -> np.ndarray:
     return np.array([paper_start, *grid])
 
 
-def study_config(scale: str, seed: int, mode: str, overrides: dict | None = None) -> RunConfig:
-    return with_overrides(preset(scale, seed=seed, mode=mode), dict(overrides or {}))
-
-
-def _simulator_options(mode: str, threads: int | None) -> dict:
-    return {"threads": threads} if mode == "physics" and threads else {}
+def study_config(scale: str, seed: int, mode: str, overrides: dict | None = None, threads: int | None = None) -> RunConfig:
+    """The run configuration of one job; `threads` sizes the physics thread pool (no effect on results)."""
+    config = with_overrides(preset(scale, seed=seed, mode=mode), dict(overrides or {}))
+    if threads:
+        config = with_overrides(config, {"physics.threads": threads})
+    return config
 
 
 # --- jobs -----------------------------------------------------------------------------------------
@@ -52,11 +52,11 @@ def train_job(folder: Path, *, technique: str, mode: str, seed: int, scale: str,
               threads: int | None = None) -> dict:
     """Train one technique in one mode; save its policies and learning curves into `folder`."""
     from ..learn import qlbgfc, reward_ga
-    config = study_config(scale, seed, mode, overrides)
-    game, options = config.game, _simulator_options(mode, threads)
+    config = study_config(scale, seed, mode, overrides, threads)
+    game = config.game
     if technique == "qlbgfc":
         result = qlbgfc.train(game, config.qlambda, config.stage1, config.stage2, np.random.default_rng(seed),
-                              mode=mode, simulator_options=options)
+                              mode=mode, physics=config.physics)
         phase1 = result.phase1
         for role in (PURSUER, EVADER):
             table = phase1.lookup_table(role)
@@ -68,7 +68,7 @@ def train_job(folder: Path, *, technique: str, mode: str, seed: int, scale: str,
     elif technique == "reward_ga":
         import time
         start = time.perf_counter()
-        result = reward_ga.train(game, config.reward_ga, np.random.default_rng([seed, 1]), mode=mode, simulator_options=options)
+        result = reward_ga.train(game, config.reward_ga, np.random.default_rng([seed, 1]), mode=mode, physics=config.physics)
         times = {"reward_ga": time.perf_counter() - start}
         for role in (PURSUER, EVADER):
             policy_files.save_controller(folder / f"reward_ga_{ROLES[role]}.json", role, result.best[role], game, "reward_ga")
@@ -101,9 +101,9 @@ def eval_job(folder: Path, *, study: str, mode: str, seed: int, scale: str, hori
              techniques=TECHNIQUES) -> dict:
     """Evaluate, in `mode`, every pair trained with `seed` (in both modes) and the classical one
     from all starts, and the cross-play of the pairs trained in `mode`."""
-    config = study_config(scale, seed, mode, overrides)
+    config = study_config(scale, seed, mode, overrides, threads)
     starts = evaluation_starts(config.game.eval_evader_start)
-    game = BatchedGame(config.game, len(starts), mode, **_simulator_options(mode, threads))
+    game = BatchedGame(config.game, len(starts), mode, config.physics)
     self_play, trajectories = {}, {}
     try:
         train_modes = list(dict.fromkeys(train_modes))

@@ -33,9 +33,9 @@ from ..control.rollout import play_games
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
 
 
-def evaluate_pair(config: RunConfig, pursuer, evader, start, *, simulator_options: dict | None = None):
+def evaluate_pair(config: RunConfig, pursuer, evader, start):
     """One recorded game from `start` (x, y): (capture time in s or None, poses (plays + 1, 2, 3))."""
-    game = BatchedGame(config.game, 1, config.mode, **(simulator_options or {}))
+    game = BatchedGame(config.game, 1, config.mode, config.physics)
     try:
         rollout = play_games(game, pursuer, evader, np.asarray(start, dtype=float)[None, :], config.eval_plays, record=True)
     finally:
@@ -96,8 +96,7 @@ def train_all(config: RunConfig, out: Path, rng: np.random.Generator, options: d
     return phase1, stage1, stage2, baseline, times
 
 
-def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: dict | None = None,
-        log=print, video: dict | None = None, resume: bool = False) -> dict:
+def run(config: RunConfig, out: Path, *, quiet: bool = True, log=print, video: dict | None = None, resume: bool = False) -> dict:
     """Train, evaluate and write everything into `out`; returns the results dict.
 
     resume=True continues the run whose checkpoints are in out/checkpoint (with its config.json);
@@ -115,7 +114,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
         storage.write_json(out / "config.json", config.to_dict())
     rng = np.random.default_rng(config.seed)
     game = config.game
-    options = dict(mode=config.mode, simulator_options=simulator_options, quiet=quiet)
+    options = dict(mode=config.mode, physics=config.physics, quiet=quiet)
     phase1, stage1, stage2, baseline, learning_time = train_all(config, out, rng, options, log)
     tables = [phase1.lookup_table(PURSUER), phase1.lookup_table(EVADER)]
     controllers = stage2.best
@@ -144,9 +143,9 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, simulator_options: 
     eval_start = game.eval_evader_start
     capture_time, paths = {}, {}
     for name, (pursuer, evader) in players.items():
-        capture_time[name], paths[name] = evaluate_pair(config, pursuer, evader, eval_start, simulator_options=simulator_options)
+        capture_time[name], paths[name] = evaluate_pair(config, pursuer, evader, eval_start)
     sharp_time, paths["classical_vs_sharp_turn"] = evaluate_pair(config, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game),
-                                                                 eval_start, simulator_options=simulator_options)
+                                                                 eval_start)
     storage.write_npz(out / "trajectories.npz", **paths)
 
     results = {
