@@ -1,5 +1,6 @@
 """Redraw a comparison study's figures and report from its results.json and paths.npz, without
-retraining.
+retraining (a folder written by `pe-mujoco compare` or `pe-mujoco sweep`; keys as in
+pe_mujoco.study.techniques).
 
     python experiments/compare_figures.py runs/compare
 """
@@ -8,7 +9,6 @@ from pathlib import Path
 
 from pe_mujoco.study import compare_plots
 from pe_mujoco.core import files as storage
-from pe_mujoco.control import policy_files
 
 
 def main() -> None:

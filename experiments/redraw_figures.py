@@ -10,8 +10,7 @@ import numpy as np
 from pe_mujoco.study import figures
 from pe_mujoco.study import report
 from pe_mujoco.core import files as storage
-from pe_mujoco.control import policy_files
-from pe_mujoco.core.config import RunConfig
+from pe_mujoco.core.config import ROLES, RunConfig
 
 
 def main() -> None:
@@ -21,7 +20,7 @@ def main() -> None:
     results = storage.read_json(args.run / "results.json")
     config = RunConfig.from_dict(storage.read_json(args.run / "config.json"))
     controllers = [np.asarray(storage.read_json(args.run / "policies" / f"qlbgfc_{role}.json")["params"])
-                   for role in ("pursuer", "evader")]
+                   for role in ROLES]
     for path in figures.draw_all(args.run, results):
         print(path)
     storage.write_text(args.run / "tables.md", report.tables_markdown(results, config, controllers))

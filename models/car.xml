@@ -3,7 +3,10 @@
      differential (a fixed tendon over both rear spins) by a velocity servo commanded in m/s.
      Frame: origin at the centre of the rear axle (site "reference"), x forward, wheelbase 1.0 m,
      track 0.8 m, wheel radius 0.2 m. Collision wheels are spheres (point contacts); the
-     cylinders are visual only. -->
+     cylinders are visual only. The values here are the paper's defaults: pe_mujoco.core.scene
+     sets the wheelbase (knuckle and chassis placement), chassis mass, tyre friction, servo
+     gains, the drive's ctrlrange (always covering the car's speed) and force limit from the
+     run's GameConfig and PhysicsConfig. -->
 <mujoco model="car">
   <compiler angle="radian" autolimits="true"/>
   <default>

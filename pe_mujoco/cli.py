@@ -1,21 +1,43 @@
-"""The `pe-mujoco` command line: reproduce, play, bench.
+"""The `pe-mujoco` command line: it parses arguments, calls pe_mujoco.study and prints.
 
-Errors a user can cause print one line and exit with status 2; no traceback.
+Subcommands are rows of SUBCOMMANDS (name, help, examples, arguments, run); a new one is one
+more `@subcommand(...)`-decorated function.
+
+Errors a user can cause, and OS errors a user can fix (permission denied, a full disk, a file
+where a folder should be...), print exactly one line on stderr and exit with status 2, from every
+subcommand; no traceback (PE_MUJOCO_DEBUG=1 shows it). Arguments are validated before any work
+(see pe_mujoco.study.validation); `args.given` holds the options given on the command line
+(not defaulted), so --resume can refuse flags that differ from the saved configuration.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
-EXAMPLES = {
-    "reproduce": "example: pe-mujoco reproduce --out runs/paper --scale paper --seed 0",
-    "play": "example: pe-mujoco play --pursuer classical --evader sharp-turn --start 6 7 --out runs/play",
-    "bench": "example: pe-mujoco bench --scale paper",
-    "compare": "example: pe-mujoco compare --out runs/compare --seeds 3 --scale quick --jobs 2",
-    "sweep": "example: pe-mujoco sweep --seeds 4 --techniques qlbgfc,reward_ga --modes kinematic --out runs/sweep --backend ray",
-}
+
+@dataclass(frozen=True)
+class Subcommand:
+    name: str
+    help: str
+    examples: tuple[str, ...]
+    arguments: Callable[[argparse.ArgumentParser], None]     # adds the subcommand's options
+    run: Callable[[argparse.Namespace], int]                 # the exit status
+
+
+SUBCOMMANDS: dict[str, Subcommand] = {}
+
+
+def subcommand(name: str, help: str, *examples: str, arguments: Callable[[argparse.ArgumentParser], None]):
+    """Register `run(args) -> exit status` as the subcommand `name` (in the order registered)."""
+    def register(run):
+        SUBCOMMANDS[name] = Subcommand(name, help, examples, arguments, run)
+        return run
+    return register
 
 
 class _Parser(argparse.ArgumentParser):
@@ -39,9 +61,13 @@ def _override(text: str):
     return key, parsed
 
 
-def _common(parser: argparse.ArgumentParser, *, out_default: str | None) -> None:
-    parser.add_argument("--mode", default="kinematic", help="simulation mode: kinematic (the paper's ideal model) or physics (MuJoCo)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+def _common(parser: argparse.ArgumentParser, *, out_default: str | None, study: bool = False) -> None:
+    if study:           # kept (refused with a pointer) so that argparse does not read --seed as --seeds
+        parser.add_argument("--mode", default=None, help="not a study option (refused): use --modes")
+        parser.add_argument("--seed", type=int, default=None, help="not a study option (refused): use --seeds N (seeds 0..N-1)")
+    else:
+        parser.add_argument("--mode", default="kinematic", help="simulation mode: kinematic (the paper's ideal model) or physics (MuJoCo)")
+        parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--out", default=out_default, help="output folder" + (f" (default {out_default})" if out_default else ""))
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--set", dest="overrides", action="append", type=_override, default=[], metavar="KEY=VALUE",
@@ -59,76 +85,73 @@ def _video_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _video_settings(args) -> dict:
-    from .envs.render import QUALITIES
-    if args.quality not in QUALITIES:
-        raise ValueError(f"--quality must be one of {list(QUALITIES)}, got {args.quality!r}")
-    return dict(camera=args.camera, quality=args.quality, fps=args.fps, width=args.width, height=args.height,
-                max_seconds=args.video_seconds)
+    from .study.validation import check_video
+    return check_video(dict(camera=args.camera, quality=args.quality, fps=args.fps, width=args.width,
+                            height=args.height, max_seconds=args.video_seconds))
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    formatter = argparse.RawDescriptionHelpFormatter
-
-    reproduce = sub.add_parser("reproduce", help="train all four techniques and regenerate the paper's figures and tables",
-                               epilog=EXAMPLES["reproduce"], formatter_class=formatter)
-    _common(reproduce, out_default="runs/reproduce")
-    reproduce.add_argument("--scale", default="paper", help="paper (Table I budgets) or quick (~10x smaller)")
-    reproduce.add_argument("--no-video", action="store_true", help="skip the video of QLBGFC from the evaluation start")
-    reproduce.add_argument("--resume", action="store_true",
-                           help="continue the interrupted run in --out from its checkpoints (with its saved config)")
-    _video_options(reproduce)
-
-    play = sub.add_parser("play", help="play one game between two policies and plot the paths",
-                          epilog=EXAMPLES["play"] + "\n         pe-mujoco play --pursuer runs/paper/policies/qlbgfc_pursuer.json "
-                          "--evader runs/paper/policies/qlbgfc_evader.json", formatter_class=formatter)
-    _common(play, out_default=None)
-    play.add_argument("--pursuer", default="classical", help="classical, or a saved policy file (policies/*.json of a run)")
-    play.add_argument("--evader", default="classical", help="classical, sharp-turn, or a saved policy file")
-    play.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), default=None, help="evader start (default 6 7)")
-    play.add_argument("--max-plays", type=int, default=6000, help="horizon in control periods (default 6000 = 600 s)")
-    play.add_argument("--video", default=None, help="render the game to a .mp4 or .gif file")
-    play.add_argument("--compare-modes", action="store_true",
-                      help="play in kinematic and physics mode; with --video, side by side (kinematic left)")
-    _video_options(play)
-
-    compare = sub.add_parser("compare", help="train every technique in both modes over seeds; evaluate in both; statistics",
-                             epilog=EXAMPLES["compare"], formatter_class=formatter)
-    _common(compare, out_default="runs/compare")
-    compare.add_argument("--seeds", type=int, default=5, help="seeds per technique and mode (default 5)")
-    compare.add_argument("--scale", default="quick", help="quick (default) or paper")
-    compare.add_argument("--jobs", type=int, default=None, help="parallel jobs (default: all cores)")
-    compare.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
-    compare.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
-
-    sweep = sub.add_parser("sweep", help="technique x mode x seed jobs, locally or on a Ray cluster, aggregated like compare",
-                           epilog=EXAMPLES["sweep"], formatter_class=formatter)
-    _common(sweep, out_default="runs/sweep")
-    sweep.add_argument("--seeds", type=int, default=5, help="seeds per technique and mode (default 5)")
-    sweep.add_argument("--techniques", default="qlambda,reward_ga,qlbgfc", help="comma-separated: qlambda, reward_ga, qlbgfc (classical is always evaluated)")
-    sweep.add_argument("--modes", default="kinematic,physics", help="comma-separated: kinematic, physics")
-    sweep.add_argument("--scale", default="quick", help="quick (default) or paper")
-    sweep.add_argument("--backend", default="local", help="local (a process pool here) or ray")
-    sweep.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
-    sweep.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
-    sweep.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
-    sweep.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
-
-    bench = sub.add_parser("bench", help="time each learning stage against the paper's, and the fast paths as ratios",
-                           epilog=EXAMPLES["bench"], formatter_class=formatter)
-    _common(bench, out_default=None)
-    bench.add_argument("--scale", default="paper", help="paper or quick")
-    return parser
+def _log(args):
+    return (lambda *a: None) if args.quiet else print
 
 
 def _config(args, scale: str):
-    from .core.config import preset, with_overrides
-    return with_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides))
+    from .core.config import preset
+    from .study.validation import apply_overrides
+    return apply_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides))
 
 
+def _given(args) -> set:
+    return getattr(args, "given", set())
+
+
+def _reproduce_config(args):
+    """The run's configuration; with --resume the saved one, and any --seed, --mode, --scale or
+    --set given that would change it is refused, naming the flags."""
+    if not args.resume:
+        return _config(args, args.scale)
+    from .core.config import ConfigError
+    from .study import outdir
+    from .study.reproduce import resume_config
+    from .study.validation import apply_overrides
+    saved = resume_config(Path(args.out))
+    given = {flag: getattr(args, name) for flag, name in (("--seed", "seed"), ("--mode", "mode"), ("--scale", "scale"))
+             if name in _given(args)}
+    if "overrides" in _given(args):
+        given["--set"] = dict(args.overrides)
+    conflicts = outdir.resume_conflicts(saved, given)
+    if conflicts:
+        raise ConfigError(f"--resume continues the run in {args.out} with its saved config.json, and these flags differ "
+                          f"from it: {'; '.join(conflicts)}. Drop them, or start over without --resume")
+    threads = {k: v for k, v in dict(args.overrides).items() if k == "physics.threads"}
+    return apply_overrides(saved, threads)
+
+
+# --- reproduce ------------------------------------------------------------------------------------
+def _reproduce_arguments(parser) -> None:
+    _common(parser, out_default="runs/reproduce")
+    parser.add_argument("--scale", default="paper", help="paper (Table I budgets) or quick (~10x smaller)")
+    parser.add_argument("--no-video", action="store_true", help="skip the video of QLBGFC from the evaluation start")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the interrupted run in --out from its checkpoints (with its saved config)")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="run seeds 0 ... K-1 as jobs into --out/seed_N, then --out/summary.json and summary.md "
+                             "(200 held-out starts, means over seeds); without it, one run of --seed")
+    parser.add_argument("--jobs", type=int, default=None, help="with --seeds: parallel seeds on the local backend (default: all cores)")
+    parser.add_argument("--backend", default=None, help="with --seeds: local (a process pool here, default) or ray")
+    parser.add_argument("--address", default=None, help="with --seeds --backend ray: the cluster address (default: a local Ray)")
+    _video_options(parser)
+
+
+@subcommand("reproduce", "train all four techniques and regenerate the paper's figures and tables",
+            "pe-mujoco reproduce --out runs/paper --scale paper --seed 0",
+            "pe-mujoco reproduce --out runs/seeds10 --seeds 10 --no-video --quiet", arguments=_reproduce_arguments)
 def cmd_reproduce(args) -> int:
+    if args.seeds is not None:
+        return _reproduce_seeds(args)
+    if args.jobs is not None or args.backend is not None or args.address is not None:
+        raise ValueError("--jobs, --backend and --address go with --seeds")
     video = None if args.no_video else _video_settings(args)
+    config = _reproduce_config(args)                      # validated before any work
     if video is not None:
         from .envs import gl
         try:
@@ -137,9 +160,7 @@ def cmd_reproduce(args) -> int:
             print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
             video = None
     from .study.reproduce import run
-    config = _config(args, args.scale)
-    results = run(config, Path(args.out), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print, video=video,
-                  resume=args.resume)
+    results = run(config, Path(args.out), quiet=args.quiet, log=_log(args), video=video, resume=args.resume)
     times = results["learning_time_s"]
     capture = ", ".join(f"{k} {'escape' if v is None else f'{v:.2f} s'}" for k, v in results["capture_time_s"].items())
     print(f"reproduce ({results['mode']}, {results['scale']}, seed {results['seed']}): QLBGFC learned in "
@@ -148,59 +169,173 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
-def cmd_play(args) -> int:
-    import dataclasses
-
-    from .study import figures
-    from .control import policy_files
-    from .core import files as storage
-    from .core.config import EVADER, PURSUER, RunConfig, with_overrides
-    if args.video:
-        if Path(args.video).suffix.lower() not in (".mp4", ".gif"):
-            raise ValueError(f"--video must end in .mp4 or .gif, got {args.video!r}")
-        video = _video_settings(args)
+def _reproduce_seeds(args) -> int:
+    """reproduce --seeds K: seeds 0 ... K-1 as jobs (pe_mujoco.study.seeds), then the summary."""
+    from .study import seeds
+    from .study.validation import check_jobs, check_seeds
+    check_seeds(args.seeds)
+    if args.jobs is not None:
+        check_jobs(args.jobs)
+    if "seed" in _given(args):
+        raise ValueError("--seeds K runs seeds 0 ... K-1; --seed N is for one run")
+    if args.resume:
+        given = [flag for flag, name in (("--mode", "mode"), ("--scale", "scale"), ("--set", "overrides")) if name in _given(args)]
+        if given:
+            raise ValueError(f"--resume continues the study in {args.out} with its saved seeds.json; drop {', '.join(given)}")
+    else:
+        _config(args, args.scale)                         # validates scale, mode and --set before any work
+    video = None if args.no_video else _video_settings(args)
+    if video is not None:
         from .envs import gl
-        gl.configure(args.gl)
-    from .study.reproduce import evaluate_pair
-    config = with_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays), dict(args.overrides))
-    pursuer = policy_files.load_policy(args.pursuer, PURSUER, config.game)
-    evader = policy_files.load_policy(args.evader, EVADER, config.game)
-    start = tuple(args.start) if args.start else config.game.eval_evader_start
-    labels = (policy_files.policy_label(args.pursuer), policy_files.policy_label(args.evader))
-    modes = ["kinematic", "physics"] if args.compare_modes else [config.mode]
-    games = []
-    for mode in modes:
-        capture, path = evaluate_pair(dataclasses.replace(config, mode=mode), pursuer, evader, start)
-        outcome = f"captured at {capture:.2f} s" if capture is not None else f"evader escaped (no capture within {config.eval_plays * config.game.control_period:.0f} s)"
-        print(f"{labels[0]} vs {labels[1]} from {start} ({mode}): {outcome}")
-        games.append((path, capture, mode, outcome))
-    if args.out:
-        out = Path(args.out)
-        storage.write_json(out / "play.json", {"pursuer": args.pursuer, "evader": args.evader, "start": list(start),
-                                               "modes": modes, "capture_time_s": {m: c for _, c, m, _ in games},
-                                               "config": config.to_dict()})
-        storage.write_npz(out / "trajectory.npz", **{mode: path for path, _, mode, _ in games})
-        import matplotlib.pyplot as plt
-        fig, ax = plt.subplots(figsize=(6, 5))
-        for path, _, mode, _ in games:
-            style = "--" if mode == "kinematic" and len(games) > 1 else "-"
-            ax.plot(path[:, 0, 0], path[:, 0, 1], "r" + style, label=f"pursuer ({mode})")
-            ax.plot(path[:, 1, 0], path[:, 1, 1], "b" + style, label=f"evader ({mode})")
-            ax.plot(*path[-1, :, :2].T, "ko", ms=4)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        ax.set_title(f"{labels[0]} vs {labels[1]}: " + "; ".join(f"{m}: {o}" for _, _, m, o in games), fontsize=8)
-        figures.save(fig, out / "paths.png")
-        print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
-    if args.video:
-        from .envs.render import write_chase_video
-        written, count = write_chase_video(args.video, [(p, c, m) for p, c, m, _ in games], labels=labels,
-                                           game=config.game, **video)
-        print(f"wrote {written} ({count} frames{', kinematic left, physics right' if len(games) > 1 else ''})")
+        try:
+            gl.configure(args.gl)
+        except gl.RenderingUnavailable as error:
+            print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
+            video = None
+    summary = seeds.run(Path(args.out), seeds=args.seeds, scale=args.scale, mode=args.mode, overrides=dict(args.overrides),
+                        backend=args.backend or "local", address=args.address, workers=args.jobs, video=video,
+                        quiet=args.quiet, log=_log(args), resume=args.resume)
+    print(f"reproduce ({summary['mode']}, {summary['scale']}, {len(summary['seeds'])} seeds): "
+          + seeds.headline(summary)[0].lstrip("- ").replace("**", "")
+          + f" Summary: {Path(args.out) / 'summary.md'}")
     return 0
 
 
+# --- play -----------------------------------------------------------------------------------------
+def _play_arguments(parser) -> None:
+    _common(parser, out_default=None)
+    parser.add_argument("--pursuer", default="classical", help="classical, or a saved policy file (policies/*.json of a run)")
+    parser.add_argument("--evader", default="classical", help="classical, sharp-turn, or a saved policy file")
+    parser.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), default=None, help="evader start (default 6 7)")
+    parser.add_argument("--max-plays", type=int, default=6000, help="horizon in control periods (default 6000 = 600 s)")
+    parser.add_argument("--video", default=None, help="render the game to a .mp4 or .gif file")
+    parser.add_argument("--compare-modes", action="store_true",
+                        help="play in kinematic and physics mode; with --video, side by side (kinematic left)")
+    parser.add_argument("--viewer", action="store_true",
+                        help="show the game live in MuJoCo's viewer, in real time (needs a display); ends at capture or --max-plays")
+    _video_options(parser)
+
+
+@subcommand("play", "play one game between two policies and plot the paths",
+            "pe-mujoco play --pursuer classical --evader sharp-turn --start 6 7 --out runs/play",
+            "pe-mujoco play --pursuer runs/paper/policies/qlbgfc_pursuer.json --evader runs/paper/policies/qlbgfc_evader.json",
+            arguments=_play_arguments)
+def cmd_play(args) -> int:
+    from .study import play
+    from .core.config import RunConfig
+    from .study import outdir, validation
+    validation.check_plays("--max-plays", args.max_plays)
+    validation.check_start(args.start)
+    if args.out:
+        outdir.check_folder(args.out)
+    video = None
+    if args.video:
+        play.check_video_path(args.video)
+        video = _video_settings(args)
+        from .envs import gl
+        gl.configure(args.gl)
+    config = validation.apply_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays),
+                                        dict(args.overrides))
+    if args.viewer:
+        return _play_live(args, config)
+    played = play.play(config, args.pursuer, args.evader, start=args.start,
+                       modes=["kinematic", "physics"] if args.compare_modes else None,
+                       out=Path(args.out) if args.out else None, video=args.video, video_settings=video,
+                       quiet=args.quiet)
+    labels, games = played["labels"], played["games"]
+    for game in games:
+        print(f"{labels[0]} vs {labels[1]} from {played['start']} ({game.mode}): {game.outcome}")
+    if args.out:
+        out = Path(args.out)
+        print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
+    if args.video:
+        print(f"wrote {played['written'][-1]} ({played['video_frames']} frames"
+              f"{', kinematic left, physics right' if len(games) > 1 else ''})")
+    return 0
+
+
+def _play_live(args, config) -> int:
+    """`play --viewer`: one live game in MuJoCo's viewer (a missing display is a one-line error)."""
+    if args.compare_modes or args.video:
+        raise ValueError("--viewer shows one live game: leave out --compare-modes and --video")
+    from .control.policy_files import load_policy
+    from .core.config import EVADER, PURSUER
+    from .envs.viewer import run_viewer
+    start = args.start if args.start is not None else config.game.eval_evader_start
+    result = run_viewer(load_policy(args.pursuer, PURSUER, config.game), load_policy(args.evader, EVADER, config.game),
+                        mode=config.mode, evader_start=(start[0], start[1], config.game.evader_heading),
+                        max_plays=args.max_plays, game=config.game)
+    outcome = (f"captured at {result['time']:.2f} s" if result["captured"]
+               else f"no capture within {result['time']:.2f} s" + (" (window closed)" if result["closed"] else ""))
+    print(f"{args.pursuer} vs {args.evader} ({config.mode}, viewer): {outcome}")
+    return 0
+
+
+# --- compare / sweep ------------------------------------------------------------------------------
+def _comma_list(name: str, allowed):
+    def parse(text: str) -> list[str]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        unknown = [item for item in items if item not in allowed]
+        if not items or unknown:
+            raise argparse.ArgumentTypeError(f"{name} must be a comma-separated list of {list(allowed)}, got {text!r}")
+        return list(dict.fromkeys(items))
+    return parse
+
+
+def _study_arguments(out_default: str):
+    def add(parser) -> None:
+        from .core.config import MODES
+        from .study.techniques import LEARNED
+        _common(parser, out_default=out_default, study=True)
+        parser.add_argument("--seeds", type=int, default=5, help="seeds per technique and mode (default 5)")
+        parser.add_argument("--techniques", type=_comma_list("--techniques", LEARNED), default=list(LEARNED),
+                            help="comma-separated: " + ", ".join(LEARNED) + " (default all; classical is always evaluated)")
+        parser.add_argument("--modes", type=_comma_list("--modes", MODES), default=list(MODES),
+                            help="comma-separated: " + ", ".join(MODES) + " (default both)")
+        parser.add_argument("--scale", default="quick", help="quick (default) or paper")
+        parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
+        parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+        parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
+        parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
+        parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+    return add
+
+
+def cmd_compare(args) -> int:
+    from .core.config import ConfigError, preset
+    from .study.compare import run
+    from .study.compare_plots import reading
+    if args.seed is not None:
+        raise ConfigError(f"{args.command} has no --seed: --seeds N runs seeds 0..N-1 (got --seed {args.seed})")
+    if args.mode is not None:
+        raise ConfigError(f"{args.command} has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
+    preset(args.scale)                                    # validates the scale before any work
+    results = run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
+                  backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
+                  overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume)
+    print(f"{args.command} ({args.backend}, {args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
+          f"{', '.join(args.modes)}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
+          + f" Results: {Path(args.out) / 'results.json'}, report: {Path(args.out) / 'report.md'}")
+    return 0
+
+
+subcommand("compare", "train every technique in each mode over seeds; evaluate in each; statistics (local or Ray)",
+           "pe-mujoco compare --out runs/compare --seeds 3 --scale quick --jobs 2",
+           arguments=_study_arguments("runs/compare"))(cmd_compare)
+subcommand("sweep", "the same study as compare (another name, another default --out): technique x mode x seed jobs, "
+           "locally or on a Ray cluster",
+           "pe-mujoco sweep --seeds 4 --techniques qlbgfc,reward_ga --modes kinematic --out runs/sweep --backend ray",
+           arguments=_study_arguments("runs/sweep"))(cmd_compare)
+
+
+# --- bench ----------------------------------------------------------------------------------------
+def _bench_arguments(parser) -> None:
+    _common(parser, out_default=None)
+    parser.add_argument("--scale", default="paper", help="paper or quick")
+
+
+@subcommand("bench", "time each learning stage against the paper's, and the fast paths as ratios",
+            "pe-mujoco bench --scale paper", arguments=_bench_arguments)
 def cmd_bench(args) -> int:
     from .envs import gl
     try:
@@ -212,49 +347,124 @@ def cmd_bench(args) -> int:
     return 0
 
 
-def cmd_compare(args) -> int:
-    from .study.compare import run
-    from .core.config import preset
-    preset(args.scale)                                    # validates the scale before any work
-    results = run(Path(args.out), seeds=args.seeds, scale=args.scale, workers=args.jobs, horizon_s=args.horizon,
-                  overrides=dict(args.overrides), quiet=args.quiet, log=(lambda *a: None) if args.quiet else print,
-                  resume=args.resume)
-    from .study.compare_plots import reading
-    print(f"compare ({args.seeds} seeds, {args.scale}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
-          + f" Report: {Path(args.out) / 'report.md'}")
+# --- regimes --------------------------------------------------------------------------------------
+def _grid_item(text: str):
+    from .study.regimes import parse_grid_item
+    try:
+        return parse_grid_item(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _regimes_arguments(parser) -> None:
+    _common(parser, out_default="runs/regimes")
+    parser.add_argument("--grid", action="append", type=_grid_item, default=[], metavar="KEY=V1,V2,...",
+                        help="one grid axis: physics.NAME, game.NAME or speed_scale (multiplies both speeds); repeat "
+                             "for more axes (default --grid physics.friction=1.2,0.4,0.1 --grid speed_scale=1,2,4)")
+    parser.add_argument("--policies", default=None, metavar="RUN_DIR",
+                        help="also play the learned pairs of a reproduce run (RUN_DIR/policies/*.json)")
+    parser.add_argument("--preset", default="quick", help="quick (13 starts, 60 s games, default) or full (25 starts, 120 s)")
+    parser.add_argument("--starts", type=int, default=None, help="evader starts per grid point (default: the preset's)")
+    parser.add_argument("--horizon", type=float, default=None, help="seconds per game (default: the preset's)")
+    parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
+    parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    parser.add_argument("--jobs", type=int, default=None, help="grid points at once on the local backend (default: all cores)")
+
+
+def cmd_regimes(args) -> int:
+    from .study import jobs as job_runner
+    from .study.regimes import point_reading, run
+    submit = job_runner.submitter(args.backend, args.address, quiet=args.quiet)
+    try:
+        study = run(Path(args.out), grid=dict(args.grid) or None, policies=args.policies, preset=args.preset,
+                    starts=args.starts, horizon_s=args.horizon, workers=args.jobs, quiet=args.quiet, submit=submit,
+                    base=dict(args.overrides), log=_log(args))
+    finally:
+        job_runner.shutdown(args.backend, args.address)
+    for point in study["points"]:
+        print("- " + point_reading(point).replace("**", ""))
+    out = Path(args.out)
+    print(f"Results: {out / 'results.json'}, report: {out / 'report.md'}, figures: {out / 'figures'}")
     return 0
 
 
-def cmd_sweep(args) -> int:
-    from .study import sweep
-    from .study.compare import LEARNED
-    from .core.config import MODES, preset
-    preset(args.scale)
-    techniques = sweep.parse_list("--techniques", args.techniques, LEARNED)
-    modes = sweep.parse_list("--modes", args.modes, MODES)
-    sweep.run(Path(args.out), seeds=args.seeds, techniques=techniques, modes=modes, backend=args.backend,
-              address=args.address, scale=args.scale, workers=args.jobs, horizon_s=args.horizon,
-              overrides=dict(args.overrides), quiet=args.quiet, resume=args.resume,
-              log=(lambda *a: None) if args.quiet else print)
-    print(f"sweep ({args.backend}, {args.seeds} seeds, {', '.join(techniques)} in {', '.join(modes)}): "
-          f"results in {Path(args.out) / 'results.json'}, report {Path(args.out) / 'report.md'}")
-    return 0
+subcommand("regimes", "where the ideal model fails: a grid over physics and game parameters, both modes, with statistics",
+           "pe-mujoco regimes --out runs/regimes --grid physics.friction=1.2,0.4,0.1 --grid speed_scale=1,2,4",
+           "pe-mujoco regimes --out runs/regimes_steer --grid physics.steer_rate_limit=null,1,0.25 --grid speed_scale=1,2,4",
+           arguments=_regimes_arguments)(cmd_regimes)
 
 
-COMMANDS = {"reproduce": cmd_reproduce, "play": cmd_play, "bench": cmd_bench, "compare": cmd_compare, "sweep": cmd_sweep}
+# --- the parser -----------------------------------------------------------------------------------
+EXAMPLES = {name: "example: " + command.examples[0] for name, command in SUBCOMMANDS.items()}
+COMMANDS = {name: command.run for name, command in SUBCOMMANDS.items()}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for command in SUBCOMMANDS.values():
+        epilog = "example: " + "\n         ".join(command.examples)
+        command.arguments(sub.add_parser(command.name, help=command.help, epilog=epilog,
+                                         formatter_class=argparse.RawDescriptionHelpFormatter))
+    return parser
+
+
+def _given_options(argv: list[str]) -> set[str]:
+    """The dests of the options given on the command line (a second parse with no defaults)."""
+    parser = build_parser()
+    parsers = [parser]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            parsers += list(action.choices.values())
+    for each in parsers:
+        for action in each._actions:
+            if not isinstance(action, (argparse._SubParsersAction, argparse._HelpAction)):
+                action.default = argparse.SUPPRESS
+    return set(vars(parser.parse_args(argv))) - {"command"}
+
+
+def _os_error_text(error: OSError) -> str:
+    if error.strerror is None:                # our own messages (e.g. FileNotFoundError("nothing to resume..."))
+        return str(error) or type(error).__name__
+    hint = {28: " (the disk is full: free some space or choose another --out)",
+            13: " (choose a folder you can write to)", 1: " (choose a folder you can write to)",
+            30: " (a read-only filesystem: choose another --out)"}.get(error.errno, "")
+    where = "" if error.filename is None else f": {error.filename}" + (f" -> {error.filename2}" if error.filename2 else "")
+    return f"{error.strerror}{where}{hint}"
+
+
+def error_line(error: BaseException) -> str:
+    """The one line a user sees for an error."""
+    if isinstance(error, OSError):
+        text = _os_error_text(error)
+    elif isinstance(error, MemoryError):
+        text = "out of memory" + (f" ({error})" if str(error) else "") + "; ask for less (--seeds, --max-plays, --set sizes)"
+    elif isinstance(error, (TypeError, KeyError, AttributeError)):
+        text = f"malformed input ({type(error).__name__}: {error}); PE_MUJOCO_DEBUG=1 shows where"
+    elif isinstance(error, (OverflowError, ZeroDivisionError)):
+        text = f"a value out of range ({type(error).__name__}: {error}); check the --set values and options"
+    else:
+        text = str(error) or type(error).__name__
+    return " ".join(text.split())
+
+
+USER_ERRORS = (ValueError, RuntimeError, OSError, TypeError, KeyError, AttributeError, OverflowError,
+               ZeroDivisionError, MemoryError)          # ConfigError, PolicyFileError, CorruptFileError are ValueErrors
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .core.config import ConfigError
-    from .control.policy_files import PolicyFileError
-    from .core.files import CorruptFileError
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    args.given = _given_options(argv)
     warnings.simplefilter("default")
+    warnings.filterwarnings("ignore", category=DeprecationWarning)      # for developers, not a user's error line
     try:
-        return COMMANDS[args.command](args)
-    except (ConfigError, PolicyFileError, CorruptFileError, FileNotFoundError, ValueError, RuntimeError) as error:
-        print(f"pe-mujoco {args.command}: error: {error}", file=sys.stderr)
+        return SUBCOMMANDS[args.command].run(args)
+    except USER_ERRORS as error:
+        if os.environ.get("PE_MUJOCO_DEBUG"):
+            raise
+        print(f"pe-mujoco {args.command}: error: {error_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"pe-mujoco {args.command}: interrupted; finished files are kept in the output folder", file=sys.stderr)

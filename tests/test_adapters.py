@@ -65,7 +65,8 @@ def test_gymnasium_views_pass_check_env(mode, env_id):
     env = gymnasium.make(env_id, mode=mode, time_limit=5.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")          # infinite Box bounds are intended (positions are unbounded)
-        check_env(env.unwrapped)
+        # "human" needs a display: that render check runs under Xvfb in tests/test_ecosystem.py
+        check_env(env.unwrapped, skip_render_check=True)
     env.close()
 
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from pe_mujoco import GameConfig
-from pe_mujoco.core.config import EVADER, PURSUER, QLambdaConfig
 from pe_mujoco.control.policies import FuzzyPolicy, LookupTablePolicy
-from pe_mujoco.core.files import write_json
 from pe_mujoco.control.policy_files import PolicyFileError, load_policy, save_controller, save_lookup_table
+from pe_mujoco.core.config import EVADER, PURSUER, QLambdaConfig
+from pe_mujoco.core.files import _atomic_write, read_json, read_npz, write_json, write_npz
 
 
 def cli(*args, cwd=None):
@@ -48,10 +48,32 @@ def test_user_errors_print_one_line_and_exit_non_zero(args, message, tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-def test_help_has_an_example():
-    for command in ("reproduce", "play", "bench"):
-        result = cli(command, "--help")
-        assert result.returncode == 0 and "example:" in result.stdout
+def subcommands():
+    """Every subcommand of the real parser, so that a new one is covered without editing this test."""
+    import argparse
+
+    from pe_mujoco.cli import build_parser
+    actions = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    assert len(actions) == 1
+    return sorted(actions[0].choices)
+
+
+def test_every_subcommand_is_found():
+    assert set(subcommands()) >= {"reproduce", "play", "compare", "sweep", "bench"}
+
+
+@pytest.mark.parametrize("command", subcommands())
+def test_help_exits_zero_and_shows_an_example_that_parses(command):
+    import shlex
+
+    from pe_mujoco.cli import build_parser
+    result = cli(command, "--help")
+    assert result.returncode == 0, result.stderr
+    examples = [line.split("example:", 1)[1].strip() for line in result.stdout.splitlines() if "example:" in line]
+    assert examples, f"`pe-mujoco {command} --help` shows no example"
+    argv = shlex.split(examples[0])
+    assert argv[:2] == ["pe-mujoco", command], examples[0]
+    build_parser().parse_args(argv[1:])                  # the example is a valid command line (exit 2 otherwise)
 
 
 def test_saved_policies_load_back_and_steer_identically(tmp_path, rng):
@@ -89,7 +111,42 @@ def test_corrupt_or_foreign_policy_files_give_clear_errors(tmp_path):
         load_policy(str(tmp_path / "p.json"), PURSUER, GameConfig(pursuer_speed=2.0))
 
 
-def test_atomic_write_leaves_no_partial_file(tmp_path):
-    with pytest.raises(TypeError):
-        write_json(tmp_path / "r.json", {"bad": object()})
-    assert list(tmp_path.iterdir()) == []
+class WriteFailed(Exception):
+    pass
+
+
+def test_a_write_that_fails_part_way_keeps_the_earlier_file_and_leaves_no_temporary(tmp_path):
+    path = tmp_path / "r.json"
+    write_json(path, {"run": 1})
+    before = path.read_bytes()
+    seen = {}
+
+    def write_then_fail(stream):
+        stream.write(b'{"run": 2, "partial": [1, 2, 3')            # half a JSON document...
+        stream.flush()
+        seen["files"] = {p.name: p.stat().st_size for p in tmp_path.iterdir()}
+        raise WriteFailed("disk full")                              # ...then the writer dies
+
+    with pytest.raises(WriteFailed):
+        _atomic_write(path, write_then_fail)
+    temporaries = [name for name in seen["files"] if name != "r.json"]
+    assert len(temporaries) == 1 and seen["files"][temporaries[0]] > 0     # bytes really were written somewhere
+    assert path.read_bytes() == before and read_json(path) == {"run": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+class ExplodesWhenPickled:
+    def __reduce__(self):
+        raise WriteFailed("cannot serialize")
+
+
+def test_an_npz_that_fails_mid_serialization_keeps_the_earlier_file(tmp_path):
+    path = tmp_path / "c.npz"
+    write_npz(path, q=np.arange(6.0))
+    before = path.read_bytes()
+    big = np.random.default_rng(0).random(200_000)                  # written to the stream before the failure
+    with pytest.raises(WriteFailed):
+        write_npz(path, a=big, b=np.array([ExplodesWhenPickled()], dtype=object))
+    assert path.read_bytes() == before
+    np.testing.assert_array_equal(read_npz(path)["q"], np.arange(6.0))
+    assert [p.name for p in tmp_path.iterdir()] == ["c.npz"]

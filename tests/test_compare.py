@@ -1,15 +1,17 @@
 """The comparison study: statistics from known samples, numbers from the job files, resume."""
 import json
 import math
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from pe_mujoco.study import compare
-from pe_mujoco.study import jobs
-from pe_mujoco.study import stats
+from pe_mujoco.core.files import jsonable
+from pe_mujoco.study import compare, driver, jobs, stats
+from pe_mujoco.study import techniques as tech
 
 TINY = {"qlambda.episodes": 6, "qlambda.max_plays": 200, "stage1.iterations": 4, "stage1.population": 8,
         "stage2.iterations": 2, "stage2.population": 6, "stage2.plays": 80, "reward_ga.iterations": 2,
@@ -72,34 +74,69 @@ def test_study_numbers_are_computed_from_the_job_files(kinematic_study):
     pooled = []
     for seed in range(2):
         data = json.loads((out / "jobs" / f"eval_kinematic_s{seed}" / "result.json").read_text())
-        pooled += data["self_play"]["qlbgfc__kinematic"]
+        pooled += data["self_play"]["qlbgfc@kinematic"]
     pooled = np.array(pooled, dtype=float)
-    entry = results["summary"]["qlbgfc|trained:kinematic|evaluated:kinematic"]
+    entry = results["summary"]["kinematic"]["qlbgfc@kinematic"]
     assert entry["games"] == 50 and entry["captured"] == int(np.isfinite(pooled).sum())
     assert entry["capture_time_s"] == stats.mean_ci(pooled)
-    classical = results["summary"]["classical|trained:none|evaluated:kinematic"]
+    classical = results["summary"]["kinematic"]["classical"]
     if entry["capture_time_s"]["mean"] is not None:
         assert entry["gap_to_classical_s"] == pytest.approx(entry["capture_time_s"]["mean"] - classical["capture_time_s"]["mean"])
-    assert set(results["cross_play"]["kinematic"]) == {f"{p}|{e}" for p in compare.TECHNIQUES for e in compare.TECHNIQUES}
+    assert set(results["summary"]["kinematic"]) == {"classical", "qlambda@kinematic", "reward_ga@kinematic", "qlbgfc@kinematic"}
+    assert set(results["cross_play"]["kinematic"]) == {f"{p}_vs_{e}" for p in tech.NAMES for e in tech.NAMES}
+    cross = []
+    for seed in range(2):
+        cross += json.loads((out / "jobs" / f"eval_kinematic_s{seed}" / "result.json").read_text())["cross_play"]["qlbgfc_vs_classical"]
+    assert results["cross_play"]["kinematic"]["qlbgfc_vs_classical"]["captured"] == int(np.isfinite(np.array(cross, dtype=float)).sum())
+    assert set(results["learning_time_s"]) == {"qlbgfc@kinematic", "reward_ga@kinematic"}
+    assert set(results["learning_time_s"]["qlbgfc@kinematic"]) == {"phase1", "stage1", "stage2"}
+    assert len(results["learning_curves"]["qlbgfc@kinematic"]["q_norm"]) == 2          # one curve per seed
     assert (out / "report.md").read_text().startswith("# Ideal vs physics")
     assert (out / "figures" / "cross_play.png").is_file()
 
 
-def test_divergence_is_zero_when_both_modes_are_kinematic(kinematic_study, tmp_path):
+def test_a_training_job_is_the_driver_on_the_jobs_configuration(kinematic_study):
+    out, _ = kinematic_study
+    config = compare.study_config("quick", 1, "kinematic", TINY)
+    expected = driver.train("qlbgfc", config)
+    for role, name in enumerate(("pursuer", "evader")):
+        saved = json.loads((out / "jobs" / "train_qlbgfc_kinematic_s1" / f"qlbgfc_{name}.json").read_text())["params"]
+        np.testing.assert_array_equal(np.array(saved), expected.stage2.best[role])
+        table = json.loads((out / "jobs" / "train_qlbgfc_kinematic_s1" / f"qlambda_{name}.json").read_text())["q_table"]
+        np.testing.assert_array_equal(np.array(table), expected.phase1.q_tables[role])
+    assert (out / "jobs" / "train_qlbgfc_kinematic_s1" / "checkpoint" / "stage2.npz").is_file()
+
+
+def test_a_repeated_mode_is_two_separate_evaluations_and_their_divergence_is_measured(kinematic_study, tmp_path):
     out, results = kinematic_study
-    assert results["divergence"]
-    for entry in results["divergence"].values():
+    for seed in range(2):                                    # two evaluation jobs per seed, each its own files
+        first, second = out / "jobs" / f"eval_kinematic_s{seed}", out / "jobs" / f"eval_kinematic_s{seed}_r1"
+        assert json.loads((second / "result.json").read_text())["repeat"] == 1
+        assert (first / "trajectories.npz").is_file() and (second / "trajectories.npz").is_file()
+        assert (first / "trajectories.npz").stat().st_ino != (second / "trajectories.npz").stat().st_ino
+    assert set(results["divergence"]) == {"classical", "qlambda@kinematic", "reward_ga@kinematic", "qlbgfc@kinematic"}
+    for entry in results["divergence"].values():              # the kinematic evaluation is deterministic
         assert entry["mean_m"]["mean"] == 0.0 and entry["max_m"] == 0.0
-    # and from two separate kinematic evaluations of the same controllers, not one file read twice
-    again = compare.eval_job(tmp_path, study=str(out), mode="kinematic", seed=1, scale="quick", horizon_plays=150,
-                             overrides=TINY, train_modes=["kinematic"])
-    first = np.load(out / "jobs" / "eval_kinematic_s1" / "trajectories.npz")
-    second = np.load(tmp_path / "trajectories.npz")
-    for key in ("qlbgfc__kinematic", "reward_ga__kinematic", "qlambda__kinematic", "classical__none"):
-        means, maxima = compare.trajectory_divergence(first[key], first[f"{key}__plays"], second[key], second[f"{key}__plays"])
-        assert means.shape == (25,) and np.all(maxima == 0.0)
-    saved = json.loads((out / "jobs" / "eval_kinematic_s1" / "result.json").read_text())["self_play"]["qlbgfc__kinematic"]
-    np.testing.assert_array_equal(np.array(again["self_play"]["qlbgfc__kinematic"], dtype=float), np.array(saved, dtype=float))
+    # the aggregate does read the second evaluation: shift its QLBGFC paths by 0.5 m and it sees 0.5 m
+    copy = tmp_path / "study"
+    shutil.copytree(out, copy)
+    for seed in range(2):
+        path = copy / "jobs" / f"eval_kinematic_s{seed}_r1" / "trajectories.npz"
+        data = dict(np.load(path))
+        data["qlbgfc@kinematic"] = data["qlbgfc@kinematic"].copy()
+        data["qlbgfc@kinematic"][..., 0] += 0.5
+        np.savez(path, **data)
+    train = [json.loads(p.read_text()) for p in sorted(copy.glob("jobs/train_*/result.json"))]
+    evaluations = [json.loads(p.read_text()) for p in sorted(copy.glob("jobs/eval_*/result.json"))]
+    shifted = compare.aggregate(copy, 2, train, evaluations, modes=KINEMATIC_TWICE, techniques=tech.NAMES)
+    assert shifted["divergence"]["qlbgfc@kinematic"]["mean_m"]["mean"] == pytest.approx(0.5, abs=1e-6)
+    assert shifted["divergence"]["qlbgfc@kinematic"]["max_m"] == pytest.approx(0.5, abs=1e-6)
+    assert shifted["divergence"]["reward_ga@kinematic"]["max_m"] == 0.0
+    # and a fresh evaluation of the same controllers gives the saved numbers again
+    again = compare.eval_job(tmp_path, study=str(out), config=compare.study_config("quick", 1, "kinematic", TINY, None, 150).to_dict(),
+                             train_modes=["kinematic"])
+    saved = json.loads((out / "jobs" / "eval_kinematic_s1" / "result.json").read_text())
+    assert jsonable(again["self_play"]) == saved["self_play"] and jsonable(again["cross_play"]) == saved["cross_play"]
 
 
 def test_a_resumed_study_gives_the_same_results_as_an_uninterrupted_one(kinematic_study, tmp_path):
@@ -114,6 +151,17 @@ def test_a_resumed_study_gives_the_same_results_as_an_uninterrupted_one(kinemati
     assert strip_times(resumed) == strip_times(uninterrupted)
 
 
+def test_bad_study_arguments_are_refused_before_anything_is_removed(kinematic_study):
+    out, _ = kinematic_study
+    before = sorted(p.name for p in (out / "jobs").iterdir())
+    for kwargs, message in ((dict(workers=0), "jobs must be"), (dict(backend="slurm"), "backend must be"),
+                            (dict(address="x:1"), "--address goes with"), (dict(techniques=["magic"]), "unknown technique"),
+                            (dict(modes=("ideal",)), "modes must be"), (dict(seeds=0), "seeds must be")):
+        with pytest.raises(ValueError, match=message):
+            compare.run(out, **{"seeds": 2, "overrides": TINY, "resume": False, "log": lambda *a: None, **kwargs})
+    assert sorted(p.name for p in (out / "jobs").iterdir()) == before
+
+
 def test_cli_compare_in_both_modes_at_a_tiny_scale(tmp_path):
     sets = [arg for key, value in TINY.items() for arg in ("--set", f"{key}={value}")]
     result = subprocess.run([sys.executable, "-m", "pe_mujoco", "compare", "--out", str(tmp_path), "--seeds", "1",
@@ -121,7 +169,17 @@ def test_cli_compare_in_both_modes_at_a_tiny_scale(tmp_path):
     assert result.returncode == 0, result.stderr
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["modes"] == ["kinematic", "physics"]
-    assert "classical|trained:none" in results["divergence"]
-    assert results["divergence"]["classical|trained:none"]["max_m"] > 0          # physics is not the integrator
+    assert set(results["summary"]["physics"]) == {"classical", *(f"{t}@{m}" for t in tech.LEARNED for m in ("kinematic", "physics"))}
+    assert results["divergence"]["classical"]["max_m"] > 0          # physics is not the integrator
+    paths = np.load(tmp_path / "paths.npz")
+    assert {"kinematic/qlbgfc@kinematic", "physics/qlbgfc@kinematic", "physics/classical"} <= set(paths.files)
     for name in ("paths_ideal_vs_physics.png", "capture_time_ci.png", "cross_play.png", "learning_curves.png"):
         assert (tmp_path / "figures" / name).is_file()
+    # the figures and report redraw from results.json alone
+    for name in ("report.md", "figures/cross_play.png"):
+        (tmp_path / name).unlink()
+    redraw = subprocess.run([sys.executable, "experiments/compare_figures.py", str(tmp_path)], capture_output=True, text=True,
+                            timeout=300, cwd=Path(__file__).parents[1])
+    assert redraw.returncode == 0, redraw.stderr
+    assert (tmp_path / "report.md").read_text().startswith("# Ideal vs physics")
+    assert (tmp_path / "figures" / "cross_play.png").is_file()

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 
 from pe_mujoco import BatchedGame, GameConfig
-from pe_mujoco.core.geometry import line_of_sight, wrap_angle
-from pe_mujoco.control.policies import ClassicalPolicy, SharpTurnEvader
+from pe_mujoco.control.fuzzy import parameter_bounds
+from pe_mujoco.control.policies import ClassicalPolicy, FuzzyPolicy, SharpTurnEvader
 from pe_mujoco.control.rollout import play_games
+from pe_mujoco.core.geometry import closing_reward, line_of_sight, wrap_angle
 
 
 def drive(config, pursuer_u, evader_u, evader_start, plays):
@@ -98,6 +99,60 @@ def test_a_pass_through_between_samples_counts_as_capture():
     # without the pass-through, the end sample alone would have missed it
     end = game.simulator.poses[0]
     assert math.hypot(*(end[1, :2] - end[0, :2])) > config.capture_radius
+    # D is the capture radius at the capture instant, and the reward closes from D(0) to it
+    assert game.distance[0] == config.capture_radius
+    assert result.reward[0, 0] == pytest.approx((math.hypot(0.08, 0.095) - 0.1) / config.max_closing_distance, rel=1e-12)
+
+
+def test_a_game_that_starts_within_the_capture_radius_is_over_at_time_zero():
+    config = GameConfig()
+    game = BatchedGame(config, 2)
+    obs = game.reset(np.array([[0.06, 0.05], [3.0, 4.0]]), max_plays=10)
+    np.testing.assert_array_equal(game.captured, [True, False])
+    np.testing.assert_array_equal(game.done, [True, False])
+    assert game.capture_time[0] == 0.0 and np.isnan(game.capture_time[1])
+    np.testing.assert_allclose(obs.distance, [math.hypot(0.06, 0.05), 5.0])
+    np.testing.assert_array_equal(obs.delta_rate, 0.0)
+    before = game.simulator.poses[0].copy()
+    result = game.step([0.3, 0.3], [0.5, 0.5])
+    np.testing.assert_array_equal(result.observation.poses[0], before)       # frozen
+    assert result.reward[0, 0] == 0.0 and not result.captured[0]
+
+
+def _fuzzy_populations(rng, size, config):
+    return [FuzzyPolicy(role, rng.uniform(*parameter_bounds(limit), (size, 21)), config)
+            for role, limit in enumerate(config.steer_limits)]
+
+
+def test_the_batched_game_and_the_fused_rollout_play_one_rule_set_bit_for_bit(rng):
+    # the same games through BatchedGame.step and through the compiled rollout: every outcome and
+    # the whole end state of the game agree to the bit, with games captured at the start, captured
+    # inside a period, and escaping
+    config = GameConfig()
+    b = 48
+    # 8 starts within the capture radius, 20 just outside it in front of the pursuer and heading at it,
+    # 20 far away (the pursuer starts at the origin heading +x)
+    radius = np.concatenate([rng.uniform(0.0, 0.09, 8), rng.uniform(0.12, 0.4, 20), rng.uniform(4.0, 8.0, 20)])
+    bearing = np.concatenate([rng.uniform(-math.pi, math.pi, 8), rng.uniform(-0.3, 0.3, 20), rng.uniform(-math.pi, math.pi, 20)])
+    heading = np.concatenate([rng.uniform(-math.pi, math.pi, 8), bearing[8:28] + math.pi + rng.uniform(-0.3, 0.3, 20),
+                              rng.uniform(-math.pi, math.pi, 20)])
+    starts = np.stack([radius * np.cos(bearing), radius * np.sin(bearing), heading], axis=1)
+    pursuer, evader = _fuzzy_populations(rng, b, config)
+    games = {fused: BatchedGame(config, b) for fused in (True, False)}
+    rollouts = {fused: play_games(games[fused], pursuer, evader, starts, 150, fused=fused) for fused in (True, False)}
+    fused, plain = rollouts[True], rollouts[False]
+    for field in ("capture_time", "reward_sum", "plays"):
+        np.testing.assert_array_equal(getattr(fused, field), getattr(plain, field), err_msg=field)
+    for field in ("delta", "delta_rate", "distance", "captured", "capture_time", "done", "plays"):
+        np.testing.assert_array_equal(getattr(games[True], field), getattr(games[False], field), err_msg=field)
+    np.testing.assert_array_equal(games[True].simulator.poses, games[False].simulator.poses)
+    time = fused.capture_time
+    assert np.sum(time == 0.0) == 8                                        # captured at the start
+    inside = np.isfinite(time) & (time > 0)
+    fraction = time[inside] / config.control_period % 1.0
+    assert inside.sum() >= 10 and np.any((fraction > 1e-6) & (fraction < 1 - 1e-6))   # inside a period
+    assert np.isnan(time).any()                                              # escapes
+    np.testing.assert_array_equal(games[True].distance[inside], config.capture_radius)
 
 
 def test_reward_is_eq_8_by_hand_and_zero_sum():
@@ -111,15 +166,45 @@ def test_reward_is_eq_8_by_hand_and_zero_sum():
     assert result.reward[0, 1] == -result.reward[0, 0]
 
 
-def test_rewards_are_zero_sum_and_bounded_by_one_under_random_steering(rng):
+def test_unclipped_reward_is_within_one_by_the_triangle_inequality_and_zero_sum(rng):
+    # Each car moves at most V T in a period, so |D(t) - D(t+1)| <= (V_p + V_e) T and the
+    # unclipped eq. (8) reward of exact arcs lies in [-1, 1] with no clip. D from the poses (numpy),
+    # independent of the game's kernels; at a capture D is the capture radius.
     config = GameConfig()
     game = BatchedGame(config, 64)
-    game.reset(game.random_evader_starts(rng) * 0.3, max_plays=300)
+    poses = game.start_poses(rng.uniform(-1.5, 1.5, (64, 3)) * [1, 1, math.pi], rng.uniform(-1, 1, (64, 3)) * [0.3, 0.3, math.pi])
+    game.reset(poses[:, 1], max_plays=300, pursuer_starts=poses[:, 0])
+    unclipped = []
     for _ in range(300):
+        active = ~game.done
+        _, before = line_of_sight(game.simulator.poses)
         result = game.step(rng.uniform(-1, 1, 64), rng.uniform(-2, 2, 64))
-        assert np.all(result.reward[:, 0] == -result.reward[:, 1])
-        assert np.all(np.abs(result.reward) <= 1.0 + 1e-12)
-    assert game.captured.any()            # some games were captured, so the capture reward is covered
+        _, after = line_of_sight(result.observation.poses)
+        after = np.where(result.captured, config.capture_radius, after)
+        expected = closing_reward(before, after, config.max_closing_distance)
+        unclipped.append(expected[active])
+        np.testing.assert_allclose(result.reward[active, 0], expected[active], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result.reward[active, 1], -expected[active], rtol=0, atol=1e-12)
+        assert np.all(result.reward[~active] == 0.0)
+    unclipped = np.concatenate(unclipped)
+    assert np.all(np.abs(unclipped) <= 1.0 + 1e-12)
+    assert game.captured.any() and not game.captured.all()     # captures within a period are covered
+
+
+@pytest.mark.parametrize("evader_start, expected", [((5.0, 0.0, math.pi), 1.0), ((-5.0, 0.0, math.pi), -1.0)])
+def test_the_reward_bound_is_reached_head_on_and_back_to_back(evader_start, expected):
+    # both straight along the line of sight, the pursuer at the origin heading +x: D falls (head on)
+    # or grows (back to back) by exactly (V_p + V_e) T, so the bound of the test above is tight
+    game = BatchedGame(GameConfig(), 1)
+    game.reset(np.array([evader_start]), max_plays=3)
+    result = game.step([0.0], [0.0])
+    assert result.reward[0, 0] == pytest.approx(expected, abs=1e-12)
+    assert result.reward[0, 1] == pytest.approx(-expected, abs=1e-12)
+
+
+def test_closing_reward_is_eq_8_unclipped_for_floats_and_arrays():
+    assert closing_reward(5.0, 4.0, 0.15) == pytest.approx(1.0 / 0.15)          # no clip here
+    np.testing.assert_allclose(closing_reward(np.array([1.0, 2.0]), np.array([1.15, 1.85]), 0.15), [-1.0, 1.0])
 
 
 def test_delta_is_wrapped_and_delta_rate_uses_the_wrapped_difference():

@@ -8,6 +8,7 @@ import pytest
 from pe_mujoco import BatchedGame, GameConfig
 from pe_mujoco.control.policies import ClassicalPolicy
 from pe_mujoco.control.rollout import play_games
+from pe_mujoco.core.config import ConfigError, PhysicsConfig
 from pe_mujoco.core.scene import ackermann_angles, compile_model
 
 mujoco = pytest.importorskip("mujoco")
@@ -126,9 +127,18 @@ def test_cars_do_not_collide_by_default():
     evader_root = next(i for i in range(model.njnt) if model.jnt_type[i] == 0 and model.joint(i).name.startswith("evader/"))
     data.qpos[model.jnt_qposadr[evader_root]: model.jnt_qposadr[evader_root] + 3] = [0.3, 0.1, 0.0]
     mujoco.mj_forward(model, data)
-    for c in data.contact[: data.ncon]:
-        names = {model.body(model.geom_bodyid[g]).name.split("/")[0] for g in (c.geom1, c.geom2)}
-        assert names != {"pursuer", "evader"}
+    pairs = [{model.body(model.geom_bodyid[g]).name.split("/")[0] for g in (c.geom1, c.geom2)}
+             for c in data.contact[: data.ncon]]
+    assert len(pairs) >= 8                          # the loop has contacts to check: 4 wheels of each car on the floor
+    assert {"pursuer", "evader"} not in pairs
+    # the same placement with collide_cars does give car-car contacts: the check above can fail
+    model = compile_model(collide_cars=True)
+    data = mujoco.MjData(model)
+    data.qpos[model.jnt_qposadr[evader_root]: model.jnt_qposadr[evader_root] + 3] = [0.3, 0.1, 0.0]
+    mujoco.mj_forward(model, data)
+    pairs = [{model.body(model.geom_bodyid[g]).name.split("/")[0] for g in (c.geom1, c.geom2)}
+             for c in data.contact[: data.ncon]]
+    assert {"pursuer", "evader"} in pairs
 
 
 def test_with_collide_cars_contact_counts_as_capture():
@@ -145,3 +155,248 @@ def test_with_collide_cars_contact_counts_as_capture():
     # the chassis boxes (1.25 m ahead of each reference point) meet when the reference points are 2.5 m apart
     assert times[True] == pytest.approx((3.0 - 2.5) / 1.5, abs=0.02)
     assert times[False] == pytest.approx((3.0 - 0.01) / 1.5, abs=0.02)   # they pass through each other
+
+
+# --- the physics a user sets (issue 10): expectations from mechanics, not from the code -----------
+G = 9.81
+
+
+def circle_run(config, physics, u, periods, settle=50):
+    """The pursuer at constant steering u: (fitted radius, mean chord speed) after `settle` periods."""
+    game = BatchedGame(config, 1, "physics", physics)
+    game.reset(np.array([[40.0, 40.0]]), max_plays=10 ** 6)
+    poses = []
+    for _ in range(periods):
+        game.step([u], [0.0])
+        poses.append(game.simulator.poses[0, 0].copy())
+    game.close()
+    track = np.array(poses)[settle:]
+    speed = np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1).mean() / config.control_period
+    return fitted_radius(track[:, :2]), speed
+
+
+def test_with_friction_well_above_the_lateral_demand_the_radius_stays_ideal():
+    # v = 1 m/s, u = 0.3: a = v^2 tan u / L = 0.31 m/s^2 against mu g = 2.9 m/s^2 at mu = 0.3
+    radius, _ = circle_run(GameConfig(), {"friction": 0.3}, 0.3, 300)
+    assert radius == pytest.approx(1.0 / math.tan(0.3), rel=0.01)
+
+
+def test_with_friction_well_below_the_lateral_demand_the_car_slides_onto_the_friction_circle():
+    # v = 3 m/s, u = 0.3, mu = 0.1: the ideal circle (3.23 m) needs a = 2.78 m/s^2, friction gives at most
+    # mu g = 0.98 m/s^2. Coulomb: m v^2 / R <= mu m g, so R >= v^2 / (mu g) (about 9 m), whatever the tyres do.
+    # The drive needs well under 1 N of the 26 N of friction, so the car stays near that circle: within 15%.
+    radius, speed = circle_run(GameConfig(pursuer_speed=3.0), {"friction": 0.1}, 0.3, 400)
+    limit_circle = speed ** 2 / (0.1 * G)
+    assert speed == pytest.approx(3.0, rel=0.02)
+    assert radius > 2.5 / math.tan(0.3)                    # far off the ideal 3.23 m
+    assert 0.98 * limit_circle <= radius <= 1.15 * limit_circle
+
+
+def test_a_wheelbase_of_two_metres_turns_on_a_radius_of_two_over_tan_u():
+    radius, _ = circle_run(GameConfig(pursuer_wheelbase=2.0), None, 0.5, 300)
+    assert radius == pytest.approx(2.0 / math.tan(0.5), rel=0.01)
+
+
+def test_a_speed_above_the_old_three_metre_cap_is_held():
+    # the drive's ctrlrange used to clip every command to 3 m/s without a word
+    _, speed = circle_run(GameConfig(pursuer_speed=5.0), None, 0.1, 150)
+    assert speed == pytest.approx(5.0, rel=0.01)
+
+
+def unwrapped_heading(physics, u, periods):
+    game = BatchedGame(GameConfig(), 1, "physics", physics)
+    game.reset(np.array([[40.0, 40.0]]), max_plays=10 ** 6)
+    heading = []
+    for _ in range(periods):
+        game.step([u], [0.0])
+        heading.append(game.simulator.poses[0, 0, 2])
+    game.close()
+    return np.unwrap(np.array(heading))
+
+
+def test_a_steering_rate_limit_delays_the_heading_as_the_ramp_predicts():
+    # u steps from 0 to u1; rate-limited it ramps u(t) = r t for t < u1 / r. Heading rate v tan(u) / L, so the
+    # ramp loses (v / L) (tan(u1) u1 / r + ln(cos u1) / r) of heading for good. The servos' and chassis'
+    # lags are the same in both runs and cancel to first order; what is left is second order (a few %).
+    v, length, u1, rate = 1.0, 1.0, 0.4, 0.5
+    expected = v / length * (math.tan(u1) * u1 / rate + math.log(math.cos(u1)) / rate)       # 0.174 rad
+    free = unwrapped_heading(None, u1, 30)
+    limited = unwrapped_heading({"steer_rate_limit": rate}, u1, 30)
+    delay = free - limited
+    assert delay[-1] == pytest.approx(expected, rel=0.05)
+    assert delay[-1] == pytest.approx(delay[-5], abs=1e-3)         # after the ramp (0.8 s) it no longer grows
+
+
+def test_the_drive_force_limit_gives_the_acceleration_F_over_m_from_rest():
+    from pe_mujoco.core.physics import SingleWorldSimulator
+    force = 10.0
+    config = GameConfig()
+    simulator = SingleWorldSimulator(config, {"drive_force_limit": force})
+    model, data = simulator.model, simulator.data
+    game = BatchedGame(config, 1, "physics", simulator=simulator)
+    game.reset(np.array([[40.0, 40.0]]), max_plays=10 ** 6)
+    data.qvel[:] = 0.0                                     # both cars from rest
+    mujoco.mj_forward(model, data)
+    car = simulator.cars[0]
+    # mass the force accelerates: the car's bodies, plus each rolling wheel's spin inertia / r^2
+    mass = float(model.body_subtreemass[car.chassis_body])
+    for dof in car.qvel_spin:
+        body = model.dof_bodyid[dof]
+        mass += (model.body_inertia[body, 1] + model.dof_armature[dof]) / car.wheel_radius ** 2
+    times, speeds = [], []
+    for k in range(10):
+        game.step([0.0], [0.0])
+        times.append((k + 1) * config.control_period)
+        speeds.append(np.hypot(*data.qvel[car.qvel_root: car.qvel_root + 2]))
+    slope = np.polyfit(times[2:], speeds[2:], 1)[0]
+    assert slope == pytest.approx(force / mass, rel=0.02)          # 0.33 m/s^2 (30.3 kg)
+    assert speeds[-1] < 0.5                                         # far from the 1 m/s it is commanded
+
+
+def test_a_speed_the_drive_cannot_command_or_hold_is_refused():
+    from pe_mujoco.core.physics import PhysicsSimulator
+    with pytest.raises(ConfigError, match="ctrlrange"):             # a model built for 1 m/s, asked for 4.5 m/s
+        PhysicsSimulator(GameConfig(pursuer_speed=4.5), 1, model=compile_model())
+    with pytest.raises(ConfigError, match="physics.drive_force_limit"):
+        PhysicsSimulator(GameConfig(pursuer_speed=2.0), 1, {"drive_force_limit": 0.05})
+
+
+def test_a_user_model_is_what_the_batched_worlds_step():
+    from pe_mujoco.core.physics import PhysicsSimulator
+    config = GameConfig(pursuer_speed=3.0)
+    model = compile_model(PhysicsConfig(), config)
+    model.geom_friction[:, 0] = 0.1                          # every tyre on ice, edited in the compiled model
+    game = BatchedGame(config, 1, "physics", simulator=PhysicsSimulator(config, 1, model=model))
+    game.reset(np.array([[40.0, 40.0]]), max_plays=10 ** 6)
+    poses = []
+    for _ in range(300):
+        game.step([0.3], [0.0])
+        poses.append(game.simulator.poses[0, 0, :2].copy())
+    radius = fitted_radius(np.array(poses[50:]))
+    assert radius > 2.0 / math.tan(0.3)                      # slides far off the ideal 3.23 m circle
+    # and exactly as a model compiled with physics.friction = 0.1 (the tyres carry the tyre-floor friction)
+    assert radius == pytest.approx(circle_run(config, {"friction": 0.1}, 0.3, 300)[0], rel=1e-9)
+
+
+# --- the dm_control task: env.physics is the simulation --------------------------------------------
+def physics_env(**options):
+    from pe_mujoco import suite
+    env = suite.load(mode="physics", evader_start=(6.0, 7.0, 0.0), random=0, **options)
+    env.reset()
+    return env
+
+
+TURN = [np.array([0.5]), np.array([0.0])]
+
+
+def velocity_direction(env):
+    root = env.task.game.simulator.cars[0].qvel_root
+    vx, vy = env.physics.data.qvel[root: root + 2]
+    return math.atan2(vy, vx), math.hypot(vx, vy)
+
+
+def test_editing_env_physics_friction_changes_the_very_next_step():
+    plain, iced = physics_env(), physics_env()
+    for _ in range(5):                                       # both turning at u = 0.5
+        plain.step(TURN)
+        iced.step(TURN)
+    iced.physics.model.geom_friction[:, 0] = 0.01
+    before = velocity_direction(plain)[0], velocity_direction(iced)[0]
+    plain.step(TURN)
+    iced.step(TURN)
+    turned_plain = velocity_direction(plain)[0] - before[0]
+    turned_iced = velocity_direction(iced)[0] - before[1]
+    speed = velocity_direction(iced)[1]
+    # ideal: v tan(u) / L * T = 0.055 rad; on mu = 0.01 the velocity turns at most mu g / v * T = 0.0097 rad
+    assert turned_plain == pytest.approx(math.tan(0.5) * 0.1, rel=0.05)
+    assert 0 < turned_iced <= 1.02 * 0.01 * G / speed * 0.1
+    plain.close()
+    iced.close()
+
+
+def test_xfrc_applied_pushes_the_car_and_contact_forces_can_be_read():
+    env = physics_env()
+    for _ in range(3):
+        env.step(TURN)
+    model, data = env.physics.model.ptr, env.physics.data.ptr
+    assert data.ncon == 8                                    # four wheels of each car on the floor
+    normal, force = 0.0, np.zeros(6)
+    for i in range(data.ncon):
+        mujoco.mj_contactForce(model, data, i, force)
+        normal += force[0]
+    cars = [model.body(f"{role}/chassis").id for role in ("pursuer", "evader")]
+    weight = sum(model.body_subtreemass[b] for b in cars) * G
+    assert normal == pytest.approx(weight, rel=0.01)         # the floor carries both cars
+    # lift the pursuer with twice its weight: it rises at g, 1/2 g t^2 = 0.196 m in 0.2 s
+    z0 = env.physics.named.data.xpos["pursuer/chassis"][2]
+    env.physics.data.xfrc_applied[cars[0], 2] = 2 * model.body_subtreemass[cars[0]] * G
+    env.step(TURN)
+    env.step(TURN)
+    rise = env.physics.named.data.xpos["pursuer/chassis"][2] - z0
+    assert rise == pytest.approx(0.5 * G * 0.2 ** 2, rel=0.1)
+    assert env.physics.named.data.xpos["evader/chassis"][2] == pytest.approx(z0, abs=1e-3)     # the other stays
+    env.close()
+
+
+def test_env_physics_advances_by_one_control_period_per_step_and_its_state_is_the_observation():
+    env = physics_env()
+    for k in range(1, 4):
+        step = env.step(TURN)
+        assert env.physics.data.time == pytest.approx(0.1 * k, abs=1e-12)
+        np.testing.assert_allclose(env.physics.car_pose("pursuer"), step.observation[0]["pose"], atol=1e-12)
+    env.close()
+
+
+@pytest.mark.parametrize("mode", ["physics", "kinematic"])
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_a_copied_environment_steps_exactly_like_the_original(mode, how):
+    import copy
+    import pickle
+
+    from pe_mujoco import suite
+    env = suite.load(mode=mode, evader_start=(6.0, 7.0, 0.0), random=0, physics={"steer_rate_limit": 2.0})
+    env.reset()
+    actions = np.random.default_rng(1).uniform(-1, 1, (40, 2)) * [0.5, 1.0]
+    for u_p, u_e in actions[:20]:
+        env.step([np.array([u_p]), np.array([u_e])])
+    twin = pickle.loads(pickle.dumps(env)) if how == "pickle" else copy.deepcopy(env)
+    for u_p, u_e in actions[20:]:
+        action = [np.array([u_p]), np.array([u_e])]
+        a, b = env.step(action), twin.step(action)
+        assert a.reward == b.reward and a.discount == b.discount
+        for x, y in zip(a.observation, b.observation):
+            for key in x:
+                np.testing.assert_array_equal(x[key], y[key])
+    assert twin.physics.data.ptr is not env.physics.data.ptr
+    if mode == "physics":                                    # the copy steps its own physics
+        assert twin.task.game.simulator.data is twin.physics.data.ptr
+    env.close()
+    twin.close()
+
+
+def test_batched_physics_simulators_pickle_and_step_like_the_original():
+    import pickle
+    config = GameConfig()
+    game = BatchedGame(config, 3, "physics", {"steer_rate_limit": 1.0})
+    game.reset(np.array([[5.0, 5.0], [6.0, 7.0], [-4.0, 3.0]]), max_plays=100)
+    for _ in range(10):
+        game.step([0.3, -0.2, 0.5], [0.5, 1.0, -1.0])
+    twin = pickle.loads(pickle.dumps(game))
+    for _ in range(20):
+        a = game.step([0.1, -0.4, 0.5], [-0.5, 1.0, 0.2])
+        b = twin.step([0.1, -0.4, 0.5], [-0.5, 1.0, 0.2])
+        np.testing.assert_array_equal(a.observation.poses, b.observation.poses)
+    game.close()
+    twin.close()
+
+
+def test_suite_load_physics_options_act_in_the_environment():
+    from pe_mujoco.core.physics import SingleWorldSimulator
+    for physics in ({"friction": 0.3, "chassis_mass": 40.0}, PhysicsConfig(friction=0.3, chassis_mass=40.0)):
+        env = physics_env(physics=physics, pursuer_wheelbase=1.5)
+        model = env.physics.model.ptr
+        assert isinstance(env.task.game.simulator, SingleWorldSimulator)
+        assert model.geom("pursuer/rear_left_contact").friction[0] == 0.3
+        assert model.body("pursuer/chassis").mass[0] == pytest.approx(40.5)          # with the 0.5 kg nose
+        assert model.body("pursuer/front_left_knuckle").pos[0] == 1.5
+        env.close()

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from pe_mujoco import BatchedGame, GameConfig, preset
-from pe_mujoco.core.config import GAConfig, QLambdaConfig, with_overrides
 from pe_mujoco.control.fuzzy import parameter_bounds
-from pe_mujoco.learn import qlambda, qlbgfc, reward_ga
 from pe_mujoco.control.policies import FuzzyPolicy
-from pe_mujoco.study.reproduce import run
 from pe_mujoco.control.rollout import play_games
+from pe_mujoco.core.config import GAConfig, QLambdaConfig, with_overrides
+from pe_mujoco.learn import qlambda, qlbgfc, reward_ga
+from pe_mujoco.study.reproduce import run
 
 
 def random_population(rng, size, config):
@@ -82,6 +82,37 @@ def tiny_config(seed=0):
         "reward_ga.iterations": 5, "reward_ga.population": 10, "reward_ga.plays": 200, "eval_plays": 600})
 
 
+def assert_report_shows_this_run(out):
+    """report.md's "this run" column holds this run's own numbers from results.json (not the paper's constants)."""
+    saved = json.loads((out / "results.json").read_text())
+    report = (out / "report.md").read_text()
+    # the last cell of every table row: where report.md puts this run's figure
+    this_run = [line.strip().strip("|").split("|")[-1].strip() for line in report.splitlines()
+                if line.startswith("|") and not line.startswith("|---")]
+
+    def shown(text):
+        assert text in this_run, f"{text!r} (from results.json) is not in report.md's this-run column {this_run}"
+
+    def seconds(value):
+        return "escape (no capture)" if value is None else f"{value:.2f} s"
+
+    for role in ("pursuer", "evader"):
+        shown(f"{saved['q_norm_final'][role]:.1f}")
+        low, high = saved["q_range"][role]
+        shown(f"[{low:.2f}, {high:.2f}]")
+    times = saved["learning_time_s"]
+    for key in ("phase1", "stage1", "stage2", "reward_ga"):
+        shown(f"{times[key]:.2f} s")
+    shown(f"{times['phase1'] + times['stage1'] + times['stage2']:.2f} s")
+    for name in ("classical", "qlambda", "reward_ga", "qlbgfc"):
+        shown(seconds(saved["capture_time_s"][name]))
+    gaps = saved["path_gap_to_classical_m"]
+    shown(min(gaps, key=gaps.get))
+    for name, gap in gaps.items():
+        assert f"{name} {gap:.2f}" in report
+    assert f"seed {saved['seed']}" in report and f"`{saved['scale']}`" in report
+
+
 def test_reproduce_writes_every_output_and_the_documented_results(tmp_path):
     config = tiny_config()
     results = run(config, tmp_path, log=lambda *a: None)
@@ -96,8 +127,7 @@ def test_reproduce_writes_every_output_and_the_documented_results(tmp_path):
                  "figures/fig8_paths_techniques.png", "figures/fig9_q_norm.png", "figures/fig10_q_range.png",
                  "policies/qlambda_pursuer.json", "policies/qlbgfc_evader.json", "policies/reward_ga_pursuer.json"]:
         assert (tmp_path / name).is_file(), name
-    report = (tmp_path / "report.md").read_text()
-    assert "24" in report and "15.95" in report and "29.55" in report
+    assert_report_shows_this_run(tmp_path)
     assert "Table II" in (tmp_path / "tables.md").read_text()
     assert json.loads((tmp_path / "config.json").read_text())["qlambda"]["episodes"] == 15
     assert results["q_norm_final"] == saved["q_norm_final"]

@@ -10,6 +10,7 @@ from hypothesis.extra.numpy import arrays
 
 from pe_mujoco import BatchedGame, ConfigError, GameConfig, suite
 from pe_mujoco.control.fuzzy import flc_output, parameter_bounds
+from pe_mujoco.core.geometry import closing_reward, line_of_sight
 
 B = 4
 steering = arrays(np.float64, (B,), elements=st.floats(-3.0, 3.0))
@@ -22,20 +23,35 @@ def games():
     return {mode: BatchedGame(GameConfig(), B, mode) for mode in ("kinematic", "physics")}
 
 
+# the unclipped eq. (8) reward of a period: exact arcs keep it in [-1, 1] (triangle inequality); a
+# physics car may pass its speed by a fraction of a percent, which the game's clip takes away
+UNCLIPPED_BOUND = {"kinematic": 1.0 + 1e-9, "physics": 1.02}
+
+
 @PROFILE
 @given(mode=st.sampled_from(["kinematic", "physics"]), plays=st.lists(st.tuples(steering, steering), min_size=1, max_size=8),
        starts=arrays(np.float64, (B, 2), elements=st.floats(-12.0, 12.0)))
-def test_valid_steering_keeps_observations_finite_and_rewards_bounded(games, mode, plays, starts):
+def test_valid_steering_keeps_observations_finite_and_rewards_eq_8(games, mode, plays, starts):
     game = games[mode]
+    config = game.config
     game.reset(starts, max_plays=20)
     for u_p, u_e in plays:
+        active = ~game.done
+        _, before = line_of_sight(game.simulator.poses)          # D(t) from the poses, not the game's kernels
         result = game.step(u_p, u_e)
         obs = result.observation
         for array in (obs.poses, obs.delta, obs.delta_rate, obs.distance):
             assert np.isfinite(array).all()
-        assert np.all(np.abs(result.reward) <= 1.0 + 1e-6)
-        assert np.all(result.reward[:, 0] == -result.reward[:, 1])
+        _, after = line_of_sight(obs.poses)
+        after = np.where(result.captured, config.capture_radius, after)
+        unclipped = closing_reward(before, after, config.max_closing_distance)[active]
+        assert np.all(np.abs(unclipped) <= UNCLIPPED_BOUND[mode])
+        np.testing.assert_allclose(result.reward[active, 0], np.clip(unclipped, -1, 1), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(result.reward[active, 1], -np.clip(unclipped, -1, 1), rtol=0, atol=1e-12)
+        assert np.all(result.reward[~active] == 0.0)
         assert np.all((-math.pi < obs.delta) & (obs.delta <= math.pi))
+        if game.done.all():
+            break
 
 
 @PROFILE
@@ -89,12 +105,18 @@ def environments():
        actions=st.lists(st.tuples(st.floats(-0.5, 0.5), st.floats(-1.0, 1.0)), min_size=1, max_size=6))
 def test_the_dm_control_task_stays_finite_under_random_actions(environments, mode, actions):
     env = environments[mode]
-    env.reset()
+    previous = env.reset().observation[0]["distance"][0]
+    max_closing = GameConfig().max_closing_distance
     for u_p, u_e in actions:
         step = env.step([np.array([u_p]), np.array([u_e])])
         for agent in step.observation:
             assert all(np.isfinite(v).all() for v in agent.values())
-        assert all(abs(r) <= 1.0 + 1e-6 for r in step.reward)
+        distance = step.observation[0]["distance"][0]
+        unclipped = closing_reward(previous, distance, max_closing)             # eq. (8) from the observations
+        assert abs(unclipped) <= UNCLIPPED_BOUND[mode]
+        assert step.reward[0] == pytest.approx(min(max(unclipped, -1.0), 1.0), abs=1e-12)
+        assert step.reward[1] == -step.reward[0]
+        previous = distance
         if step.last():
             break
 

@@ -66,6 +66,24 @@ def test_compiled_and_plain_drivers_learn_identical_tables():
         np.testing.assert_array_equal(fused.q_tables[role], plain.q_tables[role])
         np.testing.assert_array_equal(fused.visits[role], plain.visits[role])
     np.testing.assert_array_equal(fused.episode_plays, plain.episode_plays)
+    np.testing.assert_array_equal(fused.episode_captured, plain.episode_captured)
+
+
+def test_compiled_and_plain_drivers_agree_on_games_captured_at_the_start_and_inside_a_period():
+    # starts from 0.02 m to 0.6 m: some episodes begin within the capture radius (0.1 m), most end
+    # with a capture inside a period; the two drivers share the period's rules and must agree
+    game = GameConfig(train_start_distance=(0.02, 0.6))
+    config = QLambdaConfig(episodes=60, max_plays=200)
+    fused = qlambda.train(game, config, np.random.default_rng(4), fused=True)
+    plain = qlambda.train(game, config, np.random.default_rng(4), fused=False)
+    for role in (0, 1):
+        np.testing.assert_array_equal(fused.q_tables[role], plain.q_tables[role])
+        np.testing.assert_array_equal(fused.visits[role], plain.visits[role])
+    np.testing.assert_array_equal(fused.episode_plays, plain.episode_plays)
+    np.testing.assert_array_equal(fused.episode_captured, plain.episode_captured)
+    assert np.any(fused.episode_plays == 0) and np.all(fused.episode_captured[fused.episode_plays == 0])
+    assert np.any(fused.episode_captured & (fused.episode_plays > 0))
+    assert np.abs(fused.q_tables[0]).max() > 0
 
 
 def test_one_step_q_values_stay_within_one_over_one_minus_gamma():

@@ -13,7 +13,6 @@ import pytest
 from pe_mujoco import preset
 from pe_mujoco.core.config import with_overrides
 from pe_mujoco.study.checkpoint import Checkpoint
-from pe_mujoco.core.config import with_overrides
 from pe_mujoco.study.reproduce import run
 from pe_mujoco.core.files import CorruptFileError, read_npz, write_npz
 
@@ -52,6 +51,18 @@ def test_a_killed_reproduce_resumes_to_the_same_results(tmp_path):
     assert results_without_times(killed) == results_without_times(complete)
     for name in ("qlbgfc_pursuer.json", "reward_ga_evader.json"):
         assert json.loads((killed / "policies" / name).read_text()) == json.loads((complete / "policies" / name).read_text())
+
+
+def test_resume_refuses_a_checkpoint_from_another_run(tmp_path):
+    run(tiny("kinematic"), tmp_path / "a", log=lambda *a: None)
+    other = with_overrides(tiny("kinematic"), {"seed": 2})
+    run(other, tmp_path / "b", log=lambda *a: None)
+    (tmp_path / "a" / "results.json").unlink()
+    (tmp_path / "b" / "checkpoint" / "stage2.npz").replace(tmp_path / "a" / "checkpoint" / "stage2.npz")   # seed 2's
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "reproduce", "--out", str(tmp_path / "a"), "--resume",
+                             "--no-video", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2 and "another configuration" in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "a" / "results.json").exists()
 
 
 def test_resume_needs_a_run_to_resume(tmp_path):

@@ -30,6 +30,11 @@ def red(r, g, b):
     return (r > 150) & (g < 110) & (b < 110)
 
 
+def reddish(r, g, b):
+    """The chassis red under the top light, which washes it towards pink (255, 140, 140) at the front."""
+    return (r > 150) & (r - g > 80) & (r - b > 80)
+
+
 def blue(r, g, b):
     return (b > 150) & (r < 130)
 
@@ -60,6 +65,79 @@ def test_capture_is_marked_and_trails_are_drawn():
     assert len(frames) == 21                                           # one frame per period: real time
     yellow = lambda r, g, b: (r > 170) & (g > 150) & (b < 120)         # noqa: E731
     assert yellow(*np.moveaxis(frames[-1].astype(int), -1, 0)).sum() > yellow(*np.moveaxis(frames[0].astype(int), -1, 0)).sum() + 50
+
+
+def front_axle_centre(renderer, role):
+    data = renderer.data
+    return 0.5 * (data.body(f"{role}/front_left_knuckle").xpos + data.body(f"{role}/front_right_knuckle").xpos)
+
+
+def test_a_2m_wheelbase_game_is_drawn_with_its_front_wheels_2m_ahead_and_the_default_keeps_1m():
+    # the reference point is the rear axle's centre: the front axle is L ahead of it along the heading
+    poses = np.array([[1.0, -2.0, 0.6], [7.0, 1.0, -2.0]])
+    game = GameConfig(pursuer_wheelbase=2.0, evader_wheelbase=1.5)
+    for config, wheelbases in ((game, (2.0, 1.5)), (None, (1.0, 1.0))):
+        with ChaseRenderer(width=W, height=H, game=config) as renderer:
+            renderer.set_poses(poses)
+            for role, pose, length in zip(("pursuer", "evader"), poses, wheelbases):
+                reference = renderer.data.site(f"{role}/reference").xpos
+                assert reference[:2] == pytest.approx(pose[:2], abs=1e-9)
+                expected = pose[:2] + length * np.array([math.cos(pose[2]), math.sin(pose[2])])
+                assert front_axle_centre(renderer, role)[:2] == pytest.approx(expected, abs=1e-6)
+                knuckles = [renderer.data.body(f"{role}/front_{s}_knuckle").xpos for s in ("left", "right")]
+                assert np.linalg.norm(knuckles[0] - knuckles[1]) == pytest.approx(0.8, abs=1e-6)   # track unchanged
+
+
+def test_the_longer_car_is_what_the_frame_shows():
+    # the red chassis reaches 0.25 m past the front axle: at 1.8 m ahead of the reference point
+    # there is red for a 2 m car and floor for the paper's 1 m car (chassis to 1.25 m, nose to 1.4 m)
+    poses = np.array([[0.0, 0.0, 0.0], [6.0, 0.0, math.pi / 2]])
+    center, distance = follow_camera_target(poses[:, :2], W / H)
+    ahead = project(poses[0, :2] + [1.8, 0.0], center, distance)
+    counts = {}
+    for wheelbase in (1.0, 2.0):
+        with ChaseRenderer(width=W, height=H, game=GameConfig(pursuer_wheelbase=wheelbase)) as renderer:
+            renderer.set_poses(poses)
+            counts[wheelbase] = colour_near(renderer.scene_frame(), ahead, reddish, radius=5)
+    assert counts[2.0] > 40 and counts[1.0] == 0
+
+
+def test_physics_options_and_a_compiled_model_build_the_simulations_scene():
+    from pe_mujoco.core import scene
+    from pe_mujoco.core.config import PhysicsConfig
+    game = GameConfig(pursuer_wheelbase=2.0)
+    with ChaseRenderer(width=W, height=H, game=game, physics={"friction": 0.3}) as renderer:
+        assert renderer.model.geom("pursuer/rear_left_contact").friction[0] == pytest.approx(0.3)
+        assert renderer.model.body("pursuer/front_left_knuckle").pos[0] == pytest.approx(2.0)
+    with ChaseRenderer(width=W, height=H, physics=PhysicsConfig(collide_cars=True)) as renderer:
+        assert renderer.model.sensor("cars_touch") is not None
+    model = scene.compile_model({"friction": 0.3}, game)
+    samples = model.vis.quality.offsamples
+    with ChaseRenderer(width=W, height=H, model=model, quality="high") as renderer:     # the game follows the model
+        assert renderer.game.wheelbases == (2.0, 1.0)
+        assert renderer.model.body("pursuer/front_left_knuckle").pos[0] == pytest.approx(2.0)
+    assert model.vis.quality.offsamples == samples                                    # the caller's model is not touched
+    with pytest.raises(ValueError, match="pursuer has a 2 m wheelbase but game.pursuer_wheelbase is 1 m"):
+        ChaseRenderer(width=W, height=H, model=model, game=GameConfig())
+    with pytest.raises(ValueError, match="not both"):
+        ChaseRenderer(width=W, height=H, model=model, physics={"friction": 0.3})
+
+
+def test_for_env_draws_the_environments_own_cars():
+    from pe_mujoco import suite
+    env = suite.load(mode="kinematic", evader_start=(6.0, 7.0, 0.0), pursuer_wheelbase=2.0, random=0)
+    try:
+        env.reset()
+        for _ in range(5):
+            env.step([np.array([0.3]), np.array([0.0])])
+        with ChaseRenderer.for_env(env, width=W, height=H) as renderer:
+            frame = renderer.env_frame(env)
+            assert frame.shape == (H, W, 3) and frame.std() > 10
+            pose = env.physics.car_pose("pursuer")
+            expected = np.asarray(pose[:2]) + 2.0 * np.array([math.cos(pose[2]), math.sin(pose[2])])
+            assert front_axle_centre(renderer, "pursuer")[:2] == pytest.approx(expected, abs=1e-3)
+    finally:
+        env.close()
 
 
 def test_mp4_and_gif_read_back_with_count_size_and_rate(tmp_path):

@@ -11,9 +11,35 @@ from pe_mujoco import suite
 
 class KinematicChaseTest(test_utils.EnvironmentTestMixin, unittest.TestCase):
     mode = "kinematic"
+    episode_steps = 30                       # time_limit 3 s at T = 0.1 s
 
     def make_object_under_test(self):
-        return suite.load(mode=self.mode, random=0, time_limit=3.0)
+        # evader far ahead and both driving straight (the spec's default action): no capture, so only
+        # the time limit can end an episode
+        return suite.load(mode=self.mode, random=0, evader_start=(6.0, 7.0, 0.0), time_limit=3.0)
+
+    def make_action_sequence(self):
+        """Two and a half episodes: the time limit is reached twice, each followed by an automatic reset."""
+        for _ in range(2 * self.episode_steps + 15):
+            yield self.make_action()
+
+    def test_longer_action_sequence(self):
+        steps = []
+        check_step = self.step_environment
+
+        def step_and_record(action=None):
+            steps.append(check_step(action))
+            return steps[-1]
+
+        self.step_environment = step_and_record
+        super().test_longer_action_sequence()           # dm_env's own checks of the FIRST/MID/LAST order
+        n, per_pass = self.episode_steps, 2 * self.episode_steps + 15
+        expected_last = [offset + i for offset in (0, per_pass) for i in (n - 1, 2 * n)]
+        assert [i for i, step in enumerate(steps) if step.last()] == expected_last
+        for i in expected_last:
+            assert steps[i].step_type is dm_env.StepType.LAST and steps[i].discount == 1.0     # truncation, not capture
+            assert steps[i + 1].step_type is dm_env.StepType.FIRST
+        assert all(step.discount == 1.0 for step in steps if step.mid())
 
 
 class PhysicsChaseTest(KinematicChaseTest):

@@ -1,4 +1,5 @@
-"""Sweeps: the same jobs on the local pool and on a local Ray give identical results."""
+"""Sweeps: `sweep` is `compare` by another name; the same jobs on the local pool and on a local Ray
+give identical results."""
 import json
 import subprocess
 import sys
@@ -10,9 +11,9 @@ TINY = {"qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 3,
         "reward_ga.population": 4, "reward_ga.plays": 60}
 
 
-def sweep(out, *extra):
+def sweep(out, *extra, command="sweep"):
     sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
-    return subprocess.run([sys.executable, "-m", "pe_mujoco", "sweep", "--seeds", "2", "--techniques", "qlbgfc,reward_ga",
+    return subprocess.run([sys.executable, "-m", "pe_mujoco", command, "--seeds", "2", "--techniques", "qlbgfc,reward_ga",
                            "--modes", "kinematic", "--horizon", "10", "--quiet", "--out", str(out), *sets, *extra],
                           capture_output=True, text=True, timeout=900)
 
@@ -23,13 +24,18 @@ def without_times(path):
     return data
 
 
-def test_local_sweep_aggregates_like_compare(tmp_path):
+def test_local_sweep_is_compare_with_the_same_flags(tmp_path):
     result = sweep(tmp_path / "local", "--backend", "local", "--jobs", "2")
     assert result.returncode == 0, result.stderr
     data = json.loads((tmp_path / "local" / "results.json").read_text())
     assert data["techniques"] == ["classical", "reward_ga", "qlbgfc"] and data["modes"] == ["kinematic"]
-    assert data["summary"]["qlbgfc|trained:kinematic|evaluated:kinematic"]["games"] == 2 * 25
+    assert set(data["summary"]["kinematic"]) == {"classical", "reward_ga@kinematic", "qlbgfc@kinematic"}
+    assert data["summary"]["kinematic"]["qlbgfc@kinematic"]["games"] == 2 * 25
+    assert "qlbgfc_vs_classical" in data["cross_play"]["kinematic"] and data["divergence"] == {}
     assert (tmp_path / "local" / "report.md").is_file()
+    same = sweep(tmp_path / "compare", "--jobs", "1", command="compare")
+    assert same.returncode == 0, same.stderr
+    assert without_times(tmp_path / "compare" / "results.json") == without_times(tmp_path / "local" / "results.json")
 
 
 def test_ray_and_local_backends_give_identical_results(tmp_path):

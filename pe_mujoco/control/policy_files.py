@@ -1,7 +1,9 @@
 """Saved policies (lookup tables, fuzzy controllers) that `play`, `compare` and the adapters load.
 
 A saved policy is one JSON file carrying a format version and the game parameters it was
-trained with; loading one trained under other parameters warns.
+trained with; loading one trained under other parameters warns. Every field is checked on
+loading: a malformed file (a "game" that is not an object, a sigma that is not > 0, a table of
+the wrong length, non-finite numbers...) is a PolicyFileError naming the file and the field.
 """
 from __future__ import annotations
 
@@ -11,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.config import EVADER, ROLES, GameConfig, QLambdaConfig
+from ..core.config import EVADER, ROLES, ConfigError, GameConfig, QLambdaConfig
 from ..core.files import CorruptFileError, jsonable, read_json, write_json
-from .fuzzy import N_PARAMS
+from .fuzzy import N_PARAMS, SIGMAS
 from .policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy, SharpTurnEvader
 
 POLICY_FORMAT = "pe-mujoco-policy"
@@ -65,23 +67,73 @@ def load_policy(spec: str, role: int, game: GameConfig):
     if data.get("role") != ROLES[role]:
         raise PolicyFileError(f"{path} steers the {data.get('role')}, not the {ROLES[role]}")
     trained = data.get("game", {})
+    if not isinstance(trained, dict):
+        raise PolicyFileError(f"{path}: \"game\" must be an object of game parameters, got {type(trained).__name__}")
     current = dataclasses.asdict(game)
     differing = sorted(k for k in current if k in trained and jsonable(current[k]) != trained[k])
     if differing:
         warnings.warn(f"{path} was trained with other game parameters ({', '.join(differing)})", stacklevel=2)
+    kind = data.get("kind")
+    if kind == "lookup_table":
+        return LookupTablePolicy(role, _steering_table(path, data, game.steer_limits[role]), _qlambda(path, data))
+    if kind == "fuzzy":
+        return FuzzyPolicy(role, _fuzzy_params(path, data), game)
+    if kind == "sb3":                              # a Stable-Baselines3 actor exported by experiments/sb3_ppo.py
+        from .sb3_policy import sb3_policy_from_data
+        return sb3_policy_from_data(data, role, game)
+    raise PolicyFileError(f"{path} has unknown policy kind {kind!r}")
+
+
+def _numbers(path: Path, data: dict, name: str) -> np.ndarray:
+    """A field holding a list of finite numbers, as floats."""
+    if name not in data:
+        raise PolicyFileError(f"{path} is incomplete: no {name!r}")
+    value = data[name]
+    if not isinstance(value, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise PolicyFileError(f"{path}: {name!r} must be a list of numbers")
+    array = np.asarray(value, dtype=float)
+    if not np.isfinite(array).all():
+        raise PolicyFileError(f"{path}: {name!r} must hold finite numbers")
+    return array
+
+
+def _qlambda(path: Path, data: dict) -> QLambdaConfig:
+    settings = data.get("qlambda")
+    if not isinstance(settings, dict):
+        raise PolicyFileError(f"{path}: \"qlambda\" must be an object of Q(lambda) parameters")
+    known = {f.name for f in dataclasses.fields(QLambdaConfig)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise PolicyFileError(f"{path}: unknown qlambda parameter(s) {unknown}")
     try:
-        if data["kind"] == "lookup_table":
-            return LookupTablePolicy(role, np.asarray(data["greedy_steering"], dtype=float), QLambdaConfig(**data["qlambda"]))
-        if data["kind"] == "fuzzy":
-            params = np.asarray(data["params"], dtype=float)
-            if params.shape != (N_PARAMS,) or not np.isfinite(params).all():
-                raise PolicyFileError(f"{path}: params must be {N_PARAMS} finite numbers")
-            return FuzzyPolicy(role, params, game)
-    except (KeyError, TypeError, ValueError) as error:
-        if isinstance(error, PolicyFileError):
-            raise
-        raise PolicyFileError(f"{path} is incomplete or corrupt: {error}") from None
-    raise PolicyFileError(f"{path} has unknown policy kind {data.get('kind')!r}")
+        return QLambdaConfig(**settings)
+    except ConfigError as error:
+        raise PolicyFileError(f"{path}: {error}") from None
+    except (TypeError, ValueError) as error:
+        raise PolicyFileError(f"{path}: bad qlambda parameters: {error}") from None
+
+
+def _steering_table(path: Path, data: dict, steer_limit: float) -> np.ndarray:
+    """greedy_steering: one finite steering angle per state, within the robot's steering range."""
+    steering = _numbers(path, data, "greedy_steering")
+    from .tabular import states_per_axis
+    expected = states_per_axis(_qlambda(path, data)) ** 2
+    if steering.shape != (expected,):
+        raise PolicyFileError(f"{path}: 'greedy_steering' must have one entry per state ({expected}), got {steering.size}")
+    if np.abs(steering).max(initial=0.0) > steer_limit + 1e-9:
+        raise PolicyFileError(f"{path}: 'greedy_steering' must be within the steering range +-{steer_limit:g} rad")
+    return steering
+
+
+def _fuzzy_params(path: Path, data: dict) -> np.ndarray:
+    """params: N_PARAMS finite numbers whose sigmas are > 0 (a zero sigma divides by zero)."""
+    params = _numbers(path, data, "params")
+    if params.shape != (N_PARAMS,):
+        raise PolicyFileError(f"{path}: params must be {N_PARAMS} finite numbers, got {params.size}")
+    sigmas = params[SIGMAS]
+    if not (sigmas > 1e-6).all():
+        raise PolicyFileError(f"{path}: the membership widths (sigma, params[6:12]) must be > 0, got {sigmas.tolist()}")
+    return params
 
 
 def policy_label(spec: str) -> str:

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.config import EVADER, PURSUER
-from .fused import fuzzy_rollout
 from ..core.game import BatchedGame
+from .fused import fuzzy_rollout
 from .policies import FuzzyPolicy
 
 
@@ -51,18 +51,17 @@ def play_games(game: BatchedGame, pursuer, evader, evader_starts, max_plays: int
 
 def _fused_fuzzy_games(game: BatchedGame, pursuer: FuzzyPolicy, evader: FuzzyPolicy, evader_starts,
                        max_plays: int) -> Rollout:
+    """The B games as one compiled call from the game's reset; the end state goes back through the game."""
     game.reset(evader_starts, max_plays=max_plays)            # validates the starts and max_plays
     poses = game.simulator.poses.copy()
     b = game.batch_size
     params = [np.ascontiguousarray(np.broadcast_to(policy.params, (b, policy.params.shape[-1])))
               for policy in (pursuer, evader)]
-    capture_time, reward_sum, plays = np.empty(b), np.empty(b), np.empty(b, dtype=np.int64)
-    config = game.config
-    fuzzy_rollout(game.simulator.params, poses, params[PURSUER], params[EVADER],
-                  pursuer.steer_limit, evader.steer_limit, max_plays, config.control_period,
-                  config.capture_radius, config.max_closing_distance, capture_time, reward_sum, plays)
-    game.simulator.set_poses(poses)
-    game.capture_time[:] = capture_time
-    game.captured[:] = np.isfinite(capture_time)
-    game.done[:] = True
+    delta, delta_rate = np.empty((b, 2)), np.empty((b, 2))
+    distance, captured, capture_time = np.empty(b), np.empty(b, dtype=np.bool_), np.empty(b)
+    reward_sum, plays = np.empty(b), np.empty(b, dtype=np.int64)
+    fuzzy_rollout(game.simulator.params, game.rules, poses, params[PURSUER], params[EVADER],
+                  pursuer.steer_limit, evader.steer_limit, max_plays,
+                  delta, delta_rate, distance, captured, capture_time, reward_sum, plays)
+    game.record_outcome(poses, plays, delta, delta_rate, distance, captured, capture_time)
     return Rollout(capture_time, np.stack([reward_sum, -reward_sum], axis=1), plays, None)

@@ -129,7 +129,18 @@ class QLambdaConfig:
 
 @dataclass(frozen=True)
 class GAConfig:
-    """One genetic-algorithm run (Table I). The paper leaves the last three open."""
+    """One genetic-algorithm run (Table I). The paper leaves the last three open, and how the
+    reported controller is chosen from the final population:
+
+    select = "validation" (default): the best `candidates` of each final population (ranked by
+        the last fitness; stage 1: by MSE) play a round robin against the opposing population's
+        best `candidates`, from `validation_starts` random starts (the training distribution,
+        drawn from a stream of their own, never the training's nor the held-out evaluation's),
+        `plays` periods each; the candidate with the best mean fitness (stage 1 and 2: capture
+        time, the reward-based GA: its eq. (8) reward) is reported. Training is unchanged: only
+        which controller is reported (and saved) differs.
+    select = "last": index 0 of the last generation's ranking (one game against one opponent).
+    """
 
     iterations: int
     population: int
@@ -138,6 +149,9 @@ class GAConfig:
     mutation_prob: float = 0.1
     parent_fraction: float = 0.5        # share of the sorted population kept as parents (elitist)
     mutation_scale: float = 0.1         # Gaussian mutation std as a fraction of each gene's range
+    select: str = "validation"          # how the reported controller is chosen: "validation" or "last"
+    candidates: int = 10                # validation: the best this many of each population (at most the parents)
+    validation_starts: int = 20         # validation: starts each candidate pair plays from
 
     def __post_init__(self) -> None:
         _check_count("ga.iterations", self.iterations)
@@ -149,24 +163,48 @@ class GAConfig:
         if self.parent_fraction * self.population < 1:
             raise ConfigError(f"ga.parent_fraction * ga.population must keep at least one parent, got {self.parent_fraction!r}")
         _check_positive("ga.mutation_scale", self.mutation_scale)
+        if self.select not in ("validation", "last"):
+            raise ConfigError(f"ga.select (stage1.select, stage2.select, reward_ga.select) must be one of "
+                              f"['validation', 'last'], got {self.select!r}")
+        _check_count("ga.candidates", self.candidates)
+        _check_count("ga.validation_starts", self.validation_starts)
 
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    """MuJoCo options of physics mode (kinematic mode ignores them); saved in every config.json.
+    """MuJoCo options of physics mode (kinematic mode ignores them); saved in every config.json
+    and set by ``--set physics.NAME=VALUE``.
 
-    The defaults are the paper-faithful model: the cars follow eq. (1) to within 0.01%.
+    The defaults are the paper-faithful model: the cars follow eq. (1) to within 0.01%. The car
+    geometry (wheelbase) and speed come from GameConfig; these are the physical properties that
+    the ideal model leaves out. A limit of None means none (stiff servos, an unlimited drive).
     """
 
     timestep: float = 0.01              # s; control_period / timestep must be a whole number
     collide_cars: bool = False          # chassis-chassis contact (which then also counts as capture)
     threads: int = 0                    # mujoco.batch thread pool; 0 = all cores (results do not depend on it)
+    friction: float = 1.2               # tyre-floor sliding (Coulomb) coefficient mu
+    chassis_mass: float = 20.0          # kg (the whole car: this + 6.9 kg of wheels, knuckles and nose)
+    steer_rate_limit: float | None = None    # rad/s: the steering angle u cannot change faster (None: no limit)
+    drive_force_limit: float | None = None   # N at the rear axle (None: no limit; acceleration <= F / mass)
+    steer_kp: float = 400.0             # front-wheel position servos: stiffness [N m / rad]
+    steer_kv: float = 20.0              # and damping [N m s / rad]
+    drive_kv: float = 2000.0            # rear-axle velocity servo gain [N / (m/s)]
 
     def __post_init__(self) -> None:
         _check_positive("physics.timestep", self.timestep)
         if not isinstance(self.collide_cars, bool):
             raise ConfigError(f"physics.collide_cars must be true or false, got {self.collide_cars!r}")
         _check_count("physics.threads", self.threads, minimum=0)
+        for name in ("friction", "chassis_mass", "steer_kp", "steer_kv", "drive_kv"):
+            _check_positive(f"physics.{name}", getattr(self, name))
+        for name in ("steer_rate_limit", "drive_force_limit"):
+            value = getattr(self, name)
+            if value is not None:
+                if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+                    raise ConfigError(f"physics.{name} must be a number > 0, or null (no limit), got {value!r}")
+                if math.isinf(value):       # inf means no limit; stored as None so config.json stays JSON
+                    object.__setattr__(self, name, None)
 
     def substeps(self, control_period: float) -> int:
         """MuJoCo steps per control period, or a ConfigError naming physics.timestep."""

@@ -16,11 +16,18 @@ class CorruptFileError(ValueError):
     """A result, checkpoint or policy file is truncated or corrupt."""
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, write) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(handle, 0o666 & ~_umask())          # mkstemp makes 0600; a file should honour the umask
         with os.fdopen(handle, "wb") as stream:
             write(stream)
             stream.flush()

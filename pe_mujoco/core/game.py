@@ -2,7 +2,8 @@
 
 This is the one interface every learner, policy, experiment and the dm_control task talk to.
 The simulator underneath (kinematic or physics) only moves the cars; observation, reward and
-capture bookkeeping live here and are identical in both modes.
+capture bookkeeping are the period's rules of :mod:`pe_mujoco.core.period`, identical in both
+modes and in the compiled fast paths.
 
 Shapes (batch axis first):
     poses       (B, 2, 3)  game, robot [pursuer, evader], x / y / theta
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import MODES, ConfigError, GameConfig, PhysicsConfig
-from .geometry import closing_reward, observe_batch
+from .period import game_rules, period_batch, start_batch
 
 
 @dataclass
@@ -80,6 +81,7 @@ class BatchedGame:
         self.mode = mode
         self.simulator = simulator if simulator is not None else make_simulator(mode, config, batch_size, physics)
         self.steer_limits = np.array(config.steer_limits)
+        self.rules = game_rules(config)          # [T, capture radius, Delta D_max] for the period kernels
         b = batch_size
         self.delta = np.zeros((b, 2))
         self.delta_rate = np.zeros((b, 2))
@@ -90,7 +92,8 @@ class BatchedGame:
         self.captured = np.zeros(b, dtype=bool)
         self.capture_time = np.full(b, np.nan)
         self._steering = np.zeros((b, 2))
-        self._all_active = np.ones(b, dtype=bool)
+        self._reward = np.zeros((b, 2))
+        self._captured_now = np.zeros(b, dtype=bool)
 
     # -- starts ---------------------------------------------------------------------------
     def start_poses(self, evader_positions: np.ndarray, pursuer_poses: np.ndarray | None = None) -> np.ndarray:
@@ -123,18 +126,9 @@ class BatchedGame:
         self.simulator.set_poses(poses)
         self.max_plays = int(max_plays)
         self.plays = 0
-        self.done[:] = False
-        self.captured[:] = False
-        self.capture_time[:] = np.nan
-        self.delta[:] = 0.0
-        self.delta_rate[:] = 0.0
-        observe_batch(self.simulator.poses, self.delta, self.config.control_period,
-                      self.delta, self.delta_rate, self.distance, self._all_active)
-        self.delta_rate[:] = 0.0            # no previous sample at the start
-        already = self.distance <= self.config.capture_radius
-        self.captured |= already
-        self.done |= already
-        self.capture_time[already] = 0.0
+        start_batch(self.simulator.poses, self.rules, self.delta, self.delta_rate, self.distance,
+                    self.captured, self.capture_time)        # a game may be captured at the start
+        self.done[:] = self.captured
         return self.observation()
 
     def observation(self) -> Observation:
@@ -150,28 +144,38 @@ class BatchedGame:
         steering[:, 1] = check_steering("evader_steering", evader_steering, b)
         np.clip(steering, -self.steer_limits, self.steer_limits, out=steering)
         active = ~self.done
-        previous_distance = self.distance.copy()
         poses, fraction = self.simulator.advance(steering, active)
-        observe_batch(poses, self.delta, self.config.control_period, self.delta, self.delta_rate,
-                      self.distance, active)
-        captured_now = active & (fraction >= 0.0)
-        if np.any(captured_now):
-            self.distance[captured_now] = self.config.capture_radius     # D at the capture instant
-            self.capture_time[captured_now] = (self.plays + fraction[captured_now]) * self.config.control_period
+        reward, captured_now = self._reward, self._captured_now
+        period_batch(poses, fraction, active, self.plays, self.rules, self.delta, self.delta_rate,
+                     self.distance, reward, captured_now, self.capture_time)
         failed = getattr(self.simulator, "failed", None)
         self.plays += 1
-        reward = np.zeros((b, 2))
-        # eq. (8); exact arcs keep |r| <= 1, physics cars can pass their speed by a fraction of a percent: clip
-        reward[:, 0] = np.where(active, np.clip(closing_reward(previous_distance, self.distance,
-                                                               self.config.max_closing_distance), -1.0, 1.0), 0.0)
-        reward[:, 1] = -reward[:, 0]
         self.captured |= captured_now
         self.done |= captured_now
         if failed is not None:
             self.done |= failed
         if self.plays >= self.max_plays:
             self.done[:] = True
-        return StepResult(self.observation(), reward, captured_now, self.done.copy())
+        return StepResult(self.observation(), reward.copy(), captured_now.copy(), self.done.copy())
+
+    def record_outcome(self, poses, plays, delta, delta_rate, distance, captured, capture_time) -> None:
+        """Take the end state of games a compiled fast path played from the last reset (all of
+        them to the end): poses (B, 2, 3), plays (B,) each game played, delta and delta_rate (B, 2),
+        distance, captured and capture_time (B,). The game is left as the plain loop of steps
+        would leave it."""
+        plays = np.asarray(plays)
+        if plays.shape != (self.batch_size,) or np.any(plays > self.max_plays):
+            raise ValueError(f"plays must have shape ({self.batch_size},) and be <= max_plays")
+        self.simulator.set_poses(poses)
+        self.plays = int(plays.max())
+        self.delta[:] = delta
+        self.delta_rate[:] = delta_rate
+        self.distance[:] = distance
+        self.captured[:] = captured
+        self.capture_time[:] = capture_time
+        self.done[:] = self.captured | (plays >= self.max_plays)
+        if self.plays >= self.max_plays:
+            self.done[:] = True
 
     def close(self) -> None:
         self.simulator.close()

@@ -1,5 +1,5 @@
-"""Geometry shared by both simulation modes: line of sight, delta and delta-rate (eq. 16),
-the reward (eq. 5-8) and capture between samples.
+"""Geometry shared by both simulation modes: line of sight, delta (eq. 16), the reward of
+eq. (5-8) and capture between samples. The rules of a whole period use these (``period.py``).
 
 Scalar kernels are numba-compiled so that batched simulators and the fused Q(lambda) loop
 call the very same code. Shapes: ``poses (B, 2, 3)`` is (game, robot [pursuer, evader], x/y/theta).
@@ -54,29 +54,13 @@ def segment_first_hit(rx0, ry0, rx1, ry1, radius):
 
 
 @njit(cache=True)
-def observe_batch(poses, previous_delta, control_period, delta, delta_rate, distance, active):
-    """Fill delta (B, 2), delta_rate (B, 2) and distance (B,) for the active games.
-
-    delta_rate is the wrapped difference of successive deltas divided by T.
-    """
-    for b in range(poses.shape[0]):
-        if not active[b]:
-            continue
-        dp, de, dist = line_of_sight_errors(poses[b, 0, 0], poses[b, 0, 1], poses[b, 0, 2],
-                                            poses[b, 1, 0], poses[b, 1, 1], poses[b, 1, 2])
-        delta_rate[b, 0] = wrap_angle(dp - previous_delta[b, 0]) / control_period
-        delta_rate[b, 1] = wrap_angle(de - previous_delta[b, 1]) / control_period
-        delta[b, 0] = dp
-        delta[b, 1] = de
-        distance[b] = dist
-
-
 def closing_reward(previous_distance, distance, max_closing_distance):
-    """Pursuer's reward of eq. (8): Delta D / Delta D_max with Delta D = D(t) - D(t+1) (eq. 6, 7).
+    """Pursuer's reward of eq. (8), unclipped: Delta D / Delta D_max with Delta D = D(t) - D(t+1)
+    (eq. 6, 7); floats or float arrays. The evader's reward is its negative.
 
-    The evader's reward is its negative.
+    The period's rules (:func:`pe_mujoco.core.period.period_rules`) clip it to [-1, 1].
     """
-    return (np.asarray(previous_distance) - np.asarray(distance)) / max_closing_distance
+    return (previous_distance - distance) / max_closing_distance
 
 
 def line_of_sight(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

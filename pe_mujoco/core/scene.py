@@ -1,5 +1,11 @@
 """Assemble the MuJoCo world: models/arena.xml with two copies of models/car.xml named
-"pursuer" (red) and "evader" (blue), each on a free joint. Also the Ackermann steering map."""
+"pursuer" (red) and "evader" (blue), each on a free joint. Also the Ackermann steering map.
+
+Each car is built from its own game parameters (wheelbase, speed) and the physics options
+(:class:`~pe_mujoco.core.config.PhysicsConfig`: tyre friction, chassis mass, servo gains, the
+drive-force limit). This module is the one compile path: the batched worlds of the learners,
+the dm_control task's `Physics` and the renderer all compile `arena_mjcf(...)`.
+"""
 from __future__ import annotations
 
 import math
@@ -18,38 +24,79 @@ if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
 import mujoco  # noqa: E402
 from dm_control import mjcf  # noqa: E402
 
+from .config import ConfigError, GameConfig, PhysicsConfig
+
 # models/ sits at the top of the source tree and is installed as the package data pe_mujoco.models
 MODELS_DIR = Path(str(resources.files("pe_mujoco.models")))
 ROLE_COLORS = {"pursuer": (0.85, 0.15, 0.15, 1.0), "evader": (0.15, 0.35, 0.9, 1.0)}
-WHEELBASE = 1.0          # m, the paper's R
+WHEELBASE = 1.0          # m, the paper's R: the default; each car's comes from GameConfig
 TRACK = 0.8              # m
 WHEEL_RADIUS = 0.2       # m
 CHASSIS_HEIGHT = 0.2     # m, height of the reference site (rear axle centre)
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+MIN_DRIVE_RANGE = 3.0    # m/s: the drive's ctrlrange is at least +-this, and always covers the car's speed
 
 
-def arena_mjcf(*, timestep: float = 0.01, collide_cars: bool = False) -> mjcf.RootElement:
-    """The arena with both cars attached, as a dm_control MJCF element."""
+def drive_range(speed: float) -> float:
+    """Half-width of the drive servo's ctrlrange (m/s) for a car commanded at `speed`."""
+    return max(MIN_DRIVE_RANGE, 1.5 * abs(speed))
+
+
+def _car_mjcf(role: str, wheelbase: float, speed: float, physics: PhysicsConfig) -> mjcf.RootElement:
+    car = mjcf.from_path(str(MODELS_DIR / "car.xml"))
+    car.model = role
+    body = car.find("geom", "body")
+    body.rgba = ROLE_COLORS[role]
+    body.mass = physics.chassis_mass
+    # the chassis spans from 0.25 m behind the rear axle to 0.25 m ahead of the front one
+    body.size = [0.5 * wheelbase + 0.25, 0.32, 0.12]
+    body.pos = [0.5 * wheelbase, 0.0, 0.2]
+    car.find("geom", "nose").pos = [wheelbase + 0.3, 0.0, 0.22]
+    for side in ("left", "right"):
+        knuckle = car.find("body", f"front_{side}_knuckle")
+        knuckle.pos = [wheelbase, knuckle.pos[1], knuckle.pos[2]]
+        servo = car.find("actuator", f"front_{side}_steer")
+        servo.kp, servo.kv = physics.steer_kp, physics.steer_kv
+    for wheel in ("rear_left", "rear_right", "front_left", "front_right"):
+        geom = car.find("geom", f"{wheel}_contact")
+        geom.friction = [physics.friction, 0.005, 0.0001]
+    drive = car.find("actuator", "drive")
+    drive.kv = physics.drive_kv
+    limit = drive_range(speed)
+    drive.ctrlrange = [-limit, limit]
+    if physics.drive_force_limit is not None:
+        drive.forcerange = [-physics.drive_force_limit, physics.drive_force_limit]
+    if physics.collide_cars:       # chassis-chassis contacts only (off by default: a car is far larger than l)
+        own, other = (4, 8) if role == "pursuer" else (8, 4)
+        body.contype, body.conaffinity = own, other
+    return car
+
+
+def arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None,
+               **options) -> mjcf.RootElement:
+    """The arena with both cars attached, as a dm_control MJCF element. `options` are
+    PhysicsConfig fields (e.g. timestep=0.005, collide_cars=True) on top of `physics`;
+    each car takes its wheelbase and speed from `game` (default: the paper's)."""
+    physics = PhysicsConfig.coerce(physics)
+    if options:
+        import dataclasses
+        physics = PhysicsConfig.coerce({**dataclasses.asdict(physics), **options})
+    game = game or GameConfig()
     arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
-    arena.option.timestep = timestep
-    for role, rgba in ROLE_COLORS.items():
-        car = mjcf.from_path(str(MODELS_DIR / "car.xml"))
-        car.model = role
-        car.find("geom", "body").rgba = rgba
-        if collide_cars:           # chassis-chassis contacts only (off by default: a car is far larger than l)
-            own, other = (4, 8) if role == "pursuer" else (8, 4)
-            car.find("geom", "body").contype = own
-            car.find("geom", "body").conaffinity = other
-        frame = arena.attach(car)
+    arena.option.timestep = physics.timestep
+    for role, wheelbase, speed in zip(ROLE_COLORS, game.wheelbases, game.speeds):
+        frame = arena.attach(_car_mjcf(role, wheelbase, speed, physics))
         frame.add("freejoint", name="root")
-    if collide_cars:               # contact between the cars counts as capture: a sensor reports it
+    if physics.collide_cars:       # contact between the cars counts as capture: a sensor reports it
         arena.sensor.add("contact", name="cars_touch", subtree1=arena.find("body", "pursuer/chassis"),
                          subtree2=arena.find("body", "evader/chassis"), data="found", num=1)
     return arena
 
 
-def compile_model(**options) -> mujoco.MjModel:
-    arena = arena_mjcf(**options)
+def compile_model(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None,
+                  **options) -> mujoco.MjModel:
+    """The compiled scene (see :func:`arena_mjcf`)."""
+    arena = arena_mjcf(physics, game, **options)
     return mujoco.MjModel.from_xml_string(arena.to_xml_string(), arena.get_assets())
 
 
@@ -64,26 +111,38 @@ def ackermann_angles(steer, wheelbase: float = WHEELBASE, track: float = TRACK):
 
 
 class CarIndex:
-    """Addresses of one car's joints, actuators and sensors in the compiled model."""
+    """Addresses of one car's joints, actuators and sensors in the compiled model, and its
+    geometry (wheelbase, track, wheel radius) as the model has it."""
 
     def __init__(self, model: mujoco.MjModel, role: str):
         def joint(name):
             return model.joint(f"{role}/{name}")
-        root = next(i for i in range(model.njnt) if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE
-                    and model.joint(i).name.startswith(f"{role}/"))
-        self.qpos_root = int(model.jnt_qposadr[root])
-        self.qvel_root = int(model.jnt_dofadr[root])
-        self.qpos_steer = [int(joint(f"front_{s}_steer").qposadr[0]) for s in ("left", "right")]
-        self.qvel_spin = [int(joint(f"{w}_spin").dofadr[0]) for w in ("rear_left", "rear_right", "front_left", "front_right")]
-        self.actuator_steer = [int(model.actuator(f"{role}/front_{s}_steer").id) for s in ("left", "right")]
-        self.actuator_drive = int(model.actuator(f"{role}/drive").id)
-        self.sensor_position = int(model.sensor_adr[model.sensor(f"{role}/reference_pos").id])
-        self.sensor_heading = int(model.sensor_adr[model.sensor(f"{role}/heading").id])
+        try:
+            root = next(i for i in range(model.njnt) if model.jnt_type[i] == mujoco.mjtJoint.mjJNT_FREE
+                        and model.joint(i).name.startswith(f"{role}/"))
+            self.qpos_root = int(model.jnt_qposadr[root])
+            self.qvel_root = int(model.jnt_dofadr[root])
+            self.qpos_steer = [int(joint(f"front_{s}_steer").qposadr[0]) for s in ("left", "right")]
+            self.qvel_spin = [int(joint(f"{w}_spin").dofadr[0]) for w in ("rear_left", "rear_right", "front_left", "front_right")]
+            self.actuator_steer = [int(model.actuator(f"{role}/front_{s}_steer").id) for s in ("left", "right")]
+            self.actuator_drive = int(model.actuator(f"{role}/drive").id)
+            self.sensor_position = int(model.sensor_adr[model.sensor(f"{role}/reference_pos").id])
+            self.sensor_heading = int(model.sensor_adr[model.sensor(f"{role}/heading").id])
+            knuckle = model.body(f"{role}/front_left_knuckle")
+            self.chassis_body = int(model.body(f"{role}/chassis").id)
+            self.wheel_radius = float(model.geom(f"{role}/rear_left_contact").size[0])
+        except (StopIteration, KeyError) as error:
+            raise ConfigError(f"the model has no complete car {role!r} (models/car.xml attached as {role!r}): {error}") from None
+        self.wheelbase = float(knuckle.pos[0])
+        self.track = 2.0 * float(knuckle.pos[1])
+
+    def wheel_angles(self, steer):
+        return ackermann_angles(steer, self.wheelbase, self.track)
 
     def write_pose(self, qpos: np.ndarray, qvel: np.ndarray, x: float, y: float, heading: float, speed: float,
                    steer: float) -> None:
         """Place the car with its reference point at (x, y), heading `heading`, already rolling at `speed`."""
         qpos[self.qpos_root: self.qpos_root + 7] = [x, y, 0.0, math.cos(heading / 2), 0.0, 0.0, math.sin(heading / 2)]
-        qpos[self.qpos_steer] = ackermann_angles(steer)
+        qpos[self.qpos_steer] = self.wheel_angles(steer)
         qvel[self.qvel_root: self.qvel_root + 6] = [speed * math.cos(heading), speed * math.sin(heading), 0, 0, 0, 0]
-        qvel[self.qvel_spin] = speed / WHEEL_RADIUS
+        qvel[self.qvel_spin] = speed / self.wheel_radius

@@ -1,24 +1,75 @@
-"""What the Gymnasium and PettingZoo adapters share: flat observation vectors and spaces built
-from the dm_control chase task's specs."""
+"""What the Gymnasium and PettingZoo adapters share: the task options they accept, the
+observation and action conventions (absolute or egocentric observations, steering in rad or
+normalised to [-1, 1], float64 or float32), per-episode starts, rendering (rgb_array frames or
+MuJoCo's live viewer) and the closed state."""
 from __future__ import annotations
+
+import dataclasses
+import difflib
+import inspect
+import math
+import os
 
 import numpy as np
 
-from .chase import OBSERVATION_KEYS
+from .chase import OBSERVATION_KEYS, load as load_chase
+from ..core.config import EVADER, PURSUER, ROLES, GameConfig
 
 OBSERVATION_SIZE = 8          # delta, delta_rate, distance, x, y, theta, opponent x, opponent y
+RELATIVE_OBSERVATION_SIZE = 4  # delta, delta_rate, distance, opponent heading relative to own
+OBSERVATIONS = ("absolute", "relative")
+STATE_SIZE = 11               # pursuer pose (3), evader pose (3), delta, delta_rate of each, distance
+RESET_OPTIONS = ("evader_start", "pursuer_start")
+RENDER_MODES = ("human", "rgb_array")
 
 
-def flatten(agent_observation) -> np.ndarray:
-    """One agent's observation dict -> (8,) float64: delta, delta_rate, distance, pose (3), opponent_position (2)."""
-    return np.concatenate([np.asarray(agent_observation[key], dtype=np.float64).ravel() for key in OBSERVATION_KEYS])
+def task_option_names() -> tuple[str, ...]:
+    """The keyword arguments the chase task takes: `suite.load`'s own ones and the GameConfig fields
+    (control_period is set through control_timestep)."""
+    own = [name for name, p in inspect.signature(load_chase).parameters.items()
+           if name not in ("task", "mode") and p.kind is not inspect.Parameter.VAR_KEYWORD]
+    fields = [f.name for f in dataclasses.fields(GameConfig) if f.name != "control_period"]
+    return tuple(own + fields)
 
 
-def observation_bounds() -> tuple[np.ndarray, np.ndarray]:
-    low = np.full(OBSERVATION_SIZE, -np.inf)
-    high = np.full(OBSERVATION_SIZE, np.inf)
+def check_keywords(caller: str, given, allowed) -> None:
+    """TypeError naming each unknown keyword (with the nearest allowed one) and listing the allowed ones."""
+    allowed = list(allowed)
+    unknown = [name for name in given if name not in allowed]
+    if not unknown:
+        return
+    parts = []
+    for name in unknown:
+        near = difflib.get_close_matches(name, allowed, n=1)
+        parts.append(f"{name!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+    raise TypeError(f"{caller}() got an unknown keyword argument {', '.join(parts)}; "
+                    f"allowed: {', '.join(sorted(allowed))}")
+
+
+def flatten(agent_observation, dtype=np.float64) -> np.ndarray:
+    """One agent's observation dict -> (8,): delta, delta_rate, distance, pose (3), opponent_position (2)."""
+    return np.concatenate([np.asarray(agent_observation[key], dtype=np.float64).ravel()
+                           for key in OBSERVATION_KEYS]).astype(dtype, copy=False)
+
+
+def wrap_angle(angle: float) -> float:
+    return float((angle + math.pi) % (2 * math.pi) - math.pi)
+
+
+def relative(agent_observation, opponent_observation, dtype=np.float64) -> np.ndarray:
+    """Egocentric (4,): delta, delta_rate, distance, and the opponent's heading minus one's own in [-pi, pi)."""
+    heading = wrap_angle(float(opponent_observation["pose"][2]) - float(agent_observation["pose"][2]))
+    return np.array([float(agent_observation["delta"][0]), float(agent_observation["delta_rate"][0]),
+                     float(agent_observation["distance"][0]), heading], dtype=dtype)
+
+
+def observation_bounds(observation: str = "absolute") -> tuple[np.ndarray, np.ndarray]:
+    size = OBSERVATION_SIZE if observation == "absolute" else RELATIVE_OBSERVATION_SIZE
+    low, high = np.full(size, -np.inf), np.full(size, np.inf)
     low[0], high[0] = -np.pi, np.pi
     low[2] = 0.0
+    if observation == "relative":
+        low[3], high[3] = -np.pi, np.pi
     return low, high
 
 
@@ -38,14 +89,114 @@ def check_action(name: str, value) -> np.ndarray:
     return array
 
 
-class RenderedChase:
-    """render() as rgb_array frames of the wrapped dm_control environment (self.env), and close()."""
+def resolve_opponent(opponent, role: int, game):
+    """A policy object for `role` from a name, a saved policy file or a policy object."""
+    if isinstance(opponent, (str, os.PathLike)):
+        from ..control.policy_files import load_policy
+        return load_policy(str(opponent), role, game)
+    if not callable(opponent):
+        raise ValueError("opponent must be 'classical', 'sharp-turn', a saved policy file or a policy object "
+                         f"(callable on an observation), got {opponent!r}")
+    return opponent
+
+
+class ChaseAdapter:
+    """The dm_control chase task (self.env) seen by a Gymnasium or PettingZoo adapter.
+
+    Subclasses call `_setup` from their constructor; every public method checks `_check_open`."""
 
     render_mode: str | None = None
+    env = None
     _renderer = None
+    _viewer = None
+    _closed = False
     _render_size = (640, 480)
 
+    def _setup(self, caller: str, mode: str, render_mode, *, observation: str, normalize_actions: bool, dtype,
+               render_width: int, render_height: int, task_options: dict, extra_keywords=()) -> None:
+        check_keywords(caller, task_options, [*task_option_names(), *extra_keywords])
+        if render_mode not in (None, *RENDER_MODES):
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {list(OBSERVATIONS)}, got {observation!r}")
+        if not isinstance(normalize_actions, (bool, np.bool_)):
+            raise ValueError(f"normalize_actions must be True or False, got {normalize_actions!r}")
+        dtype = np.dtype(dtype)
+        if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"dtype must be numpy.float32 or numpy.float64, got {dtype}")
+        self.env = load_chase(mode=mode, **task_options)
+        self.mode, self.render_mode = mode, render_mode
+        self.observation_kind, self.normalize_actions, self.dtype = observation, bool(normalize_actions), dtype
+        self.limits = dict(zip(ROLES, self.env.task.game_config.steer_limits))
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.env.control_timestep()}
+        self._render_size = (render_width, render_height)
+        self._closed = False
+
+    # -- spaces (built per instance: nothing outlives the env) ----------------------------------
+    def _make_observation_space(self):
+        from gymnasium import spaces
+        low, high = observation_bounds(self.observation_kind)
+        return spaces.Box(low.astype(self.dtype), high.astype(self.dtype), dtype=self.dtype)
+
+    def _make_action_space(self, role: str):
+        from gymnasium import spaces
+        limit = 1.0 if self.normalize_actions else self.limits[role]
+        return spaces.Box(-limit, limit, shape=(1,), dtype=self.dtype)
+
+    def _make_state_space(self):
+        from gymnasium import spaces
+        low, high = np.full(STATE_SIZE, -np.inf), np.full(STATE_SIZE, np.inf)
+        low[[6, 8]], high[[6, 8]] = -np.pi, np.pi
+        low[10] = 0.0
+        return spaces.Box(low.astype(self.dtype), high.astype(self.dtype), dtype=self.dtype)
+
+    # -- conversions ---------------------------------------------------------------------------
+    def _observe(self, observations, role_index: int) -> np.ndarray:
+        if self.observation_kind == "relative":
+            return relative(observations[role_index], observations[1 - role_index], self.dtype)
+        return flatten(observations[role_index], self.dtype)
+
+    def _steering(self, role: str, action) -> np.ndarray:
+        """An agent's action -> steering in rad (normalised actions scaled by the robot's limit)."""
+        array = check_action(role, action)
+        return array * self.limits[role] if self.normalize_actions else array
+
+    def _state(self) -> np.ndarray:
+        game = self.env.task.game
+        poses = game.simulator.poses[0]
+        return np.concatenate([poses[PURSUER], poses[EVADER],
+                               [game.delta[0, PURSUER], game.delta_rate[0, PURSUER],
+                                game.delta[0, EVADER], game.delta_rate[0, EVADER], game.distance[0]]]).astype(self.dtype)
+
+    # -- episodes ------------------------------------------------------------------------------
+    def _reset_task(self, seed, options):
+        """dm_control reset with the per-episode starts of `options` (they last this episode only).
+        Other keys are ignored, as Gymnasium and PettingZoo expect (their checkers pass some)."""
+        if options is not None and not isinstance(options, dict):
+            raise TypeError(f"options must be a dict (keys {list(RESET_OPTIONS)}), got {type(options).__name__}")
+        options = {key: value for key, value in (options or {}).items() if key in RESET_OPTIONS}
+        seed_task(self.env, seed)
+        task = self.env.task
+        saved = task.pursuer_start, task.evader_start
+        try:
+            for key, value in options.items():
+                setattr(task, key, None if value is None and key == "evader_start" else task._check_start(key, value))
+            step = self.env.reset()
+        finally:
+            task.pursuer_start, task.evader_start = saved
+        return step
+
+    def _check_open(self, method: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{method}() was called after close(): this environment is closed; "
+                               "make a new one to play again")
+
+    # -- rendering -----------------------------------------------------------------------------
     def render(self):
+        self._check_open("render")
+        if self.render_mode == "human":
+            self._show()
+            return None
         if self.render_mode != "rgb_array":
             return None
         if self._renderer is None:
@@ -54,8 +205,21 @@ class RenderedChase:
             self._renderer = ChaseRenderer(width=width, height=height, game=self.env.task.game_config)
         return self._renderer.env_frame(self.env)
 
+    def _show(self) -> None:
+        """Human mode: draw the current state in MuJoCo's viewer, paced to real time."""
+        if self._viewer is None:
+            from .viewer import LiveViewer
+            self._viewer = LiveViewer(self.env.physics, period=self.env.control_timestep())
+        self._viewer.sync()
+
     def close(self):
+        if self._closed:
+            return
+        self._closed = True
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
         self.env.close()

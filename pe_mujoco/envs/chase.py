@@ -2,11 +2,17 @@
 
 Two agents in dm_control's soccer conventions, order [pursuer, evader]: the action spec, the
 observations and the rewards are lists of two. Each step holds both steering angles for one
-control period T. Both modes run the very same batched game as the learners (B = 1): the
-environment's `Physics` is the MuJoCo scene of models/arena.xml + models/car.xml, kept in the
-game's state after every step (physics mode copies the full MuJoCo state, kinematic mode sets
-the car poses and wheel angles from the exact integrator), so observations, rendering and tools
-are identical in both modes.
+control period T. Both modes run the very same batched game as the learners (B = 1).
+
+Physics mode: the environment's `Physics` IS the simulation. The game's simulator
+(:class:`~pe_mujoco.core.physics.SingleWorldSimulator`) steps ``env.physics.model`` /
+``env.physics.data`` in place, so whatever a user changes there (``model.geom_friction``,
+``model.body_mass``, actuator gains, ``data.xfrc_applied``, the state) acts on the next step, and
+contacts and forces can be read after it. The scene is compiled by the same path as the
+learners' batched worlds (:func:`pe_mujoco.core.scene.compile_model`), from the game's wheelbases
+and speeds and the physics options. Kinematic mode writes the exact integrator's poses (front
+wheels at the commanded angles) into the scene after each step, so observations, rendering and
+tools are identical in both modes.
 """
 from __future__ import annotations
 
@@ -24,24 +30,30 @@ from dm_env import specs  # noqa: E402
 
 from ..core.config import EVADER, PURSUER, ROLES, GameConfig, PhysicsConfig  # noqa: E402
 from ..core.game import BatchedGame, check_steering  # noqa: E402
+from ..core.physics import SingleWorldSimulator  # noqa: E402
 
 DEFAULT_TIME_LIMIT = 60.0        # s: the GA stages' 600-play games at T = 0.1 s
 OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_position")
 
 
-def get_model_and_assets(physics: PhysicsConfig | dict | None = None):
-    """The chase scene's MJCF string and assets (the arena with both cars attached)."""
-    physics = PhysicsConfig.coerce(physics)
-    arena = car_model.arena_mjcf(timestep=physics.timestep, collide_cars=physics.collide_cars)
+def get_model_and_assets(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None):
+    """The chase scene's MJCF string and assets (the arena with both cars attached, each built
+    from the game's wheelbase and speed and the physics options)."""
+    arena = car_model.arena_mjcf(PhysicsConfig.coerce(physics), game)
     return arena.to_xml_string(), arena.get_assets()
 
 
 class Physics(mujoco.Physics):
-    """The chase scene, with named accessors. Stepping is the task's job (it advances the game,
-    then writes the game's state here), so `step` does not integrate on its own."""
+    """The chase scene, with named accessors. Within `env.step` the task advances it (the game's
+    simulator steps this very model and data, checking capture on every substep), so dm_control's
+    own substep loop does nothing then; called directly, `step` integrates as usual."""
 
-    def step(self, nstep: int = 1) -> None:    # noqa: D102 - the game advances the scene
-        pass
+    _task_steps = False          # set by ChaseEnvironment.step while the task has advanced the scene
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance `nstep` MuJoCo steps (nothing within env.step: the task has advanced the scene)."""
+        if not self._task_steps:
+            super().step(nstep)
 
     def car_pose(self, role: str) -> np.ndarray:
         """(x, y, theta) of a car's reference point (centre of the rear axle)."""
@@ -62,11 +74,17 @@ class Chase(base.Task):
     """Pursuer and evader; rewards by eq. (8); capture ends the episode with discount 0."""
 
     def __init__(self, mode: str = "kinematic", game: GameConfig | None = None, *,
-                 pursuer_start=(0.0, 0.0, 0.0), evader_start=None, random=None, physics: PhysicsConfig | dict | None = None):
+                 pursuer_start=(0.0, 0.0, 0.0), evader_start=None, random=None, physics: PhysicsConfig | dict | None = None,
+                 model=None):
+        """`model`: in physics mode, the compiled scene the simulator starts on (the environment's
+        `Physics` model; the task binds to whatever Physics it is given at each step)."""
         super().__init__(random=random)
         self.game_config = game or GameConfig()
         self.mode = mode
-        self.game = BatchedGame(self.game_config, 1, mode, physics)
+        self.physics_config = PhysicsConfig.coerce(physics)
+        simulator = (SingleWorldSimulator(self.game_config, self.physics_config, model=model)
+                     if mode == "physics" else None)
+        self.game = BatchedGame(self.game_config, 1, mode, self.physics_config, simulator=simulator)
         self.pursuer_start = self._check_start("pursuer_start", pursuer_start)
         self.evader_start = None if evader_start is None else self._check_start("evader_start", evader_start)
         self._last_reward = np.zeros(2)
@@ -90,6 +108,7 @@ class Chase(base.Task):
         else:
             evader = self.evader_start
         max_plays = 2 ** 62          # the environment's time limit ends the episode
+        self._bind(physics)
         self.game.reset(evader[None, :], max_plays=max_plays, pursuer_starts=self.pursuer_start[None, :])
         self._last_reward[:] = 0.0
         self._steering[:] = 0.0
@@ -103,6 +122,7 @@ class Chase(base.Task):
         evader = check_steering("evader action", action[EVADER], 1)
         self._steering[:] = np.clip([pursuer[0], evader[0]], -np.array(self.game_config.steer_limits),
                                     np.array(self.game_config.steer_limits))
+        self._bind(physics)
         result = self.game.step(pursuer, evader)
         self._last_reward[:] = result.reward[0]
         failed = getattr(self.game.simulator, "failed", None)
@@ -111,12 +131,21 @@ class Chase(base.Task):
             warnings.warn("physics diverged; the episode ends as a failure (not a result)", RuntimeWarning)
         self._write_scene(physics)
 
+    def _bind(self, physics: Physics) -> None:
+        """Physics mode: the simulator steps this Physics' own model and data (after a copy or
+        a reload they are new objects)."""
+        simulator = self.game.simulator
+        if self.mode == "physics" and (simulator.data is not physics.data.ptr or simulator.model is not physics.model.ptr):
+            simulator.bind(physics.model.ptr, physics.data.ptr)
+
     def _write_scene(self, physics: Physics) -> None:
-        """Bring the rendered scene to the game's state (physics: the full MuJoCo state; kinematic:
-        the car poses from the integrator and the wheels at the commanded steering)."""
-        with physics.reset_context():
+        """Bring the scene to the game's state. Physics: it is the game's state already (the
+        simulator left it mj_forward-consistent); only the clock is set to plays * T exactly.
+        Kinematic: the car poses from the integrator and the wheels at the commanded steering."""
+        if self.mode != "physics":
             self.game.simulator.write_scene(physics.model.ptr, physics.data.ptr, 0, self._steering)
-            physics.data.time = self.game.plays * self.game_config.control_period
+            car_model.mujoco.mj_forward(physics.model.ptr, physics.data.ptr)    # one per step (was three)
+        physics.data.time = self.game.plays * self.game_config.control_period
 
     # -- specs -----------------------------------------------------------------------------------
     def action_spec(self, physics: Physics):
@@ -164,6 +193,14 @@ class ChaseEnvironment(control.Environment):
     def reward_spec(self):
         return self.task.reward_spec()
 
+    def step(self, action):
+        """One control period: the task advances the scene (dm_control's substep loop is idle)."""
+        self._physics._task_steps = True
+        try:
+            return super().step(action)
+        finally:
+            self._physics._task_steps = False
+
     def close(self) -> None:
         self.task.game.close()
         super().close()
@@ -171,14 +208,19 @@ class ChaseEnvironment(control.Environment):
 
 def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.0, 0.0), evader_start=None,
          time_limit: float = DEFAULT_TIME_LIMIT, control_timestep: float = 0.1, random=None,
-         physics: PhysicsConfig | dict | None = None, **overrides) -> ChaseEnvironment:
+         physics: PhysicsConfig | dict | None = None, model=None, **overrides) -> ChaseEnvironment:
     """The chase task as a dm_control Environment. `overrides` are GameConfig fields (speeds,
-    steering limits, capture_radius, ...); `physics` (a PhysicsConfig or a dict of its fields,
-    e.g. {"timestep": 0.005, "collide_cars": True}) shapes the MuJoCo scene."""
+    wheelbases, steering limits, capture_radius, ...); `physics` (a PhysicsConfig or a dict of
+    its fields, e.g. {"friction": 0.3, "steer_rate_limit": 2.0, "collide_cars": True}) shapes
+    the MuJoCo scene; `model` (a compiled MjModel of the scene, e.g. one you edited) replaces
+    the compiled one. In physics mode `env.physics` is the simulation itself."""
     if task != "chase":
         raise ValueError(f"task must be 'chase', got {task!r}")
     game = GameConfig(control_period=control_timestep, **overrides)
     physics = PhysicsConfig.coerce(physics)
-    scene = Physics.from_xml_string(*get_model_and_assets(physics))
-    chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random, physics=physics)
+    if model is None:
+        model = car_model.compile_model(physics, game)        # the one compile path (as the batched worlds)
+    scene = Physics.from_model(mujoco.wrapper.MjModel(model))
+    chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random, physics=physics,
+                  model=scene.model.ptr)
     return ChaseEnvironment(scene, chase, time_limit=time_limit, control_timestep=control_timestep)

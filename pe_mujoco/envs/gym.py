@@ -6,58 +6,69 @@
     env = gym.make("pe_mujoco/EvaderChase-v0", opponent="runs/paper/policies/qlbgfc_pursuer.json")
 
 The other robot is driven by `opponent`: "classical" (default), "sharp-turn" (evader), a saved
-policy file, or any pe_mujoco policy object. Install with ``pip install "pe-mujoco[gym]"``.
+policy file, or any pe_mujoco policy object. The learners' options of the PettingZoo view apply
+(`normalize_actions`, `observation="relative"`, `dtype`), and `render_mode` is None, "rgb_array"
+or "human" (MuJoCo's viewer). After termination or truncation, `step` raises until `reset`.
+Install with ``pip install "pe-mujoco[gym]"``.
 """
 from __future__ import annotations
 
 import gymnasium
 import numpy as np
-from gymnasium import spaces
 
-from .chase import load as load_chase
-from .adapters import RenderedChase, check_action, flatten, observation_bounds, seed_task
+from .adapters import ChaseAdapter, resolve_opponent
 from ..core.config import PURSUER, ROLES
 
+ENV_KEYWORDS = ("learner", "mode", "opponent", "render_mode", "observation", "normalize_actions", "dtype",
+                "render_width", "render_height")
 
-class ChaseEnv(RenderedChase, gymnasium.Env):
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+class ChaseEnv(ChaseAdapter, gymnasium.Env):
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, learner: str = "pursuer", mode: str = "kinematic", opponent="classical",
-                 render_mode: str | None = None, render_width: int = 640, render_height: int = 480, **task_options):
+                 render_mode: str | None = None, *, observation: str = "absolute", normalize_actions: bool = False,
+                 dtype=np.float64, render_width: int = 640, render_height: int = 480, **task_options):
         if learner not in ROLES:
             raise ValueError(f"learner must be one of {list(ROLES)}, got {learner!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.env = load_chase(mode=mode, **task_options)
+        self._setup("ChaseEnv", mode, render_mode, observation=observation, normalize_actions=normalize_actions,
+                    dtype=dtype, render_width=render_width, render_height=render_height, task_options=task_options,
+                    extra_keywords=ENV_KEYWORDS)
+        self.learner = learner
         self.role = ROLES.index(learner)
-        self.render_mode = render_mode
         game = self.env.task.game_config
-        if isinstance(opponent, str):
-            from ..control.policy_files import load_policy
-            opponent = load_policy(opponent, 1 - self.role, game)
-        self.opponent = opponent
+        self.opponent = resolve_opponent(opponent, 1 - self.role, game)
         self.limit = game.steer_limits[self.role]
-        low, high = observation_bounds()
-        self.observation_space = spaces.Box(low, high, dtype=np.float64)
-        self.action_space = spaces.Box(-self.limit, self.limit, shape=(1,), dtype=np.float64)
-        self._renderer = None
-        self._render_size = (render_width, render_height)
+        self.observation_space = self._make_observation_space()
+        self.action_space = self._make_action_space(learner)
+        self._over = True            # until the first reset
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """`options`: {"evader_start": (x, y, theta), "pursuer_start": (x, y, theta)} for this episode."""
+        self._check_open("reset")
         super().reset(seed=seed)
-        seed_task(self.env, seed)
-        step = self.env.reset()
-        return flatten(step.observation[self.role]), {}
+        step = self._reset_task(seed, options)
+        self._over = False
+        if self.render_mode == "human":
+            self._show()
+        return self._observe(step.observation, self.role), {}
 
     def step(self, action):
-        own = check_action(ROLES[self.role], action)
+        self._check_open("step")
+        if self._over:
+            raise RuntimeError("step() after the episode ended (terminated or truncated) or before the first "
+                               "reset(): call reset() first")
+        own = self._steering(self.learner, action)
         other = np.asarray(self.opponent(self.env.task.game.observation()), dtype=np.float64).reshape(1)
         actions = [own, other] if self.role == PURSUER else [other, own]
         step = self.env.step(actions)
-        captured = step.last() and step.discount == 0.0
-        truncated = step.last() and not captured
-        info = {"captured": bool(captured), "time": float(self.env.physics.data.time)}
-        return flatten(step.observation[self.role]), float(step.reward[self.role]), bool(captured), bool(truncated), info
+        captured = bool(step.last() and step.discount == 0.0)
+        truncated = bool(step.last() and not captured)
+        self._over = captured or truncated
+        info = {"captured": captured, "time": float(self.env.physics.data.time)}
+        if self.render_mode == "human":
+            self._show()
+        return self._observe(step.observation, self.role), float(step.reward[self.role]), captured, truncated, info
 
 
 def _register() -> None:

@@ -5,6 +5,12 @@
         frames = renderer.trajectory_frames(trajectory)        # trajectory: (T + 1, 2, 3) poses
         frame = renderer.env_frame(env)                          # a dm_control chase environment
 
+The scene is the simulation's own: ChaseRenderer(game=..., physics=...) compiles it by the one
+compile path, :func:`pe_mujoco.core.scene.compile_model(physics, game) <pe_mujoco.core.scene.compile_model>`,
+so each car is drawn with its game's wheelbase; or pass a compiled model
+(``model=env.physics.model.ptr``), which the renderer copies (its visual settings change only
+in the copy). :meth:`ChaseRenderer.for_env` does that for a dm_control chase environment.
+
 Cameras: "follow" (a top view that keeps both cars in frame, zooming out as they separate),
 "chase" (behind the pursuer), or any camera of the model by name ("top", "evader/chase").
 Each car's path so far is drawn as a trail on the floor, the capture radius as a ring around
@@ -13,12 +19,14 @@ Choose the GL back-end with :func:`pe_mujoco.envs.gl.configure` before anything 
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ..core.config import GameConfig
+from ..core.config import ROLES, GameConfig, PhysicsConfig
 
 QUALITIES = ("fast", "default", "high")
 TRAIL_SEGMENTS = 300
@@ -49,10 +57,17 @@ def steering_from_headings(headings: np.ndarray, speeds, wheelbases, period: flo
 
 
 class ChaseRenderer:
-    """Renders the chase scene off-screen; frames are (height, width, 3) uint8 arrays."""
+    """Renders the chase scene off-screen; frames are (height, width, 3) uint8 arrays.
+
+    game: the game drawn (wheelbases, speeds, capture radius, period; default the paper's);
+    physics: a PhysicsConfig or a dict of its fields (default the paper's). The scene is
+    compile_model(physics, game), the simulation's compile path. model: a compiled scene instead
+    (an MjModel, or dm_control's wrapper, e.g. env.physics.model); it is copied, and without
+    `game` the game takes the model's wheelbases; with `game` the two must agree.
+    """
 
     def __init__(self, *, width: int = 640, height: int = 480, quality: str = "fast", camera: str = "follow",
-                 game: GameConfig | None = None, model=None):
+                 game: GameConfig | None = None, physics: PhysicsConfig | dict | None = None, model=None):
         if quality not in QUALITIES:
             raise ValueError(f"quality must be one of {list(QUALITIES)}, got {quality!r}")
         if not (isinstance(width, int) and isinstance(height, int) and 16 <= width <= 7680 and 16 <= height <= 4320):
@@ -60,8 +75,24 @@ class ChaseRenderer:
         car_model = _mujoco()
         mujoco = car_model.mujoco
         self.mujoco, self.car_model = mujoco, car_model
-        self.game = game or GameConfig()
-        self.model = model if model is not None else car_model.compile_model()
+        if model is None:
+            self.game = game or GameConfig()
+            self.model = car_model.compile_model(PhysicsConfig.coerce(physics), self.game)
+        else:
+            if physics is not None:
+                raise ValueError("give ChaseRenderer either physics (it compiles the scene) or a compiled model, not both")
+            model = getattr(model, "ptr", model)              # dm_control's wrapper -> mujoco.MjModel
+            if not isinstance(model, mujoco.MjModel):
+                raise TypeError(f"model must be a mujoco.MjModel (or dm_control's wrapper of one), got {type(model).__name__}")
+            self.model = copy.copy(model)                      # the caller's model keeps its visual settings
+            wheelbases = [car_model.CarIndex(self.model, role).wheelbase for role in ROLES]
+            if game is None:
+                game = dataclasses.replace(GameConfig(), pursuer_wheelbase=wheelbases[0], evader_wheelbase=wheelbases[1])
+            for role, drawn, wanted in zip(ROLES, wheelbases, game.wheelbases):
+                if abs(drawn - wanted) > 1e-6:
+                    raise ValueError(f"the model's {role} has a {drawn:g} m wheelbase but game.{role}_wheelbase is "
+                                     f"{wanted:g} m: compile the model from this game (scene.compile_model(physics, game))")
+            self.game = game
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
         self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
         self.model.vis.quality.offsamples = {"fast": 0, "default": 4, "high": 8}[quality]
@@ -83,6 +114,11 @@ class ChaseRenderer:
         else:
             raise ValueError(f"camera must be 'follow', 'chase' or one of {sorted(names)}, got {camera!r}")
         self._distance = None
+
+    @classmethod
+    def for_env(cls, env, **options) -> ChaseRenderer:
+        """A renderer of a dm_control chase environment's own scene (its model and game)."""
+        return cls(game=env.task.game_config, model=env.physics.model, **options)
 
     # -- context -------------------------------------------------------------------------------
     def __enter__(self):
@@ -216,7 +252,11 @@ class ChaseRenderer:
             yield self.scene_frame(trails=trails, capture_point=poses[1, :2] if captured else None, text=text, fit_points=fit)
 
     def env_frame(self, env, *, text=()) -> np.ndarray:
-        """A frame of a dm_control chase environment's current scene."""
+        """A frame of a dm_control chase environment's current scene (the renderer should be made
+        from the same game, e.g. by :meth:`for_env`)."""
+        if env.physics.data.qpos.shape != self.data.qpos.shape:
+            raise ValueError("this environment's scene is not the renderer's: make the renderer with "
+                             "ChaseRenderer.for_env(env)")
         self.data.qpos[:] = env.physics.data.qpos
         self.data.qvel[:] = env.physics.data.qvel
         self._place()
@@ -257,21 +297,27 @@ def write_video(path, frames, fps: float) -> tuple[Path, int]:
     return path, count
 
 
-def write_chase_video(path, games, *, labels=("", ""), game: GameConfig | None = None, camera: str = "follow",
+def write_chase_video(path, games, *, labels=("", ""), game: GameConfig | None = None,
+                      physics: PhysicsConfig | dict | None = None, model=None, camera: str = "follow",
                       quality: str = "fast", fps: float | None = None, width: int = 640, height: int = 480,
                       max_seconds: float | None = None) -> tuple[Path, int]:
     """A video of one recorded game, or of several side by side with one shared camera.
 
     games: a list of (trajectory (T + 1, 2, 3), capture_time or None, mode label). Videos play
-    at real time by default (fps = 1 / T); max_seconds cuts long games (escapes).
+    at real time by default (fps = 1 / T); max_seconds cuts long games (escapes). game, physics
+    and model: the scene, as :class:`ChaseRenderer` takes them (the run's config.game and
+    config.physics draw the cars the run simulated).
     """
-    game = game or GameConfig()
-    fps = 1.0 / game.control_period if fps is None else fps
-    if max_seconds is not None:
-        keep = int(round(max_seconds / game.control_period)) + 1
-        games = [(t[:keep], c if c is None or c <= max_seconds else None, m) for t, c, m in games]
-    renderers = [ChaseRenderer(width=width, height=height, quality=quality, camera=camera, game=game) for _ in games]
+    renderers = []
     try:
+        for _ in games:
+            renderers.append(ChaseRenderer(width=width, height=height, quality=quality, camera=camera, game=game,
+                                           physics=physics, model=model))
+        game = renderers[0].game if renderers else (game or GameConfig())     # with a model alone: the model's
+        fps = 1.0 / game.control_period if fps is None else fps
+        if max_seconds is not None:
+            keep = int(round(max_seconds / game.control_period)) + 1
+            games = [(t[:keep], c if c is None or c <= max_seconds else None, m) for t, c, m in games]
         everything = [t for t, _, _ in games]
         streams = [r.trajectory_frames(t, fps=fps, capture_time=c, labels=labels, mode=m,
                                        fit_trajectories=[o for o in everything if o is not t])

@@ -1,7 +1,13 @@
 """Co-evolution of a pursuer and an evader population in closed-loop games (Algorithm 2 stage 2,
 and the reward-based GA): chromosome j of the pursuer population plays chromosome j of the
 evader population, all P games of an iteration in one batched rollout, from one new random
-evader start per iteration."""
+evader start per iteration.
+
+The reported controller of each population (`CoevolutionResult.best`) is chosen by
+:func:`select_controllers` as `GAConfig.select` says: index 0 of the last ranking ("last"), or
+the best of the top `candidates` in a round robin on validation starts ("validation"), which
+draw from VALIDATION_SEED, a stream of their own (never the run's generator, so the choice does
+not change training, and never the held-out evaluation's starts)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -9,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, GAConfig
+from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import parameter_bounds
 from ..core.game import BatchedGame
 from ..control.policies import FuzzyPolicy
@@ -28,18 +34,33 @@ class CoevolutionResult:
     mean_fitness: np.ndarray          # (iterations, 2)
     starts: np.ndarray                # (iterations, 2) the evader start of each iteration
     iterations_done: int = 0          # < iterations while the run is unfinished (a checkpoint)
+    chosen: np.ndarray | None = None  # (2,) the reported row of each population (None: row 0)
+    validation_scores: np.ndarray | None = None   # (2, candidates) mean validation fitness, when selected so
 
     def arrays(self) -> dict:
-        return {"pursuer": self.populations[PURSUER], "evader": self.populations[EVADER],
-                "best_fitness": self.best_fitness, "mean_fitness": self.mean_fitness, "starts": self.starts}
+        arrays = {"pursuer": self.populations[PURSUER], "evader": self.populations[EVADER],
+                  "best_fitness": self.best_fitness, "mean_fitness": self.mean_fitness, "starts": self.starts,
+                  "chosen": np.asarray(self.chosen if self.chosen is not None else (0, 0), dtype=np.int64)}
+        if self.validation_scores is not None:
+            arrays["validation_scores"] = self.validation_scores
+        return arrays
 
     @classmethod
     def from_arrays(cls, arrays: dict, iterations_done: int) -> "CoevolutionResult":
+        chosen = arrays.get("chosen")
         return cls([arrays["pursuer"], arrays["evader"]], arrays["best_fitness"], arrays["mean_fitness"],
-                   arrays["starts"], iterations_done)
+                   arrays["starts"], iterations_done, None if chosen is None else np.asarray(chosen, dtype=np.int64),
+                   arrays.get("validation_scores"))
 
     @property
     def best(self) -> list[np.ndarray]:
+        """The reported [pursuer, evader] controllers (see :func:`select_controllers`)."""
+        chosen = self.chosen if self.chosen is not None else (0, 0)
+        return [self.populations[PURSUER][int(chosen[PURSUER])], self.populations[EVADER][int(chosen[EVADER])]]
+
+    @property
+    def last(self) -> list[np.ndarray]:
+        """Index 0 of the last generation's ranking ([pursuer, evader]), what select = "last" reports."""
         return [self.populations[PURSUER][0], self.populations[EVADER][0]]
 
 
@@ -91,3 +112,66 @@ def capture_time_fitness(horizon_s: float) -> Fitness:
 def reward_fitness(rollout: Rollout):
     """Reward-based GA: each robot's summed eq. (8) reward over the game, which both maximise."""
     return rollout.reward_sum[:, PURSUER], rollout.reward_sum[:, EVADER]
+
+
+# The validation starts' own stream (training draws from default_rng(seed) or [seed, 1]; the
+# held-out evaluation of pe_mujoco.study.seeds from its own constant).
+VALIDATION_SEED = 51_2009
+
+
+def validation_starts(game: BatchedGame, count: int) -> np.ndarray:
+    """(count, 2) evader starts of the training distribution, the same for every run and seed."""
+    return game.random_evader_starts(np.random.default_rng(VALIDATION_SEED), count)
+
+
+def candidate_count(config: GAConfig, population_sizes, ranked_rows: int | None = None) -> int:
+    """How many of each population's first rows are candidates: at most `config.candidates`, the
+    population and `ranked_rows` (the rows that were ranked, e.g. the GA's parents)."""
+    limit = min([config.candidates, *population_sizes] + ([ranked_rows] if ranked_rows else []))
+    return max(1, int(limit))
+
+
+def parents_kept(config: GAConfig) -> int:
+    """The ranked rows at the head of a final GA population (next_generation's parents)."""
+    return max(1, int(round(config.parent_fraction * config.population)))
+
+
+def select_controllers(populations: list[np.ndarray], game_config: GameConfig, config: GAConfig, fitness: Fitness,
+                       minimize: tuple[bool, bool], *, mode: str = "kinematic", physics: PhysicsConfig | None = None,
+                       ranked_rows: int | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(chosen rows (2,), validation scores (2, k) or None) of the final [pursuer, evader] populations,
+    each ranked best first. select = "last": rows (0, 0). select = "validation": each of the first k
+    pursuers plays each of the first k evaders from every validation start for `config.plays`
+    periods; a candidate's score is its mean fitness over those k x starts games, and the best
+    score is chosen (a tie keeps the lower row, so row 0 wins unless another is strictly better)."""
+    if config.select == "last":
+        return np.zeros(2, dtype=np.int64), None
+    k = candidate_count(config, [p.shape[0] for p in populations], ranked_rows)
+    rows_p, rows_e = np.repeat(np.arange(k), k), np.tile(np.arange(k), k)          # pair (i, j) at i * k + j
+    game = BatchedGame(game_config, k * k, mode, physics)
+    try:
+        starts = validation_starts(game, config.validation_starts)
+        pursuer = FuzzyPolicy(PURSUER, populations[PURSUER][:k][rows_p], game_config)
+        evader = FuzzyPolicy(EVADER, populations[EVADER][:k][rows_e], game_config)
+        scores = np.zeros((2, k, k))
+        for start in starts:
+            result = fitness(play_games(game, pursuer, evader, start, config.plays))
+            for role in (PURSUER, EVADER):
+                scores[role] += np.asarray(result[role], dtype=float).reshape(k, k)
+    finally:
+        game.close()
+    scores /= len(starts)
+    mean = np.stack([scores[PURSUER].mean(axis=1), scores[EVADER].mean(axis=0)])   # over opponents (and starts)
+    chosen = np.array([int(np.argmin(mean[r]) if minimize[r] else np.argmax(mean[r])) for r in (PURSUER, EVADER)],
+                      dtype=np.int64)
+    return chosen, mean
+
+
+def with_selection(result: CoevolutionResult, game_config: GameConfig, config: GAConfig, fitness: Fitness,
+                   minimize: tuple[bool, bool], *, mode: str = "kinematic",
+                   physics: PhysicsConfig | None = None) -> CoevolutionResult:
+    """The finished `result` with its reported controllers chosen by `config.select`."""
+    result.chosen, result.validation_scores = select_controllers(
+        result.populations, game_config, config, fitness, minimize, mode=mode, physics=physics,
+        ranked_rows=parents_kept(config))
+    return result

@@ -1,5 +1,9 @@
 """Phase 1 of QLBGFC: Q(lambda)-learning with replacing traces (Algorithm 1, eq. 12-15).
 
+:func:`train` (at the end) is Algorithm 1, step by step. The compiled kernels underneath it:
+:func:`epsilon_greedy` (eq. 9-10), :func:`learn_step` (eq. 13-15), and :func:`fused_episode`
+(steps 4c-4f as one compiled loop).
+
 Both robots learn at once in the same games. Per robot:
     state   s = (delta, delta_rate), each clipped to [-1, 1] and discretised by 0.2 -> 11 x 11 = 121
     action  steering by 0.1 -> 11 (pursuer, [-0.5, 0.5]) or 21 (evader, [-1, 1])
@@ -10,9 +14,12 @@ states carry a trace above 1e-16. The traces are kept as that short list instead
 121 x A table: the update of eq. (15) is then the same to float64 rounding and ~100x cheaper.
 Traces are reset at the start of every episode (Sutton & Barto's Q(lambda)).
 
-Two drivers share the update kernels: a fused numba loop for simulators with compiled kernels
-(kinematic), and a plain loop over the batched game (B = 1) for any simulator (physics).
-Both consume the same pre-drawn random numbers, so they give identical tables.
+An episode runs one of two ways, which share everything but the loop itself: a plain loop over
+the batched game (B = 1) for any simulator (physics), and the fused numba loop for simulators
+with compiled kernels (kinematic). Both play each period by the period's rules of
+:mod:`pe_mujoco.core.period`, learn with the same kernels in the same order (state_index,
+epsilon_greedy, learn_step, robot by robot), and consume the same pre-drawn random numbers, so
+they give identical tables (a test checks it bit for bit).
 """
 from __future__ import annotations
 
@@ -23,11 +30,17 @@ import numpy as np
 from numba import njit
 
 from ..control.fused import game_period
-from ..control.tabular import (action_values, greedy_actions, state_centers, state_index, state_indices,
-                               states_per_axis)
+from ..control.tabular import (  # noqa: F401
+    action_values,
+    greedy_actions,
+    state_centers,
+    state_index,
+    state_indices,
+    states_per_axis,
+)
 from ..core.config import EVADER, PURSUER, GameConfig, PhysicsConfig, QLambdaConfig
 from ..core.game import BatchedGame
-from ..core.geometry import line_of_sight_errors
+from ..core.period import start_rules
 from ..core.progress import progress_bar
 
 
@@ -122,7 +135,7 @@ def trace_capacity(config: QLambdaConfig, n_states: int) -> int:
         return 1
     if decay >= 1.0:
         return n_states
-    return min(n_states, int(math.ceil(math.log(config.trace_floor) / math.log(decay))) + 2)
+    return min(n_states, math.ceil(math.log(config.trace_floor) / math.log(decay)) + 2)
 
 
 @dataclass
@@ -144,7 +157,7 @@ class QLambdaResult:
                 "episode_plays": self.episode_plays, "episode_captured": self.episode_captured}
 
     @classmethod
-    def from_arrays(cls, arrays: dict, config: QLambdaConfig, game: GameConfig) -> "QLambdaResult":
+    def from_arrays(cls, arrays: dict, config: QLambdaConfig, game: GameConfig) -> QLambdaResult:
         actions = [action_values(limit, config.action_step) for limit in game.steer_limits]
         return cls([arrays["q_pursuer"], arrays["q_evader"]], actions, [arrays["visits_pursuer"], arrays["visits_evader"]],
                     arrays["q_norm"], arrays["q_min"], arrays["q_max"], arrays["episode_plays"],
@@ -158,65 +171,45 @@ class QLambdaResult:
 
 
 @njit(cache=True)
-def _fused_episode(sim_params, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse, tae, tve, nce, ve,
-                   draws, first_actions, actions_p, actions_e, alpha, epsilon, discount, trace_decay,
-                   trace_floor, limit, step, per_axis, control_period, capture_radius, max_closing):
-    """Algorithm 1 step 4 for one episode, simulator and learners in one compiled loop.
-
-    Mirrors BatchedGame.step (B = 1) and the plain driver below; a test checks they agree.
-    """
-    dp, de, distance = line_of_sight_errors(poses[0, 0, 0], poses[0, 0, 1], poses[0, 0, 2],
-                                            poses[0, 1, 0], poses[0, 1, 1], poses[0, 1, 2])
-    if distance <= capture_radius:
+def fused_episode(sim_params, rules, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse, tae, tve, nce, ve,
+                  actions_p, actions_e, first_p, first_e, draws, alpha, epsilon, discount, trace_decay,
+                  trace_floor, state_limit, state_step, per_axis):
+    """Algorithm 1 steps 4c-4f for one episode (game 0 of poses (1, 2, 3)), simulator and learners
+    in one compiled loop: the plain loop of :func:`train` line for line, on the same kernels
+    (start_rules; game_period = the simulator's kernel + period_rules; state_index, epsilon_greedy,
+    learn_step).
+    Returns (plays, captured)."""
+    delta_p, delta_e, distance, captured = start_rules(poses, 0, rules)                # step 4c
+    if captured:
         return 0, True
-    sp = state_index(dp, 0.0, limit, step, per_axis)
-    se = state_index(de, 0.0, limit, step, per_axis)
-    ap, ae = first_actions[0], first_actions[1]
-    for play in range(draws.shape[0]):
-        ndp, nde, rate_p, rate_e, new_distance, reward, fraction = game_period(
-            sim_params, poses, 0, actions_p[ap], actions_e[ae], dp, de, distance,
-            control_period, capture_radius, max_closing)
-        captured = fraction >= 0.0
-        nsp = state_index(ndp, rate_p, limit, step, per_axis)
-        nse = state_index(nde, rate_e, limit, step, per_axis)
-        nap = epsilon_greedy(qp, nsp, epsilon, draws[play, 0, 0], draws[play, 0, 1])
-        nae = epsilon_greedy(qe, nse, epsilon, draws[play, 1, 0], draws[play, 1, 1])
-        learn_step(qp, tsp, tap, tvp, ncp, vp, sp, ap, reward, nsp, captured, alpha, discount, trace_decay, trace_floor)
-        learn_step(qe, tse, tae, tve, nce, ve, se, ae, -reward, nse, captured, alpha, discount, trace_decay, trace_floor)
-        if captured:
+    sp = state_index(delta_p, 0.0, state_limit, state_step, per_axis)
+    se = state_index(delta_e, 0.0, state_limit, state_step, per_axis)
+    ap, ae = first_p, first_e                                                             # step 4d
+    for play in range(draws.shape[0]):                                                    # step 4e
+        # take a_t for T; i) receive r_{t+1} (eq. 8) and the new (delta, delta_rate) by the period's rules
+        delta_p, delta_e, rate_p, rate_e, distance, reward, captured, _ = game_period(
+            sim_params, rules, poses, 0, actions_p[ap], actions_e[ae], delta_p, delta_e, distance, play)
+        # the pursuer: ii) observe s_{t+1}; iii) select a_{t+1} (eq. 9); iv-v) traces and Q (eq. 13-15)
+        next_sp = state_index(delta_p, rate_p, state_limit, state_step, per_axis)
+        next_ap = epsilon_greedy(qp, next_sp, epsilon, draws[play, PURSUER, 0], draws[play, PURSUER, 1])
+        learn_step(qp, tsp, tap, tvp, ncp, vp, sp, ap, reward, next_sp, captured, alpha, discount,
+                   trace_decay, trace_floor)
+        # the evader, the same with r_e = -r_p
+        next_se = state_index(delta_e, rate_e, state_limit, state_step, per_axis)
+        next_ae = epsilon_greedy(qe, next_se, epsilon, draws[play, EVADER, 0], draws[play, EVADER, 1])
+        learn_step(qe, tse, tae, tve, nce, ve, se, ae, -reward, next_se, captured, alpha, discount,
+                   trace_decay, trace_floor)
+        if captured:                                                                      # step 4f
             return play + 1, True
-        sp, se, ap, ae, dp, de, distance = nsp, nse, nap, nae, ndp, nde, new_distance
-    return draws.shape[0], False
-
-
-def _plain_episode(game: BatchedGame, agents, start, draws, first_actions, alpha, epsilon, config: QLambdaConfig):
-    """Algorithm 1 step 4 for one episode through the batched game interface (B = 1)."""
-    obs = game.reset(start[None, :], max_plays=draws.shape[0])
-    if game.done[0]:
-        return 0, True
-    states = state_indices(obs.delta[0], obs.delta_rate[0], config)
-    actions = list(first_actions)
-    for play in range(draws.shape[0]):
-        result = game.step([agents[PURSUER].actions[actions[PURSUER]]], [agents[EVADER].actions[actions[EVADER]]])
-        captured = bool(result.captured[0])
-        next_states = state_indices(result.observation.delta[0], result.observation.delta_rate[0], config)
-        next_actions = [epsilon_greedy(agents[r].q_table, next_states[r], epsilon, draws[play, r, 0], draws[play, r, 1])
-                        for r in (PURSUER, EVADER)]
-        for r in (PURSUER, EVADER):
-            agents[r].learn(states[r], actions[r], result.reward[0, r], next_states[r], captured, alpha, config)
-        if captured:
-            return play + 1, True
-        if result.done[0]:                      # out of plays, or a physics failure
-            return play + 1, False
-        states, actions = next_states, next_actions
+        sp, ap, se, ae = next_sp, next_ap, next_se, next_ae
     return draws.shape[0], False
 
 
 def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generator, *, mode: str = "kinematic",
           physics: PhysicsConfig | None = None, fused: bool | None = None, quiet: bool = True) -> QLambdaResult:
-    """Run Algorithm 1 for both robots; return their tables and the per-episode history (Fig. 9, 10).
+    """Algorithm 1 for both robots at once; returns their tables and the per-episode history (Fig. 9, 10).
 
-    fused=None uses the compiled loop when the simulator provides a numba kernel.
+    fused=None uses the compiled episode loop when the simulator provides a numba kernel.
     """
     game = BatchedGame(game_config, 1, mode, physics)
     has_kernels = getattr(game.simulator, "fused_kernels", False)
@@ -224,42 +217,72 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
         fused = has_kernels
     if fused and not has_kernels:
         raise ValueError(f"fused=True needs a simulator with compiled kernels; {mode} mode has none")
-    n_states = states_per_axis(config) ** 2
-    capacity = trace_capacity(config, n_states)
-    agents = [TabularAgent(action_values(limit, config.action_step), n_states, capacity)
+    # Algorithm 1 step 1: discretise the states (delta, delta_rate) -> 11 x 11 = 121 and the actions
+    # (steering by 0.1 -> 11 pursuer, 21 evader)
+    per_axis = states_per_axis(config)
+    n_states = per_axis ** 2
+    # steps 2-3: Q = 0 and e = 0 (the traces as a short list, see the module docstring)
+    agents = [TabularAgent(action_values(limit, config.action_step), n_states, trace_capacity(config, n_states))
               for limit in game_config.steer_limits]
+    pursuer, evader = agents
     history = {key: np.zeros((config.episodes, 2)) for key in ("q_norm", "q_min", "q_max")}
     plays = np.zeros(config.episodes, dtype=np.int64)
     captured = np.zeros(config.episodes, dtype=bool)
-    per_axis = states_per_axis(config)
     try:
+        # Algorithm 1 step 4: for each episode
         for episode in progress_bar(range(config.episodes), desc="phase 1: Q(lambda)", quiet=quiet):
             i = episode + 1
-            alpha = 1.0 / i                                                   # eq. (21)
-            epsilon = config.epsilon_start - config.epsilon_start * i / config.episodes   # eq. (22)
-            start = game.random_evader_starts(rng, 1)[0]                      # Algorithm 1 step 4b
-            first_actions = np.array([rng.integers(len(a.actions)) for a in agents])   # step 4d
-            draws = rng.random((config.max_plays, 2, 2))
+            alpha = 1.0 / i                                                                # eq. (21)
+            epsilon = config.epsilon_start - config.epsilon_start * i / config.episodes    # eq. (22)
             for agent in agents:
-                agent.clear_traces()
+                agent.clear_traces()                           # e = 0 at the start of every episode
+            # step 4a-4b: the pursuer at its start (0, 0), the evader at a random position
+            start = game.random_evader_starts(rng, 1)[0]
+            # step 4d: random first actions; step 4e iii: each play's epsilon-greedy draws, drawn up
+            # front so that both ways of running the episode consume the same random numbers
+            first = [int(rng.integers(len(agent.actions))) for agent in agents]
+            draws = rng.random((config.max_plays, 2, 2))        # (play, robot, [explore, action])
             if fused:
-                poses = game.start_poses(start[None, :])
-                p, e = agents
-                plays[episode], captured[episode] = _fused_episode(
-                    game.simulator.params, poses,
-                    p.q_table, p.trace_state, p.trace_action, p.trace_value, p.trace_count, p.visits,
-                    e.q_table, e.trace_state, e.trace_action, e.trace_value, e.trace_count, e.visits,
-                    draws, first_actions, p.actions, e.actions, alpha, epsilon, config.discount,
-                    config.trace_decay, config.trace_floor, config.state_limit, config.state_step, per_axis,
-                    game_config.control_period, game_config.capture_radius, game_config.max_closing_distance)
+                # steps 4c-4f in one compiled loop, the loop below line for line
+                plays[episode], captured[episode] = fused_episode(
+                    game.simulator.params, game.rules, game.start_poses(start[None, :]),
+                    pursuer.q_table, pursuer.trace_state, pursuer.trace_action, pursuer.trace_value,
+                    pursuer.trace_count, pursuer.visits,
+                    evader.q_table, evader.trace_state, evader.trace_action, evader.trace_value,
+                    evader.trace_count, evader.visits,
+                    pursuer.actions, evader.actions, first[PURSUER], first[EVADER], draws, alpha, epsilon,
+                    config.discount, config.trace_decay, config.trace_floor, config.state_limit,
+                    config.state_step, per_axis)
             else:
-                plays[episode], captured[episode] = _plain_episode(game, agents, start, draws, first_actions,
-                                                                   alpha, epsilon, config)
+                # step 4c: s_t = (delta, delta_rate = 0) by eq. (16); a start within the capture
+                # radius ends the episode at once
+                obs = game.reset(start[None, :], max_plays=config.max_plays)
+                states = [state_index(obs.delta[0, r], obs.delta_rate[0, r], config.state_limit,
+                                      config.state_step, per_axis) for r in (PURSUER, EVADER)]
+                actions = first                                                             # step 4d
+                captured[episode] = game.captured[0]
+                while not game.done[0]:                                                     # step 4e: each play
+                    # take a_t for T; i) receive r_{t+1} (eq. 8) and the new (delta, delta_rate)
+                    play = plays[episode]
+                    result = game.step([pursuer.actions[actions[PURSUER]]], [evader.actions[actions[EVADER]]])
+                    caught = bool(result.captured[0])
+                    for r, agent in enumerate(agents):
+                        # ii) observe s_{t+1}; iii) select a_{t+1} (eq. 9); iv-v) traces and Q (eq. 13-15)
+                        next_state = state_index(result.observation.delta[0, r], result.observation.delta_rate[0, r],
+                                                 config.state_limit, config.state_step, per_axis)
+                        next_action = epsilon_greedy(agent.q_table, next_state, epsilon, draws[play, r, 0],
+                                                     draws[play, r, 1])
+                        agent.learn(states[r], actions[r], result.reward[0, r], next_state, caught, alpha, config)
+                        states[r], actions[r] = next_state, next_action
+                    plays[episode] += 1
+                    captured[episode] = caught
+                # step 4f: the episode ends at capture, after max_plays, or at a physics failure
             for r, agent in enumerate(agents):
-                history["q_norm"][episode, r] = np.abs(agent.q_table).sum()    # eq. (25)
+                history["q_norm"][episode, r] = np.abs(agent.q_table).sum()                 # eq. (25)
                 history["q_min"][episode, r] = agent.q_table.min()
                 history["q_max"][episode, r] = agent.q_table.max()
     finally:
         game.close()
+    # steps 6-8 (Q* and its greedy lookup table): QLambdaResult.lookup_table
     return QLambdaResult([a.q_table for a in agents], [a.actions for a in agents], [a.visits for a in agents],
                          history["q_norm"], history["q_min"], history["q_max"], plays, captured, config)

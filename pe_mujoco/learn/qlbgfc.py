@@ -1,19 +1,19 @@
 """Phase 2 of QLBGFC (Algorithm 2): a GA fits each robot's fuzzy controller to its Q(lambda)
 lookup table (stage 1, MSE of eq. 20), then a GA fine-tunes both controllers in closed-loop
-games with the capture time as fitness (stage 2)."""
+games with the capture time as fitness (stage 2). Phase 1 is :mod:`pe_mujoco.learn.qlambda`; the
+whole pipeline (phase 1, stage 1, stage 2, timed and checkpointed) is run by
+:func:`pe_mujoco.study.driver.train`."""
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig, QLambdaConfig
+from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import flc_on_points, parameter_bounds
 from ..core.game import BatchedGame
 from ..core.progress import progress_bar
-from . import qlambda
-from .coevolution import CoevolutionResult, capture_time_fitness, coevolve
+from .coevolution import CoevolutionResult, capture_time_fitness, coevolve, select_controllers, with_selection
 from .ga import initial_population, next_generation, rank
 
 
@@ -21,10 +21,15 @@ from .ga import initial_population, next_generation, rank
 class Stage1Result:
     populations: list[np.ndarray]     # [pursuer, evader] (P, 21), sorted by final MSE, best first
     best_mse: np.ndarray              # (iterations, 2)
+    chosen: np.ndarray | None = None  # (2,) the reported row of each population (None: row 0, the least MSE)
+    validation_scores: np.ndarray | None = None   # (2, candidates) mean validation capture time (s)
 
     @property
     def best(self) -> list[np.ndarray]:
-        return [self.populations[PURSUER][0], self.populations[EVADER][0]]
+        """The reported [pursuer, evader] controllers: stage1.select = "last" keeps the least MSE,
+        "validation" the best closed-loop candidate among the least-MSE ones (see GAConfig)."""
+        chosen = self.chosen if self.chosen is not None else (0, 0)
+        return [self.populations[PURSUER][int(chosen[PURSUER])], self.populations[EVADER][int(chosen[EVADER])]]
 
 
 def lookup_mse(populations: np.ndarray, states: np.ndarray, targets: np.ndarray, steer_limit: float) -> np.ndarray:
@@ -34,8 +39,10 @@ def lookup_mse(populations: np.ndarray, states: np.ndarray, targets: np.ndarray,
 
 
 def stage1(lookup_tables: list[dict], game: GameConfig, config: GAConfig, rng: np.random.Generator,
-           *, quiet: bool = True) -> Stage1Result:
-    """Algorithm 2 stage 1 for both robots: supervised fit to the visited states' greedy actions."""
+           *, quiet: bool = True, mode: str = "kinematic", physics: PhysicsConfig | None = None) -> Stage1Result:
+    """Algorithm 2 stage 1 for both robots: supervised fit to the visited states' greedy actions;
+    then the reported pair is chosen by config.select (closed-loop capture time on validation
+    starts, in `mode`; it does not draw from `rng`)."""
     populations, history = [], np.zeros((config.iterations, 2))
     for role in (PURSUER, EVADER):
         table = lookup_tables[role]
@@ -52,7 +59,9 @@ def stage1(lookup_tables: list[dict], game: GameConfig, config: GAConfig, rng: n
             population = next_generation(rng, population, mse, minimize=True, config=config, low=low, high=high)
         population = population[rank(lookup_mse(population, states, targets, limit), minimize=True)]
         populations.append(population)
-    return Stage1Result(populations, history)
+    chosen, scores = select_controllers(populations, game, config, capture_time_fitness(config.plays * game.control_period),
+                                        (True, False), mode=mode, physics=physics)
+    return Stage1Result(populations, history, chosen, scores)
 
 
 def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfig, rng: np.random.Generator,
@@ -65,39 +74,10 @@ def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfi
         take = np.arange(config.population) % population.shape[0]
         populations.append(population[take])
     game = BatchedGame(game_config, config.population, mode, physics)
+    fitness = capture_time_fitness(config.plays * game_config.control_period)
     try:
-        return coevolve(game, populations, config, rng, capture_time_fitness(config.plays * game_config.control_period),
-                        minimize=(True, False), desc="stage 2: closed-loop GA", quiet=quiet, resume=resume,
-                        on_checkpoint=on_checkpoint)
+        result = coevolve(game, populations, config, rng, fitness, minimize=(True, False),
+                          desc="stage 2: closed-loop GA", quiet=quiet, resume=resume, on_checkpoint=on_checkpoint)
     finally:
         game.close()
-
-
-@dataclass
-class QLBGFCResult:
-    phase1: qlambda.QLambdaResult
-    stage1: Stage1Result
-    stage2: CoevolutionResult
-    learning_time_s: dict
-
-    @property
-    def controllers(self) -> list[np.ndarray]:
-        return self.stage2.best
-
-
-def train(game: GameConfig, qlambda_config: QLambdaConfig, stage1_config: GAConfig, stage2_config: GAConfig,
-          rng: np.random.Generator, *, mode: str = "kinematic", physics: PhysicsConfig | None = None,
-          quiet: bool = True, phase1: qlambda.QLambdaResult | None = None) -> QLBGFCResult:
-    """The whole QLBGFC pipeline: phase 1, stage 1, stage 2, each timed."""
-    times = {}
-    start = time.perf_counter()
-    if phase1 is None:
-        phase1 = qlambda.train(game, qlambda_config, rng, mode=mode, physics=physics, quiet=quiet)
-        times["phase1"] = time.perf_counter() - start
-    start = time.perf_counter()
-    s1 = stage1([phase1.lookup_table(PURSUER), phase1.lookup_table(EVADER)], game, stage1_config, rng, quiet=quiet)
-    times["stage1"] = time.perf_counter() - start
-    start = time.perf_counter()
-    s2 = stage2(s1, game, stage2_config, rng, mode=mode, physics=physics, quiet=quiet)
-    times["stage2"] = time.perf_counter() - start
-    return QLBGFCResult(phase1, s1, s2, times)
+    return with_selection(result, game_config, config, fitness, (True, False), mode=mode, physics=physics)

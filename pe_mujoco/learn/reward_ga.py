@@ -1,5 +1,6 @@
 """The reward-based GA baseline (section V-A): controllers initialised at random and co-evolved
-with the summed eq. (8) reward over a 600-play game as fitness, which both robots maximise."""
+with the summed eq. (8) reward over a 600-play game as fitness, which both robots maximise; the
+reported pair is chosen by config.select (see GAConfig), on the same fitness."""
 from __future__ import annotations
 
 import numpy as np
@@ -7,7 +8,7 @@ import numpy as np
 from ..core.config import GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import parameter_bounds
 from ..core.game import BatchedGame
-from .coevolution import CoevolutionResult, coevolve, reward_fitness
+from .coevolution import CoevolutionResult, coevolve, reward_fitness, with_selection
 from .ga import initial_population
 
 
@@ -18,7 +19,8 @@ def train(game_config: GameConfig, config: GAConfig, rng: np.random.Generator, *
                                                    for limit in game_config.steer_limits]
     game = BatchedGame(game_config, config.population, mode, physics)
     try:
-        return coevolve(game, populations or resume.populations, config, rng, reward_fitness, minimize=(False, False),
-                        desc="reward-based GA", quiet=quiet, resume=resume, on_checkpoint=on_checkpoint)
+        result = coevolve(game, populations or resume.populations, config, rng, reward_fitness, minimize=(False, False),
+                          desc="reward-based GA", quiet=quiet, resume=resume, on_checkpoint=on_checkpoint)
     finally:
         game.close()
+    return with_selection(result, game_config, config, reward_fitness, (False, False), mode=mode, physics=physics)

@@ -1,15 +1,19 @@
 """`pe-mujoco bench`: each learning stage timed on this machine beside the paper's MATLAB times,
-and the compiled fast paths measured against the plain batched-game loop in the same run."""
+and the compiled fast paths measured against the plain batched-game loop in the same run.
+The stages are trained and timed by the one driver (:func:`pe_mujoco.study.driver.train`,
+without checkpoints)."""
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, RunConfig
+from . import driver
+from ..core.config import EVADER, PURSUER, RunConfig, with_overrides
 from ..control.fuzzy import parameter_bounds
 from ..core.game import BatchedGame
-from ..learn import qlambda, qlbgfc, reward_ga
+from ..learn import qlambda
 from ..control.policies import FuzzyPolicy
 from .report import PAPER
 from ..control.rollout import play_games
@@ -23,21 +27,19 @@ def _timed(function, *args, **kwargs):
 
 def warm_up(config: RunConfig) -> float:
     """Compile every numba kernel once (cached on disk afterwards); returns the seconds it took."""
-    from dataclasses import replace
     start = time.perf_counter()
-    rng = np.random.default_rng(0)
-    tiny = replace(config.qlambda, episodes=2, max_plays=50)
-    phase1 = qlambda.train(config.game, tiny, rng)
-    qlambda.train(config.game, tiny, rng, fused=False)
-    qlbgfc.train(config.game, tiny, replace(config.stage1, iterations=2, population=4),
-                 replace(config.stage2, iterations=2, population=4, plays=50), rng, phase1=phase1)
+    tiny = with_overrides(dataclasses.replace(config, mode="kinematic"), {
+        "qlambda.episodes": 2, "qlambda.max_plays": 50, "stage1.iterations": 2, "stage1.population": 4,
+        "stage2.iterations": 2, "stage2.population": 4, "stage2.plays": 50})
+    driver.train("qlbgfc", tiny)
+    qlambda.train(tiny.game, tiny.qlambda, np.random.default_rng(0), fused=False)
     return time.perf_counter() - start
 
 
 def rollout_rates(config: RunConfig, population: int, plays: int, repeats: int = 3) -> dict:
     """Closed-loop game-plays per second for a population of fuzzy controllers, fused and plain."""
     rng = np.random.default_rng(1)
-    game = BatchedGame(config.game, population)
+    game = BatchedGame(config.game, population, "kinematic", config.physics)
     pursuer = FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(config.game.pursuer_steer_limit), (population, 21)), config.game)
     evader = FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(config.game.evader_steer_limit), (population, 21)), config.game)
     rates = {}
@@ -60,7 +62,7 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rou
     from ..envs.chase import load as load_chase
     rates = {}
     for mode in ("kinematic", "physics"):
-        env = load_chase(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1e9)
+        env = load_chase(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1e9, physics=config.physics)
         step = env.reset()
         start = time.perf_counter()
         for _ in range(plays):
@@ -68,7 +70,7 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rou
         rates[f"env_{mode}_steps_per_s"] = plays / (time.perf_counter() - start)
         env.close()
     rng = np.random.default_rng(1)
-    game = BatchedGame(config.game, population, "physics")
+    game = BatchedGame(config.game, population, "physics", config.physics)
     substeps = game.simulator.substeps
     pursuer = FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(config.game.pursuer_steer_limit), (population, 21)), config.game)
     evader = FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(config.game.evader_steer_limit), (population, 21)), config.game)
@@ -118,23 +120,18 @@ def render_rates(frames: int = 60, width: int = 640, height: int = 480) -> dict:
 
 def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> dict:
     """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale."""
-    rng = np.random.default_rng(config.seed)
-    result = qlbgfc.train(config.game, config.qlambda, config.stage1, config.stage2, rng, mode="physics", quiet=quiet)
-    return result.learning_time_s
+    return driver.train("qlbgfc", dataclasses.replace(config, mode="physics"), quiet=quiet).learning_time_s
 
 
 def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
     compile_s = warm_up(config)
-    rng = np.random.default_rng(config.seed)
-    phase1, t_phase1 = _timed(qlambda.train, config.game, config.qlambda, rng, quiet=quiet)
-    tables = [phase1.lookup_table(PURSUER), phase1.lookup_table(EVADER)]
-    s1, t_stage1 = _timed(qlbgfc.stage1, tables, config.game, config.stage1, rng, quiet=quiet)
-    _, t_stage2 = _timed(qlbgfc.stage2, s1, config.game, config.stage2, rng, quiet=quiet)
-    _, t_reward = _timed(reward_ga.train, config.game, config.reward_ga, rng, quiet=quiet)
+    kinematic = dataclasses.replace(config, mode="kinematic")
+    times = driver.train("qlbgfc", kinematic, quiet=quiet).learning_time_s
+    t_phase1, t_stage1, t_stage2 = times["phase1"], times["stage1"], times["stage2"]
+    t_reward = driver.train("reward_ga", kinematic, quiet=quiet).learning_time_s["reward_ga"]
 
     # Q(lambda): plays per second, compiled loop against the plain loop over the batched game
-    from dataclasses import replace
-    sample = replace(config.qlambda, episodes=min(20, config.qlambda.episodes))
+    sample = dataclasses.replace(config.qlambda, episodes=min(20, config.qlambda.episodes))
     fused_run, t_fused = _timed(qlambda.train, config.game, sample, np.random.default_rng(2))
     plain_run, t_plain = _timed(qlambda.train, config.game, sample, np.random.default_rng(2), fused=False)
     q_rates = {"fused": fused_run.episode_plays.sum() / t_fused, "plain": plain_run.episode_plays.sum() / t_plain}

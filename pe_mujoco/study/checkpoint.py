@@ -3,17 +3,31 @@
 Each checkpoint is `<folder>/<name>.npz`, written atomically, holding its arrays and a JSON
 metadata entry (with the numpy Generator's bit-generator state). Loading one restores the
 generator, so a resumed run draws the same numbers an uninterrupted one would have drawn.
+
+A checkpoint may carry a `fingerprint` of the configuration it was made under (see
+:func:`fingerprint`); loading it with another fingerprint is a :class:`CheckpointMismatch`.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
-from ..core.files import CorruptFileError, read_npz, write_npz
+from ..core.files import CorruptFileError, jsonable, read_npz, write_npz
 
 META = "__meta__"
+
+
+class CheckpointMismatch(ValueError):
+    """A checkpoint was made under another configuration than the run that tries to continue it."""
+
+
+def fingerprint(data) -> str:
+    """A short stable hash of JSON-able data (e.g. the configuration sections a stage depends on)."""
+    text = json.dumps(jsonable(data), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class Checkpoint:
@@ -30,12 +44,19 @@ class Checkpoint:
         meta = dict(meta, rng=rng.bit_generator.state)
         write_npz(self.path(name), **{META: np.array(json.dumps(meta))}, **(arrays or {}))
 
-    def load(self, name: str, rng: np.random.Generator) -> tuple[dict, dict]:
-        """(arrays, metadata) of a checkpoint; `rng` continues from the saved state."""
+    def load(self, name: str, rng: np.random.Generator, *, expect: str | None = None) -> tuple[dict, dict]:
+        """(arrays, metadata) of a checkpoint; `rng` continues from the saved state. With `expect`,
+        the checkpoint's fingerprint must be that one (else CheckpointMismatch, rng untouched)."""
         data = read_npz(self.path(name))
         if META not in data:
             raise CorruptFileError(f"{self.path(name)} is not a pe-mujoco checkpoint")
         meta = json.loads(str(data.pop(META)))
+        if expect is not None:
+            found = meta.pop("fingerprint", None)
+            if found != expect:
+                raise CheckpointMismatch(f"{self.path(name)} was made under another configuration (fingerprint "
+                                         f"{found!r}, this run {expect!r}); start over without --resume, or resume "
+                                         "with the configuration it was made under")
         state = meta.pop("rng")
         if state.get("bit_generator") != type(rng.bit_generator).__name__:
             raise CorruptFileError(f"{self.path(name)} holds a {state.get('bit_generator')} state, not {type(rng.bit_generator).__name__}")
@@ -44,6 +65,10 @@ class Checkpoint:
 
     def exists(self) -> bool:
         return self.folder.is_dir() and any(self.folder.glob("*.npz"))
+
+    def discard(self, names) -> None:
+        for name in names:
+            self.path(name).unlink(missing_ok=True)
 
     def clear(self) -> None:
         for path in self.folder.glob("*.npz"):

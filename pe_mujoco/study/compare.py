@@ -1,13 +1,31 @@
-"""`pe-mujoco compare`: ideal against physics, over seeds and starts, with statistics.
+"""`pe-mujoco compare` (and its alias `pe-mujoco sweep`): ideal against physics, over seeds and
+starts, with statistics; the one study runner, on a local pool or a Ray cluster.
 
-Each learned technique (Q(lambda) only, reward-based GA, QLBGFC) is trained in kinematic and in
-physics mode for N seeds; every trained pair of controllers, and the classical strategy, is
-then evaluated in both modes from the same starts: the paper's (6, 7) and a grid of evader
-starts at 4, 8 and 12 m on 8 bearings. Jobs are files (see :mod:`pe_mujoco.study.jobs`), so a study
-runs its jobs in parallel and resumes where it stopped.
+Each learned technique (Q(lambda) only, reward-based GA, QLBGFC) is trained by
+:func:`pe_mujoco.study.driver.train` in each mode for N seeds (one job per trainer x mode x
+seed; QLBGFC's job also gives the Q(lambda) tables); every trained pair of controllers, and the
+classical strategy, is then evaluated in every mode from the same starts: the paper's (6, 7)
+and a grid of evader starts at 4, 8 and 12 m on 8 bearings. Jobs are files (see
+:mod:`pe_mujoco.study.jobs`), so a study runs its jobs in parallel and resumes where it stopped;
+a training job also checkpoints, so an interrupted one continues where it was.
 
-Output: results.json, report.md, paths.npz, figures/ (see :mod:`pe_mujoco.compare_plots`),
-jobs/<job>/ (each job's policies, curves and result).
+Keys (see :mod:`pe_mujoco.study.techniques`): `summary[eval_mode]["qlbgfc@physics"]`,
+`cross_play[eval_mode]["qlbgfc_vs_classical"]`, `divergence["qlbgfc@kinematic"]`,
+`learning_curves["qlbgfc@kinematic"]["q_norm"]`, `learning_time_s["qlbgfc@kinematic"]["stage2"]`;
+the same keys in every job file and in paths.npz (`"physics/qlbgfc@kinematic"`).
+
+A mode listed twice (e.g. modes=("kinematic", "kinematic")) is evaluated twice, in two separate
+jobs, and the divergence between the two is a check of the evaluation's determinism.
+
+Output: results.json, report.md, paths.npz, figures/ (see :mod:`pe_mujoco.study.compare_plots`),
+study.json, jobs/<job>/ (each job's policies, checkpoints, curves and result).
+
+The study owns its folder while it runs (a lock, see :mod:`pe_mujoco.study.outdir`). Every job's
+result carries a fingerprint of the job's configuration (all but the thread count). resume=True
+continues only the study that study.json describes: other settings (--seeds, --scale, --horizon,
+--modes, --techniques, --set) are refused naming the flags, and so is any finished job whose
+fingerprint differs. resume=False moves the earlier outputs aside into previous-<UTC time>/
+(nothing is deleted), after every argument has been validated.
 """
 from __future__ import annotations
 
@@ -16,8 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from . import driver
 from . import jobs as job_runner
+from . import outdir
 from . import stats
+from . import validation
+from . import techniques as tech
 from ..control import policy_files
 from ..core import files as storage
 from ..core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
@@ -25,9 +47,9 @@ from ..core.game import BatchedGame
 from ..control.policies import ClassicalPolicy
 from ..control.rollout import play_games
 
-TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
-LEARNED = ("qlambda", "reward_ga", "qlbgfc")
-TRAINERS = ("qlbgfc", "reward_ga")            # the qlbgfc job's phase 1 also gives the Q(lambda) tables
+TECHNIQUES = tech.NAMES
+LEARNED = tech.LEARNED
+BACKENDS = job_runner.BACKENDS
 START_DISTANCES = (4.0, 8.0, 12.0)
 START_BEARINGS = 8
 
@@ -39,112 +61,119 @@ def evaluation_starts(paper_start=(6.0, 7.0)) -> np.ndarray:
     return np.array([paper_start, *grid])
 
 
-def study_config(scale: str, seed: int, mode: str, overrides: dict | None = None, threads: int | None = None) -> RunConfig:
-    """The run configuration of one job; `threads` sizes the physics thread pool (no effect on results)."""
-    config = with_overrides(preset(scale, seed=seed, mode=mode), dict(overrides or {}))
-    if threads:
-        config = with_overrides(config, {"physics.threads": threads})
-    return config
+def study_config(scale: str, seed: int, mode: str, overrides: dict | None = None, threads: int | None = None,
+                 horizon_plays: int | None = None) -> RunConfig:
+    """The run configuration of one job. `threads` sizes the physics thread pool through
+    physics.threads (no effect on results) unless the overrides set physics.threads themselves;
+    `horizon_plays` is the evaluation horizon (eval_plays)."""
+    overrides = dict(overrides or {})
+    config = validation.apply_overrides(preset(scale, seed=seed, mode=mode), overrides)
+    extra = {}
+    if threads and "physics.threads" not in overrides:
+        extra["physics.threads"] = threads
+    if horizon_plays is not None:
+        extra["eval_plays"] = horizon_plays
+    return with_overrides(config, extra)
 
 
 # --- jobs -----------------------------------------------------------------------------------------
-def train_job(folder: Path, *, technique: str, mode: str, seed: int, scale: str, overrides: dict | None = None,
-              threads: int | None = None) -> dict:
-    """Train one technique in one mode; save its policies and learning curves into `folder`."""
-    from ..learn import qlbgfc, reward_ga
-    config = study_config(scale, seed, mode, overrides, threads)
-    game = config.game
-    if technique == "qlbgfc":
-        result = qlbgfc.train(game, config.qlambda, config.stage1, config.stage2, np.random.default_rng(seed),
-                              mode=mode, physics=config.physics)
-        phase1 = result.phase1
-        for role in (PURSUER, EVADER):
-            table = phase1.lookup_table(role)
-            policy_files.save_lookup_table(folder / f"qlambda_{ROLES[role]}.json", role, table["action"], phase1.q_tables[role],
-                                      game, config.qlambda)
-            policy_files.save_controller(folder / f"qlbgfc_{ROLES[role]}.json", role, result.controllers[role], game, "qlbgfc")
-        storage.write_npz(folder / "curves.npz", q_norm=phase1.q_norm, ga_best=result.stage2.best_fitness)
-        times = result.learning_time_s
-    elif technique == "reward_ga":
-        import time
-        start = time.perf_counter()
-        result = reward_ga.train(game, config.reward_ga, np.random.default_rng([seed, 1]), mode=mode, physics=config.physics)
-        times = {"reward_ga": time.perf_counter() - start}
-        for role in (PURSUER, EVADER):
-            policy_files.save_controller(folder / f"reward_ga_{ROLES[role]}.json", role, result.best[role], game, "reward_ga")
-        storage.write_npz(folder / "curves.npz", ga_best=result.best_fitness)
-    else:
-        raise ValueError(f"technique must be one of {list(TRAINERS)}, got {technique!r}")
-    return {"technique": technique, "mode": mode, "seed": seed, "learning_time_s": times}
+def train_job(folder: Path, *, trainer: str, config: dict) -> dict:
+    """Train one technique in one mode (by the driver, checkpointed in folder/checkpoint, continued
+    if a checkpoint is there); save its policies and learning curves into `folder`."""
+    config = RunConfig.from_dict(config)
+    result = driver.train(trainer, config, Path(folder) / "checkpoint", resume=True)
+    result.save_policies(folder, config)
+    storage.write_npz(Path(folder) / "curves.npz", **result.curves())
+    return {"trainer": trainer, "mode": config.mode, "seed": config.seed, "learning_time_s": result.learning_time_s}
 
 
-def train_name(technique: str, mode: str, seed: int) -> str:
-    return f"train_{technique}_{mode}_s{seed}"
-
-
-def trainer_of(technique: str) -> str:
-    return "reward_ga" if technique == "reward_ga" else "qlbgfc"
+def train_name(trainer: str, mode: str, seed: int) -> str:
+    return f"train_{trainer}_{mode}_s{seed}"
 
 
 def load_players(study: Path, train_mode: str, seed: int, game, techniques=TECHNIQUES) -> dict:
     """(pursuer, evader) per technique, the learned ones as trained in `train_mode` with `seed`."""
-    players = {"classical": (ClassicalPolicy(PURSUER, game), ClassicalPolicy(EVADER, game))}
-    for technique in [t for t in techniques if t != "classical"]:
-        folder = Path(study) / "jobs" / train_name(trainer_of(technique), train_mode, seed)
+    players = {}
+    for technique in techniques:
+        if technique == "classical":
+            players[technique] = (ClassicalPolicy(PURSUER, game), ClassicalPolicy(EVADER, game))
+            continue
+        folder = Path(study) / "jobs" / train_name(tech.trainer_of(technique, techniques), train_mode, seed)
         players[technique] = tuple(policy_files.load_policy(str(folder / f"{technique}_{ROLES[r]}.json"), r, game)
                                    for r in (PURSUER, EVADER))
     return players
 
 
-def eval_job(folder: Path, *, study: str, mode: str, seed: int, scale: str, horizon_plays: int,
-             overrides: dict | None = None, threads: int | None = None, train_modes=MODES,
-             techniques=TECHNIQUES) -> dict:
-    """Evaluate, in `mode`, every pair trained with `seed` (in both modes) and the classical one
-    from all starts, and the cross-play of the pairs trained in `mode`."""
-    config = study_config(scale, seed, mode, overrides, threads)
+def eval_job(folder: Path, *, study: str, config: dict, train_modes=MODES, techniques=TECHNIQUES, repeat: int = 0) -> dict:
+    """Evaluate, in config.mode, every pair trained with config.seed (in each of train_modes) and the
+    classical one from all starts for config.eval_plays periods, and the cross-play of the pairs
+    trained in config.mode."""
+    config = RunConfig.from_dict(config)
+    mode, horizon_plays = config.mode, config.eval_plays
     starts = evaluation_starts(config.game.eval_evader_start)
+    train_modes = list(dict.fromkeys(train_modes))
+    techniques = list(techniques)
     game = BatchedGame(config.game, len(starts), mode, config.physics)
     self_play, trajectories = {}, {}
     try:
-        train_modes = list(dict.fromkeys(train_modes))
-        players = {train_mode: load_players(Path(study), train_mode, seed, config.game, techniques) for train_mode in train_modes}
+        players = {m: load_players(Path(study), m, config.seed, config.game, techniques) for m in train_modes}
         for train_mode in train_modes:
             for technique in techniques:
                 if technique == "classical" and train_mode != train_modes[0]:
                     continue
-                key = f"{technique}__{'none' if technique == 'classical' else train_mode}"
+                key = tech.controller_key(technique, train_mode)
                 rollout = play_games(game, *players[train_mode][technique], starts, horizon_plays, record=True)
                 self_play[key] = rollout.capture_time.tolist()
                 trajectories[key] = rollout.trajectory.astype(np.float32)
-                trajectories[f"{key}__plays"] = rollout.plays
+                trajectories[tech.plays_key(key)] = rollout.plays
         cross_play = {}
         for pursuer in techniques:
             for evader in techniques:
                 rollout = play_games(game, players[mode][pursuer][PURSUER], players[mode][evader][EVADER], starts, horizon_plays)
-                cross_play[f"{pursuer}__{evader}"] = rollout.capture_time.tolist()
+                cross_play[tech.matchup_key(pursuer, evader)] = rollout.capture_time.tolist()
     finally:
         game.close()
-    storage.write_npz(folder / "trajectories.npz", **trajectories)
-    return {"mode": mode, "seed": seed, "horizon_s": horizon_plays * config.game.control_period,
+    storage.write_npz(Path(folder) / "trajectories.npz", **trajectories)
+    return {"mode": mode, "seed": config.seed, "repeat": repeat, "horizon_s": horizon_plays * config.game.control_period,
             "self_play": self_play, "cross_play": cross_play}
 
 
-def eval_name(mode: str, seed: int) -> str:
-    return f"eval_{mode}_s{seed}"
+def eval_name(mode: str, seed: int, repeat: int = 0) -> str:
+    return f"eval_{mode}_s{seed}" + (f"_r{repeat}" if repeat else "")
+
+
+def eval_slots(modes) -> list[tuple[str, int]]:
+    """(mode, repeat) of each evaluation: a mode listed again is a separate, repeated evaluation."""
+    modes = list(modes)
+    return [(mode, modes[:i].count(mode)) for i, mode in enumerate(modes)]
+
+
+def job_fingerprint(function: str, kwargs: dict) -> str:
+    """What a job's result depends on: its function and arguments, without the thread count and
+    the study's path."""
+    data = {k: v for k, v in kwargs.items() if k != "study"}
+    if "config" in data:
+        data["config"] = outdir.config_fingerprint(RunConfig.from_dict(data["config"]))
+    return outdir.fingerprint({"function": function, "kwargs": data})
+
+
+def _job(name: str, function: str, kwargs: dict) -> job_runner.Job:
+    return job_runner.Job(name, function, kwargs, fingerprint=job_fingerprint(function, kwargs))
 
 
 def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, overrides: dict | None = None,
                threads: int | None = None, modes=MODES, techniques=TECHNIQUES) -> tuple[list, list]:
-    trainers = list(dict.fromkeys(trainer_of(t) for t in techniques if t != "classical"))
-    train = {train_name(t, m, s): job_runner.Job(train_name(t, m, s), "pe_mujoco.study.compare:train_job",
-                                                 dict(technique=t, mode=m, seed=s, scale=scale, overrides=overrides, threads=threads))
-             for s in range(seeds) for m in modes for t in trainers}
-    evaluate = {eval_name(m, s): job_runner.Job(eval_name(m, s), "pe_mujoco.study.compare:eval_job",
-                                                dict(study=str(study), mode=m, seed=s, scale=scale, horizon_plays=horizon_plays,
-                                                     overrides=overrides, threads=threads, train_modes=list(modes),
-                                                     techniques=list(techniques)))
-                for s in range(seeds) for m in modes}
-    return list(train.values()), list(evaluate.values())
+    """(training jobs, evaluation jobs) of a study, each with its fingerprint."""
+    techniques = list(techniques)
+    train_modes = list(dict.fromkeys(modes))
+    train = [_job(train_name(t, m, s), "pe_mujoco.study.compare:train_job",
+                  dict(trainer=t, config=study_config(scale, s, m, overrides, threads).to_dict()))
+             for s in range(seeds) for m in train_modes for t in tech.trainers_for(techniques)]
+    evaluate = [_job(eval_name(m, s, r), "pe_mujoco.study.compare:eval_job",
+                     dict(study=str(study), config=study_config(scale, s, m, overrides, threads, horizon_plays).to_dict(),
+                          train_modes=train_modes, techniques=techniques, repeat=r))
+                for s in range(seeds) for m, r in eval_slots(modes)]
+    return train, evaluate
 
 
 # --- aggregation ----------------------------------------------------------------------------------
@@ -160,115 +189,173 @@ def trajectory_divergence(first: np.ndarray, first_plays: np.ndarray, second: np
     return np.array(means), np.array(maxima)
 
 
+def divergence_between(first_files, second_files, keys) -> dict:
+    """{key: {"mean_m": mean_ci, "max_m": max}} between the trajectories of two lists of evaluation
+    files (one per seed, paired in order), for each controller key."""
+    pairs = [(storage.read_npz(a), storage.read_npz(b)) for a, b in zip(first_files, second_files)]
+    divergence = {}
+    for key in keys:
+        means, maxima = [], []
+        for a, b in pairs:
+            m, x = trajectory_divergence(a[key], a[tech.plays_key(key)], b[key], b[tech.plays_key(key)])
+            means.append(m)
+            maxima.append(x)
+        divergence[key] = {"mean_m": stats.mean_ci(np.concatenate(means)), "max_m": float(np.max(np.concatenate(maxima)))}
+    return divergence
+
+
 def _capture_summary(times) -> dict:
     return {**stats.capture_rate(times), "capture_time_s": stats.mean_ci(times)}
 
 
+def controller_keys(techniques, train_modes) -> list[str]:
+    """Every controller a study evaluates: classical once, each learned technique per training mode."""
+    keys = []
+    for technique in techniques:
+        for train_mode in ([None] if technique == "classical" else train_modes):
+            keys.append(tech.controller_key(technique, train_mode))
+    return list(dict.fromkeys(keys))
+
+
 def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: list[dict], modes=MODES,
               techniques=TECHNIQUES) -> dict:
-    """The study's numbers, computed from the job results alone."""
+    """The study's numbers, computed from the job results and files alone."""
     study = Path(study)
-    by_eval = {(r["mode"], r["seed"]): r for r in eval_results}
-    summary = {}
-    for eval_mode in modes:
-        classical = np.concatenate([by_eval[(eval_mode, s)]["self_play"]["classical__none"] for s in range(seeds)])
+    techniques = list(techniques)
+    train_modes = list(dict.fromkeys(modes))
+    by_eval = {(r["mode"], r.get("repeat", 0), r["seed"]): r for r in eval_results}
+    keys = controller_keys(techniques, train_modes)
+    summary, cross = {}, {}
+    for eval_mode in train_modes:                               # a repeated mode's first evaluation
+        runs = [by_eval[(eval_mode, 0, s)] for s in range(seeds)]
+        classical = np.concatenate([r["self_play"]["classical"] for r in runs]).astype(float)
         classical_mean = stats.mean_ci(classical)["mean"]
-        for technique in techniques:
-            for train_mode in (["none"] if technique == "classical" else modes):
-                times = np.concatenate([by_eval[(eval_mode, s)]["self_play"][f"{technique}__{train_mode}"]
-                                        for s in range(seeds)]).astype(float)
-                entry = _capture_summary(times)
-                mean = entry["capture_time_s"]["mean"]
-                entry["gap_to_classical_s"] = None if mean is None or classical_mean is None else mean - classical_mean
-                summary[f"{technique}|trained:{train_mode}|evaluated:{eval_mode}"] = entry
-    divergence = {}
-    if len(modes) == 2:
-        for technique in techniques:
-            for train_mode in (["none"] if technique == "classical" else modes):
-                key = f"{technique}__{train_mode}"
-                means, maxima = [], []
-                for s in range(seeds):
-                    a = storage.read_npz(study / "jobs" / eval_name(modes[0], s) / "trajectories.npz")
-                    b = storage.read_npz(study / "jobs" / eval_name(modes[1], s) / "trajectories.npz")
-                    m, x = trajectory_divergence(a[key], a[f"{key}__plays"], b[key], b[f"{key}__plays"])
-                    means.append(m)
-                    maxima.append(x)
-                divergence[f"{technique}|trained:{train_mode}"] = {
-                    "mean_m": stats.mean_ci(np.concatenate(means)), "max_m": float(np.max(np.concatenate(maxima)))}
-    cross = {}
-    for eval_mode in modes:
-        matrix = {}
+        summary[eval_mode] = {}
+        for key in keys:
+            entry = _capture_summary(np.concatenate([r["self_play"][key] for r in runs]).astype(float))
+            mean = entry["capture_time_s"]["mean"]
+            entry["gap_to_classical_s"] = None if mean is None or classical_mean is None else mean - classical_mean
+            summary[eval_mode][key] = entry
+        cross[eval_mode] = {}
         for pursuer in techniques:
             for evader in techniques:
-                times = np.concatenate([by_eval[(eval_mode, s)]["cross_play"][f"{pursuer}__{evader}"]
-                                        for s in range(seeds)]).astype(float)
-                matrix[f"{pursuer}|{evader}"] = _capture_summary(times)
-        cross[eval_mode] = matrix
-    curves = {}
+                key = tech.matchup_key(pursuer, evader)
+                cross[eval_mode][key] = _capture_summary(np.concatenate([r["cross_play"][key] for r in runs]).astype(float))
+    divergence = {}
+    slots = eval_slots(modes)
+    if len(slots) == 2:
+        (first, r1), (second, r2) = slots
+        divergence = divergence_between(
+            [study / "jobs" / eval_name(first, s, r1) / "trajectories.npz" for s in range(seeds)],
+            [study / "jobs" / eval_name(second, s, r2) / "trajectories.npz" for s in range(seeds)], keys)
+    curves, learning = {}, {}
     for result in train_results:
-        data = storage.read_npz(study / "jobs" / train_name(result["technique"], result["mode"], result["seed"]) / "curves.npz")
+        key = tech.controller_key(result["trainer"], result["mode"])
+        data = storage.read_npz(study / "jobs" / train_name(result["trainer"], result["mode"], result["seed"]) / "curves.npz")
         for name in data:
-            curves.setdefault(f"{result['technique']}|{result['mode']}|{name}", []).append(data[name].tolist())
-    learning = {}
-    for result in train_results:
+            curves.setdefault(key, {}).setdefault(name, []).append(data[name].tolist())
         for stage, seconds in result["learning_time_s"].items():
-            learning.setdefault(f"{stage}|{result['mode']}", []).append(seconds)
-    return {"seeds": seeds, "modes": list(modes), "techniques": list(techniques), "starts": evaluation_starts().tolist(),
+            learning.setdefault(key, {}).setdefault(stage, []).append(seconds)
+    return {"seeds": seeds, "modes": list(modes), "techniques": techniques, "starts": evaluation_starts().tolist(),
             "horizon_s": eval_results[0]["horizon_s"], "summary": summary, "divergence": divergence,
             "cross_play": cross, "learning_curves": curves,
-            "learning_time_s": {k: stats.mean_ci(v) for k, v in learning.items()}}
+            "learning_time_s": {key: {stage: stats.mean_ci(v) for stage, v in stages.items()} for key, stages in learning.items()}}
 
 
 def save_paths(study: Path, modes=MODES) -> None:
-    """Paths from the paper's start (start 0) for seed 0, every pair, both evaluation modes."""
+    """Paths from the paper's start (start 0) for seed 0, every pair, each evaluation mode:
+    paths.npz entries `"<eval mode>/<controller key>"`."""
     paths = {}
-    for eval_mode in modes:
+    for eval_mode in dict.fromkeys(modes):
         data = storage.read_npz(Path(study) / "jobs" / eval_name(eval_mode, 0) / "trajectories.npz")
         for key in data:
-            if key.endswith("__plays"):
+            if key.endswith(tech.plays_key("")):
                 continue
-            length = int(data[f"{key}__plays"][0]) + 1
-            paths[f"{key}__{eval_mode}"] = data[key][:length, 0]
+            length = int(data[tech.plays_key(key)][0]) + 1
+            paths[tech.evaluated_key(eval_mode, key)] = data[key][:length, 0]
     storage.write_npz(Path(study) / "paths.npz", **paths)
 
 
-def run(out: Path, *, seeds: int = 5, scale: str = "quick", workers: int | None = None, horizon_s: float = 60.0,
-        overrides: dict | None = None, quiet: bool = True, submit=None, modes=MODES, log=print,
-        resume: bool = True, techniques=TECHNIQUES) -> dict:
+# the study settings study.json records, and the flag that sets each
+SETTINGS_FLAGS = {"seeds": "--seeds", "scale": "--scale", "horizon_s": "--horizon", "modes": "--modes",
+                  "techniques": "--techniques", "overrides": "--set"}
+
+
+def check_resumable(out: Path, settings: dict) -> None:
+    """resume: the study in `out` (study.json, when there) has these settings: else ResumeMismatch
+    naming the flags that differ."""
+    from ..core.files import jsonable
+    path = Path(out) / "study.json"
+    if not path.is_file():
+        return
+    saved = storage.read_json(path)
+    if not isinstance(saved, dict):
+        raise storage.CorruptFileError(f"{path} is not a study description")
+    new = jsonable(settings)
+    differing = [f"{flag} {_show(new[key])} (the study has {_show(saved.get(key))})"
+                 for key, flag in SETTINGS_FLAGS.items() if saved.get(key) != new[key]]
+    if differing:
+        raise outdir.ResumeMismatch(f"--resume continues the study in {out} with its own settings, and these flags "
+                                    f"differ from them: {'; '.join(differing)}. Drop them, or start over without "
+                                    "--resume (the earlier outputs are moved aside)")
+
+
+def _show(value) -> str:
+    if isinstance(value, list):
+        return ",".join(str(v) for v in value)
+    if isinstance(value, dict):
+        return " ".join(f"{k}={v}" for k, v in value.items()) or "(none)"
+    return str(value)
+
+
+def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
+        address: str | None = None, workers: int | None = None, horizon_s: float = 60.0, overrides: dict | None = None,
+        quiet: bool = True, resume: bool = True, log=print) -> dict:
     """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
-    finished jobs in `out` are kept; without, earlier jobs there are removed first."""
-    if not isinstance(seeds, int) or seeds < 1:
-        raise ValueError(f"seeds must be an integer >= 1, got {seeds!r}")
+    finished jobs in `out` are kept, if they were made under these settings; without, the earlier
+    outputs there are moved aside first. Every argument is checked before anything is touched."""
+    validation.check_seeds(seeds)
+    job_runner.check_backend(backend, address)
+    workers = validation.check_jobs(min(job_runner.default_workers(), validation.max_jobs()) if workers is None else workers)
+    learned = [t for t in tech.check(techniques) if t != "classical"]
+    if not learned:
+        raise ValueError(f"a study needs at least one learned technique of {list(LEARNED)}")
+    techniques = ["classical", *[t for t in LEARNED if t in learned]]
+    modes = tuple(modes)
+    unknown = [m for m in modes if m not in MODES]
+    if not modes or unknown:
+        raise ValueError(f"modes must be some of {list(MODES)}, got {list(modes)}")
     config = study_config(scale, 0, "kinematic", overrides)
-    horizon_plays = int(round(horizon_s / config.game.control_period))
-    if horizon_plays < 1:
-        raise ValueError(f"horizon must be at least one control period, got {horizon_s!r} s")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    if not resume and (out / "jobs").is_dir():
-        import shutil
-        log(f"starting over: removing the earlier jobs in {out / 'jobs'} (pass --resume to keep them)")
-        shutil.rmtree(out / "jobs")
-    workers = job_runner.default_workers() if workers is None else workers
+    horizon_plays = validation.check_horizon(horizon_s, config.game.control_period)
+    out = outdir.check_folder(out)
     threads = max(1, job_runner.default_workers() // max(1, workers))
-    techniques = ["classical", *[t for t in LEARNED if t in techniques]]
-    storage.write_json(out / "study.json", {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes),
-                                            "techniques": techniques,
-                                            "overrides": overrides or {}, "config": config.to_dict()})
+    settings = {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes), "techniques": techniques,
+                "overrides": overrides or {}}
     train, evaluate = study_jobs(out, seeds, scale, horizon_plays, overrides, threads, modes=modes, techniques=techniques)
-    train_results = job_runner.run_jobs(train, out, workers=workers, quiet=quiet, desc="compare: training", submit=submit)
-    log(f"training done ({len(train)} jobs)")
-    eval_results = job_runner.run_jobs(evaluate, out, workers=workers, quiet=quiet, desc="compare: evaluation", submit=submit)
-    log(f"evaluation done ({len(evaluate)} jobs)")
-    results = aggregate(out, seeds, train_results, eval_results, modes=modes, techniques=techniques)
-    results.update(scale=scale, overrides=overrides or {})
-    storage.write_json(out / "results.json", results)
-    if len(modes) == 2:
+    with outdir.owned(out, "compare"):
+        if resume:
+            check_resumable(out, settings)
+            job_runner.check_results(train + evaluate, out)
+        else:
+            outdir.move_aside(out, outdir.COMPARE_OUTPUTS, log)
+        storage.write_json(out / "study.json", {**settings, "backend": backend, "config": config.to_dict()})
+        submit = job_runner.submitter(backend, address, quiet=quiet)
+        try:
+            train_results = job_runner.run_jobs(train, out, workers=workers, quiet=quiet, desc="study: training", submit=submit)
+            log(f"training done ({len(train)} jobs)")
+            eval_results = job_runner.run_jobs(evaluate, out, workers=workers, quiet=quiet, desc="study: evaluation", submit=submit)
+            log(f"evaluation done ({len(evaluate)} jobs)")
+        finally:
+            job_runner.shutdown(backend, address)
+        results = aggregate(out, seeds, train_results, eval_results, modes=modes, techniques=techniques)
+        results.update(scale=scale, overrides=overrides or {})
+        storage.write_json(out / "results.json", results)
         save_paths(out, modes)
-    from . import compare_plots
-    compare_plots.draw_all(out, results)
-    storage.write_text(out / "report.md", compare_plots.report_markdown(results))
+        from . import compare_plots
+        compare_plots.draw_all(out, results)
+        storage.write_text(out / "report.md", compare_plots.report_markdown(results))
     return results
 
 
-__all__ = ["aggregate", "evaluation_starts", "run", "trajectory_divergence"]
+__all__ = ["BACKENDS", "LEARNED", "TECHNIQUES", "aggregate", "check_resumable", "divergence_between", "eval_job",
+           "evaluation_starts", "job_fingerprint", "run", "study_jobs", "train_job", "trajectory_divergence"]

@@ -1,5 +1,7 @@
 """Figures and report of a comparison study, drawn from its results.json and paths.npz alone
-(`python experiments/compare_figures.py DIR` redraws them without retraining)."""
+(`python experiments/compare_figures.py DIR` redraws them without retraining). Keys as in
+:mod:`pe_mujoco.study.techniques`: `summary[eval_mode]["qlbgfc@kinematic"]`,
+`cross_play[eval_mode]["qlbgfc_vs_classical"]`."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -10,19 +12,26 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from . import techniques as tech  # noqa: E402
 from .figures import LABELS, save  # noqa: E402
 from ..core.files import read_npz  # noqa: E402
 
-ALL_TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
-
 
 def _techniques(results) -> tuple:
-    return tuple(results.get("techniques", ALL_TECHNIQUES))
+    return tuple(results.get("techniques", tech.NAMES))
+
+
+def _modes(results) -> list:
+    """The evaluation modes, each once (a repeated mode is a determinism check, not another column)."""
+    return list(dict.fromkeys(results["modes"]))
 
 
 def _entry(results, technique, train_mode, eval_mode):
-    trained = "none" if technique == "classical" else train_mode
-    return results["summary"][f"{technique}|trained:{trained}|evaluated:{eval_mode}"]
+    return results["summary"][eval_mode][tech.controller_key(technique, train_mode)]
+
+
+def _matchup(results, eval_mode, pursuer, evader):
+    return results["cross_play"][eval_mode][tech.matchup_key(pursuer, evader)]
 
 
 def _fmt_time(entry) -> str:
@@ -38,7 +47,7 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     techniques = _techniques(results)
     out = Path(out)
     figures = out / "figures"
-    modes = results["modes"]
+    modes = _modes(results)
     written = []
 
     paths_file = out / "paths.npz"
@@ -46,16 +55,16 @@ def draw_all(out: Path, results: dict) -> list[Path]:
         paths = read_npz(paths_file)
         fig, axes = plt.subplots(1, len(techniques), figsize=(4 * len(techniques), 4.2), squeeze=False)
         axes = axes[0]
+        trained = modes[0]
         for ax, technique in zip(axes, techniques):
-            trained = "none" if technique == "classical" else "kinematic"
             for eval_mode, style in (("kinematic", "--"), ("physics", "-")):
-                key = f"{technique}__{trained}__{eval_mode}"
+                key = tech.evaluated_key(eval_mode, tech.controller_key(technique, trained))
                 if key not in paths:
                     continue
                 path = paths[key][:601]
                 ax.plot(path[:, 0, 0], path[:, 0, 1], "r" + style, lw=1.2, label=f"pursuer ({eval_mode})")
                 ax.plot(path[:, 1, 0], path[:, 1, 1], "b" + style, lw=1.2, label=f"evader ({eval_mode})")
-            ax.set_title(f"{LABELS[technique]}" + ("" if technique == "classical" else " (trained kinematic)"), fontsize=9)
+            ax.set_title(f"{LABELS[technique]}" + ("" if technique == "classical" else f" (trained {trained})"), fontsize=9)
             ax.set_aspect("equal", adjustable="datalim")
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7)
@@ -82,12 +91,11 @@ def draw_all(out: Path, results: dict) -> list[Path]:
 
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 5), squeeze=False)
     for ax, eval_mode in zip(axes[0], modes):
-        matrix = results["cross_play"][eval_mode]
-        rates = np.array([[matrix[f"{p}|{e}"]["rate"] for e in techniques] for p in techniques])
+        rates = np.array([[_matchup(results, eval_mode, p, e)["rate"] for e in techniques] for p in techniques])
         image = ax.imshow(rates, vmin=0, vmax=1, cmap="viridis")
         for i, p in enumerate(techniques):
             for j, e in enumerate(techniques):
-                entry = matrix[f"{p}|{e}"]
+                entry = _matchup(results, eval_mode, p, e)
                 ax.text(j, i, f"{entry['rate']:.0%}\n{_fmt_time(entry)} s", ha="center", va="center", fontsize=7,
                         color="w" if entry["rate"] < 0.6 else "k")
         ax.set_xticks(range(len(techniques)), [LABELS[t] for t in techniques], rotation=20, fontsize=7)
@@ -102,13 +110,14 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     curves = results["learning_curves"]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
     for mode in modes:
-        norms = curves.get(f"qlbgfc|{mode}|q_norm")
+        norms = next((curves[k]["q_norm"] for k in (tech.controller_key(t, mode) for t in ("qlbgfc", "qlambda"))
+                      if "q_norm" in curves.get(k, {})), None)
         if norms:
             mean = np.mean(np.array(norms), axis=0)
             for r, role in enumerate(("pursuer", "evader")):
                 axes[0].plot(mean[:, r], label=f"{role}, {mode}", ls="-" if mode == "physics" else "--")
         for name, label in (("qlbgfc", "stage 2 (capture time)"), ("reward_ga", "reward GA (reward)")):
-            best = curves.get(f"{name}|{mode}|ga_best")
+            best = curves.get(tech.controller_key(name, mode), {}).get("ga_best")
             if best:
                 axes[1].plot(np.mean(np.array(best), axis=0)[:, 0], label=f"{label}, {mode}", ls="-" if mode == "physics" else "--")
     axes[0].set_xlabel("episode")
@@ -117,7 +126,8 @@ def draw_all(out: Path, results: dict) -> list[Path]:
     axes[1].set_ylabel("best pursuer fitness (mean over seeds)")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:         # a study without that curve leaves the axis empty
+            ax.legend(fontsize=7)
     fig.suptitle("Learning curves: ideal (dashed) vs physics (solid)")
     save(fig, figures / "learning_curves.png")
     written.append(figures / "learning_curves.png")
@@ -127,27 +137,30 @@ def draw_all(out: Path, results: dict) -> list[Path]:
 def reading(results: dict) -> list[str]:
     """A short plain reading of the tables, generated from the numbers."""
     techniques = _techniques(results)
-    modes, lines = results["modes"], []
+    modes, lines = _modes(results), []
     for eval_mode in modes:
         ranked = sorted(techniques, key=lambda t: (-(_entry(results, t, eval_mode, eval_mode)["rate"] or 0),
                                                    _entry(results, t, eval_mode, eval_mode)["capture_time_s"]["mean"] or np.inf))
         best = _entry(results, ranked[0], eval_mode, eval_mode)
         lines.append(f"- In {eval_mode} mode (trained there), {LABELS[ranked[0]]} captures most often "
                      f"({best['rate']:.0%}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
-    if len(modes) == 2 and results["divergence"]:
+    if len(modes) == 2:
         source, target = modes
         for technique in techniques[1:]:
             native = _entry(results, technique, target, target)["rate"]
             transferred = _entry(results, technique, source, target)["rate"]
             lines.append(f"- {LABELS[technique]} trained in {source} mode captures in {transferred:.0%} of {target} games, "
                          f"against {native:.0%} when trained in {target}.")
+    if results["divergence"]:
         worst = max(results["divergence"], key=lambda k: results["divergence"][k]["mean_m"]["mean"] or 0)
-        lines.append(f"- The same controllers drift furthest apart between the two modes for {worst.split('|')[0]} "
-                     f"({results['divergence'][worst]['mean_m']['mean']:.2f} m on average).")
+        technique, trained = tech.parse_controller_key(worst)
+        first, second = results["modes"][:2]
+        lines.append(f"- The same controllers drift furthest apart between the {first} and {second} evaluations for "
+                     f"{LABELS[technique]}" + (f" trained in {trained}" if trained else "")
+                     + f" ({results['divergence'][worst]['mean_m']['mean']:.2f} m on average).")
     for eval_mode in modes:
-        matrix = results["cross_play"][eval_mode]
-        pursuer = max(techniques, key=lambda p: np.mean([matrix[f"{p}|{e}"]["rate"] for e in techniques]))
-        evader = min(techniques, key=lambda e: np.mean([matrix[f"{p}|{e}"]["rate"] for p in techniques]))
+        pursuer = max(techniques, key=lambda p: np.mean([_matchup(results, eval_mode, p, e)["rate"] for e in techniques]))
+        evader = min(techniques, key=lambda e: np.mean([_matchup(results, eval_mode, p, e)["rate"] for p in techniques]))
         lines.append(f"- Cross-play in {eval_mode} mode: the strongest pursuer is {LABELS[pursuer]}, the hardest evader "
                      f"to catch {LABELS[evader]}.")
     return lines
@@ -155,7 +168,7 @@ def reading(results: dict) -> list[str]:
 
 def report_markdown(results: dict) -> str:
     techniques = _techniques(results)
-    modes = results["modes"]
+    modes = _modes(results)
     n_starts = len(results["starts"])
     lines = [f"# Ideal vs physics: {results['seeds']} seeds x {n_starts} starts, scale `{results['scale']}`", "",
              f"Horizon {results['horizon_s']:.0f} s per game. Capture time: mean ± 95% CI (Student t) over the captured "
@@ -165,30 +178,33 @@ def report_markdown(results: dict) -> str:
     lines += ["", "## Capture rate and time", "", "| technique | trained in | evaluated in | capture rate | capture time (s) | gap to classical (s) |",
               "|---|---|---|---|---|---|"]
     for technique in techniques:
-        for train_mode in (["–"] if technique == "classical" else modes):
+        for train_mode in ([None] if technique == "classical" else modes):
             for eval_mode in modes:
                 entry = _entry(results, technique, train_mode, eval_mode)
                 gap = entry["gap_to_classical_s"]
-                lines.append(f"| {LABELS[technique]} | {train_mode} | {eval_mode} | {entry['rate']:.0%} ({entry['captured']}/{entry['games']}) "
+                lines.append(f"| {LABELS[technique]} | {train_mode or '–'} | {eval_mode} | {entry['rate']:.0%} ({entry['captured']}/{entry['games']}) "
                              f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} |")
     if results["divergence"]:
-        lines += ["", "## Kinematic vs physics trajectories of the same controllers", "",
+        first, second = results["modes"][:2]
+        lines += ["", f"## {first.capitalize()} vs {second} trajectories of the same controllers", "",
                   "| technique | trained in | mean distance (m) | max distance (m) |", "|---|---|---|---|"]
         for key, entry in results["divergence"].items():
-            technique, trained = key.split("|trained:")
+            technique, trained = tech.parse_controller_key(key)
             mean = entry["mean_m"]
-            lines.append(f"| {LABELS[technique]} | {trained.replace('none', '–')} | {mean['mean']:.2f} ± {mean['half_width'] or 0:.2f} | {entry['max_m']:.2f} |")
+            lines.append(f"| {LABELS[technique]} | {trained or '–'} | {mean['mean']:.2f} ± {mean['half_width'] or 0:.2f} | {entry['max_m']:.2f} |")
     for eval_mode in modes:
-        matrix = results["cross_play"][eval_mode]
         lines += ["", f"## Cross-play, {eval_mode} mode (rows: pursuer, columns: evader; rate, capture time)", "",
                   "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in techniques) + " |", "|---" * (len(techniques) + 1) + "|"]
         for p in techniques:
-            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{matrix[f'{p}|{e}']['rate']:.0%}, {_fmt_time(matrix[f'{p}|{e}'])} s"
-                                                          for e in techniques) + " |")
-    lines += ["", "## Learning time per job (s, mean ± 95% CI over seeds)", "", "| stage | mode | time |", "|---|---|---|"]
-    for key, entry in sorted(results["learning_time_s"].items()):
-        stage, mode = key.split("|")
-        lines.append(f"| {stage} | {mode} | {entry['mean']:.1f}" + (f" ± {entry['half_width']:.1f}" if entry["half_width"] else "") + " |")
+            cells = [_matchup(results, eval_mode, p, e) for e in techniques]
+            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{c['rate']:.0%}, {_fmt_time(c)} s" for c in cells) + " |")
+    lines += ["", "## Learning time per job (s, mean ± 95% CI over seeds)", "", "| training | mode | stage | time |",
+              "|---|---|---|---|"]
+    for key, stages in results["learning_time_s"].items():
+        trainer, mode = tech.parse_controller_key(key)
+        for stage, entry in stages.items():
+            lines.append(f"| {LABELS[trainer]} | {mode} | {stage} | {entry['mean']:.1f}"
+                         + (f" ± {entry['half_width']:.1f}" if entry["half_width"] else "") + " |")
     lines += ["", "Figures: `figures/paths_ideal_vs_physics.png`, `figures/capture_time_ci.png`, `figures/cross_play.png`, "
               "`figures/learning_curves.png`."]
     return "\n".join(lines) + "\n"

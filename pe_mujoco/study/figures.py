@@ -13,11 +13,11 @@ import numpy as np  # noqa: E402
 from ..core.config import ROLES  # noqa: E402
 from ..control.fuzzy import membership_functions  # noqa: E402
 from ..core.files import read_json, read_npz, save_figure  # noqa: E402
+from . import techniques as tech  # noqa: E402
 
-LABELS = {"classical": "classical (optimal)", "qlambda": "Q(λ) only", "reward_ga": "reward-based GA",
-          "qlbgfc": "QLBGFC", "classical_vs_sharp_turn": "classical vs sharp-turn evader"}
-COLORS = {"classical": "k", "qlambda": "tab:orange", "reward_ga": "tab:green", "qlbgfc": "tab:blue",
-          "classical_vs_sharp_turn": "tab:purple"}
+SHARP_TURN = tech.matchup_key("classical", "sharp_turn")          # the classical pursuer against the sharp-turn evader
+LABELS = {**tech.LABELS, SHARP_TURN: "classical vs sharp-turn evader"}
+COLORS = {**tech.COLORS, SHARP_TURN: "tab:purple"}
 
 
 def path_gap(path: np.ndarray, reference: np.ndarray) -> float:

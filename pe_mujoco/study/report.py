@@ -5,6 +5,7 @@ import numpy as np
 
 from ..core.config import EVADER, PURSUER, RunConfig
 from ..control.fuzzy import decision_table
+from . import techniques as tech
 
 # What the paper reports (section VII, Table I, Fig. 8-10).
 PAPER = {
@@ -53,18 +54,112 @@ def tables_markdown(results: dict, config: RunConfig, controllers) -> str:
     return "\n".join(lines)
 
 
-def report_markdown(results: dict, config: RunConfig) -> str:
+def across_seeds_lead(results: dict, config: RunConfig, summary: dict | None) -> list[str]:
+    """The opening of report.md: the figures over seeds (when this run is one seed of a
+    `--seeds K` study), else a note that one seed is one sample; and the geometry caveat."""
+    from .seeds import caveat, headline, seed_name
+    if summary is None:
+        return ["## One seed", "",
+                f"This report is one training run (seed {results['seed']}). The learned controllers, the evader's "
+                "above all, differ from seed to seed: `pe-mujoco reproduce --out DIR --seeds K` trains seeds 0 … K−1 "
+                "and measures every technique on 200 held-out random starts (`DIR/summary.md`).", "",
+                f"- {caveat(config.game)}", ""]
+    k = len(summary["seeds"])
+    mine = next((e for e in summary["per_seed"] if e["seed"] == results["seed"]), None)
+    lines = [f"## Across {k} seeds (this run is seed {results['seed']}, one of them)", ""] + headline(summary)
+    if mine is not None:
+        h = mine["heldout"]
+        lines.append(f"- This seed: the QLBGFC pursuer captures the classical evader from "
+                     f"{100 * h['qlbgfc_vs_classical']['capture_rate']:.0f}% of the held-out starts; the classical "
+                     f"pursuer catches the QLBGFC evader from {100 * h['classical_vs_qlbgfc']['capture_rate']:.0f}%.")
+    lines += [f"- {caveat(config.game)}", "",
+              f"Figures over seeds: `../summary.md`; the held-out games of this seed: `heldout.json` "
+              f"(`../{seed_name(results['seed'])}`).", ""]
+    return lines
+
+
+def q_shape_lines(results: dict, config: RunConfig) -> list[str]:
+    """The Q-table mismatch as one of shape, not scale: N_eff, the steady-pursuit fixed point and
+    where the training range comes from, computed from this run."""
+    game, q = config.game, config.qlambda
+    gamma = q.discount
+    vp, ve = game.speeds
+    steady = (vp - ve) / (vp + ve)                   # eq. (8) per play when the pursuer closes at V_p - V_e
+    fixed = steady / (1.0 - gamma)
+    states = int(round(2 * q.state_limit / q.state_step)) + 1
+    entries = {role: states ** 2 * (int(round(2 * limit / q.action_step)) + 1)
+               for role, limit in zip(("pursuer", "evader"), game.steer_limits)}
+    lines = ["", "## The Q tables: shape, not scale", "",
+             "A reward scale multiplies every Q value, ‖Q‖₁ and the fixed point alike; it cannot change a ratio. "
+             "Two ratios compare the tables' shape: N_eff = ‖Q‖₁ / max|Q| (how many entries of full size the mass "
+             "would fill), and max Q over the steady-pursuit fixed point.", "",
+             "| quantity | paper | this run |", "|---|---|---|"]
+    paper_neff = {}
+    for role in ("pursuer", "evader"):
+        low, high = PAPER["q_range"][role]
+        paper_neff[role] = PAPER["q_norm_final"][role] / max(abs(low), abs(high))
+        qlow, qhigh = results["q_range"][role]
+        flow, fhigh = results["q_range_final"][role]
+        norm = results["q_norm_final"][role]
+        lines.append(f"| N_eff, {role} (‖Q‖₁ at the end / max\\|Q\\| over training; {entries[role]} entries) | "
+                     f"{paper_neff[role]:.0f} | {norm / max(abs(qlow), abs(qhigh), 1e-300):.0f} |")
+        lines.append(f"| N_eff, {role}, final table alone (‖Q‖₁ / its own max\\|Q\\|) | – | "
+                     f"{norm / max(abs(flow), abs(fhigh), 1e-300):.0f} |")
+    lines.append(f"| steady-pursuit fixed point (V_p − V_e)/(V_p + V_e) / (1 − γ) | {fixed:.2f} (same γ, same reward) | {fixed:.2f} |")
+    for role in ("pursuer", "evader"):
+        low, high = PAPER["q_range"][role]
+        flow, fhigh = results["q_range_final"][role]
+        lines.append(f"| max Q / fixed point, {role} (final table) | {high / fixed:.2f} (max over training) | {fhigh / fixed:.2f} |")
+    for role in ("pursuer", "evader"):
+        flow, fhigh = results["q_range_final"][role]
+        lines.append(f"| Q range of the final table, {role} | – | [{flow:.2f}, {fhigh:.2f}] |")
+        qlow, qhigh = results["q_range"][role]
+        episodes = results.get("q_range_episode", {}).get(role)
+        where = f" (min in episode {episodes[0]}, max in episode {episodes[1]})" if episodes else ""
+        lines.append(f"| Q range over training, {role}{where} | {list(PAPER['q_range'][role])} | [{qlow:.2f}, {qhigh:.2f}] |")
+        after = results.get("q_range_after_episode1", {}).get(role)
+        if after is not None:
+            lines.append(f"| Q range over training after episode 1, {role} | – | [{after[0]:.2f}, {after[1]:.2f}] |")
+    rescaled = {role: results["q_norm_final"][role] / max(abs(v) for v in results["q_range"][role])
+                * max(abs(v) for v in PAPER["q_range"][role]) for role in ("pursuer", "evader")}
+    lines += ["", f"- Steady pursuit closes the distance by (V_p − V_e)T per play, an eq. (8) reward of "
+              f"{steady:.3f}; its discounted return is {steady:.3f}/(1 − {gamma:g}) ≈ {fixed:.2f}. A pursuer that has "
+              f"learned to close in has Q near that value in the states it holds; the paper's maximum "
+              f"{PAPER['q_range']['pursuer'][1]} is {PAPER['q_range']['pursuer'][1] / fixed:.2f} of it, so the paper's "
+              "tables cannot be this algorithm's tables rescaled: a reward scaled by c scales the fixed point by c too, "
+              "and no c reproduces Fig. 9 and Fig. 10 together.",
+              "- Rescaled so that its largest |Q| over training equals the paper's, this run's final ‖Q‖₁ would be "
+              + " and ".join(f"{rescaled[role]:.0f} ({role})" for role in ("pursuer", "evader"))
+              + f", not {PAPER['q_norm_final']['pursuer']:g} and {PAPER['q_norm_final']['evader']:g}.",
+              f"- N_eff: the paper's ≈ {paper_neff['pursuer']:.0f} (pursuer) and ≈ {paper_neff['evader']:.0f} (evader) "
+              "mean its ‖Q‖₁ sits in a few dozen entries; this run spreads it over many more, as the trace update over "
+              "visited states gives. This is a difference of shape (which entries hold value), not of scale."]
+    for role in ("pursuer", "evader"):
+        episodes = results.get("q_range_episode", {}).get(role)
+        after = results.get("q_range_after_episode1", {}).get(role)
+        if episodes and after is not None:
+            qlow, qhigh = results["q_range"][role]
+            where = ("is set in episode 1 (α = 1)" if episodes == [1, 1] else
+                     f"has its minimum in episode {episodes[0]} and its maximum in episode {episodes[1]}")
+            lines.append(f"- The {role}'s range over training, [{qlow:.2f}, {qhigh:.2f}], {where}; after episode 1 it is "
+                         f"[{after[0]:.2f}, {after[1]:.2f}], and the final table spans "
+                         f"[{results['q_range_final'][role][0]:.2f}, {results['q_range_final'][role][1]:.2f}].")
+    return lines
+
+
+def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | None = None) -> str:
+    """report.md; `across_seeds` (a `--seeds K` summary) puts the figures over seeds first."""
     times = results["learning_time_s"]
     capture = results["capture_time_s"]
     qlbgfc_total = times["phase1"] + times["stage1"] + times["stage2"]
     gaps = results["path_gap_to_classical_m"]
     closest = min(gaps, key=gaps.get)
-    lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", "",
-             f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; horizon {results['eval_horizon_s']:.0f} s.", "",
-             "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
-    for name, label in (("classical", "classical (optimal)"), ("qlambda", "Q(λ) only"),
-                        ("reward_ga", "reward-based GA"), ("qlbgfc", "QLBGFC")):
-        lines.append(f"| {label} | {_seconds(capture[name])} |")
+    lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", ""]
+    lines += across_seeds_lead(results, config, across_seeds)
+    lines += [f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; horizon {results['eval_horizon_s']:.0f} s.", "",
+              "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
+    for name in tech.NAMES:
+        lines.append(f"| {tech.LABELS[name]} | {_seconds(capture[name])} |")
     lines += [f"| classical pursuer vs sharp-turn evader | {_seconds(results['baselines']['classical_vs_sharp_turn_s'])} |", "",
               "## Paper vs this run", "", "| quantity | paper | this run |", "|---|---|---|"]
     for role in ("pursuer", "evader"):
@@ -80,6 +175,7 @@ def report_markdown(results: dict, config: RunConfig) -> str:
     lines += ["", "Mean distance of each technique's path from the classical path (m): "
               + ", ".join(f"{k} {v:.2f}" for k, v in gaps.items()) + ".", "", "## Where this run differs from the paper", ""]
     lines += differences(results, qlbgfc_total, config.qlambda.discount)
+    lines += q_shape_lines(results, config)
     lines += ["", "Figures: `figures/fig5_pursuer_mfs.png` ... `figures/fig10_q_range.png`; tables: `tables.md`."]
     return "\n".join(lines) + "\n"
 
@@ -110,7 +206,7 @@ def differences(results: dict, qlbgfc_total: float, discount: float) -> list[str
     if min(gaps, key=gaps.get) != "qlbgfc":
         notes.append(f"- QLBGFC's path is not the closest to the classical one in this run ({min(gaps, key=gaps.get)} is).")
     capture = results["capture_time_s"]
-    for name in ("qlambda", "reward_ga", "qlbgfc"):
+    for name in tech.LEARNED:
         if capture[name] is None:
             notes.append(f"- With {name} the evader escapes from the evaluation start within the horizon.")
     if results["learning_time_s"]["reward_ga"] < qlbgfc_total:

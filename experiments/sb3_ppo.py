@@ -1,0 +1,120 @@
+"""A deep-RL baseline beside the paper's learners: PPO (Stable-Baselines3) with VecNormalize and
+vector environments, for the pursuer against the classical evader or for the evader against the
+classical pursuer, in either mode. Saves a policy file of kind "sb3" that `play` and `compare` load.
+
+    pip install -e ".[rl]"
+    python experiments/sb3_ppo.py --learner pursuer --mode kinematic --timesteps 200000 --out runs/sb3/ppo_pursuer.json
+    python experiments/sb3_ppo.py --learner evader --mode physics --envs 8 --out runs/sb3/ppo_evader.json
+
+It ends with the held-out score of the saved policy (random starts from another seed than
+training's): the capture rate and mean capture time (pursuer), or the escape rate (evader).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def make_env_fn(learner: str, mode: str, opponent: str, time_limit: float, seed: int):
+    def make():
+        from pe_mujoco.gym import ChaseEnv
+        env = ChaseEnv(learner=learner, mode=mode, opponent=opponent, normalize_actions=True,
+                       observation="relative", dtype=np.float32, time_limit=time_limit)
+        env.reset(seed=seed)
+        return env
+    return make
+
+
+def evaluate(policy, learner: str, mode: str, opponent: str, starts: int, time_limit: float, seed: int) -> dict:
+    """Play the saved policy (numpy, as `play` would) from `starts` held-out random starts."""
+    from pe_mujoco.gym import ChaseEnv
+    env = ChaseEnv(learner=learner, mode=mode, opponent=opponent, normalize_actions=True, observation="relative",
+                   dtype=np.float32, time_limit=time_limit)
+    captures, times = 0, []
+    for episode in range(starts):
+        env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            steering = policy(env.env.task.game.observation())      # rad, as play/compare drive it
+            _, _, terminated, truncated, info = env.step(np.asarray(steering) / env.limit)
+            done = terminated or truncated
+        if terminated:
+            captures += 1
+            times.append(info["time"])
+    env.close()
+    return {"starts": starts, "captures": captures, "capture_rate": captures / starts,
+            "mean_capture_time_s": float(np.mean(times)) if times else None}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--learner", choices=["pursuer", "evader"], default="pursuer")
+    parser.add_argument("--mode", choices=["kinematic", "physics"], default="kinematic")
+    parser.add_argument("--opponent", default="classical", help="the other robot: classical, sharp-turn or a policy file")
+    parser.add_argument("--timesteps", type=int, default=200_000)
+    parser.add_argument("--envs", type=int, default=4, help="vector environments")
+    parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
+    parser.add_argument("--n-steps", type=int, default=512, help="PPO rollout length per environment")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--time-limit", type=float, default=30.0, help="episode length in s")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-starts", type=int, default=40, help="held-out random starts to score the policy on")
+    parser.add_argument("--out", default="runs/sb3/ppo_policy.json", help="the policy file (kind sb3) to write")
+    parser.add_argument("--compare", nargs="*", default=["classical"], metavar="POLICY",
+                        help="policies for the learner's robot scored on the same held-out starts (names or files)")
+    args = parser.parse_args(argv)
+    try:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env
+        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    except ImportError:
+        print("this example needs the [rl] extra: pip install -e \".[rl]\" (stable-baselines3 and torch)", file=sys.stderr)
+        return 2
+    from pe_mujoco.control.sb3_policy import save_sb3_policy
+    from pe_mujoco.core.config import ROLES, GameConfig
+
+    role = ROLES.index(args.learner)
+    vec_cls = SubprocVecEnv if args.subproc else DummyVecEnv
+    venv = make_vec_env(make_env_fn(args.learner, args.mode, args.opponent, args.time_limit, args.seed),
+                        n_envs=args.envs, seed=args.seed, vec_env_cls=vec_cls)
+    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=0.99)
+    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, seed=args.seed, verbose=0,
+                device="cpu")
+    start = time.perf_counter()
+    model.learn(total_timesteps=args.timesteps)
+    learning_time = time.perf_counter() - start
+    game = GameConfig()                  # the game the environments run (no overrides here)
+    out = save_sb3_policy(Path(args.out), role, model, game, observation="relative", normalize_actions=True,
+                          vec_normalize=venv, technique="ppo")
+    venv.close()
+    print(f"trained PPO for the {args.learner} ({args.mode}) for {args.timesteps} steps in {learning_time:.1f} s; "
+          f"saved {out}")
+
+    from pe_mujoco.control.sb3_policy import load_sb3_policy
+    policy = load_sb3_policy(out, role, game)
+    score = evaluate(policy, args.learner, args.mode, args.opponent, args.eval_starts, args.time_limit,
+                     seed=10_000 + args.seed)
+    report(f"held-out ({args.mode}, {args.eval_starts} random starts, opponent {args.opponent}): ppo", score, args.learner)
+    from pe_mujoco.control.policy_files import load_policy
+    for spec in args.compare:
+        other = evaluate(load_policy(spec, role, game), args.learner, args.mode, args.opponent, args.eval_starts,
+                         args.time_limit, seed=10_000 + args.seed)
+        report(f"  same starts: {Path(spec).stem}", other, args.learner)
+    return 0
+
+
+def report(label: str, score: dict, learner: str) -> None:
+    rate, mean = score["capture_rate"], score["mean_capture_time_s"]
+    if learner == "pursuer":
+        print(f"{label}: captured {score['captures']}/{score['starts']} ({100 * rate:.0f}%), "
+              f"mean capture time {'-' if mean is None else f'{mean:.2f} s'}")
+    else:
+        print(f"{label}: escaped {score['starts'] - score['captures']}/{score['starts']} ({100 * (1 - rate):.0f}%)")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,271 @@
+"""One run owns its output folder: a lock while it runs, fingerprints to resume by, and earlier
+outputs moved aside (never deleted) before a fresh run.
+
+Lock. `owned(out, command)` holds `out/.pe-mujoco.lock` for the whole run: an exclusive
+`flock` on the file, which also names the pid, host, command and start time. A second run into
+the same folder while the first runs is refused with an :class:`OutputFolderError` naming the
+holder. A lock left by a run that died (SIGKILL, power cut) is not held by anyone: the next run
+takes it over and says so on stderr. Where the filesystem has no `flock` (some network
+filesystems), the pid in the file decides: alive on this host means busy.
+
+Fingerprints. :func:`config_fingerprint` hashes a RunConfig without `physics.threads` (the thread
+count never changes results). Checkpoints (see :mod:`pe_mujoco.study.driver`) and the results of
+compare's jobs (see :mod:`pe_mujoco.study.jobs`) carry one; `--resume` refuses any that does not
+match, and a resume whose flags differ from the saved configuration is refused naming the flags.
+
+A rerun without --resume: the earlier outputs are MOVED ASIDE into `out/previous-<UTC time>/`
+(only the files and folders that command writes, listed in REPRODUCE_OUTPUTS / COMPARE_OUTPUTS;
+anything else in the folder is left alone), after every argument has been validated and the
+lock is held. Nothing is deleted; remove the previous-* folders yourself when you no longer
+need them. So an interrupted fresh run never leaves an old, complete-looking results.json
+beside its new config.json.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import socket
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..core.config import ConfigError, RunConfig
+from .checkpoint import fingerprint
+
+LOCK_NAME = ".pe-mujoco.lock"
+PREVIOUS_PREFIX = "previous-"
+REPRODUCE_OUTPUTS = ("config.json", "results.json", "report.md", "tables.md", "figures", "policies", "history",
+                     "trajectories.npz", "checkpoint", "qlbgfc_*.mp4")
+COMPARE_OUTPUTS = ("study.json", "results.json", "report.md", "paths.npz", "figures", "jobs")
+
+
+class OutputFolderError(ValueError):
+    """The output folder cannot be used: busy (locked by a running run), a file, or not writable."""
+
+
+class ResumeMismatch(ValueError):
+    """--resume was asked to continue outputs made under another configuration."""
+
+
+# --- the output folder ------------------------------------------------------------------------------
+def check_folder(out, flag: str = "--out") -> Path:
+    """`out` is a folder this process can write in, or can be created: else OutputFolderError.
+    Creates nothing."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputFolderError(f"{flag} {out} is a file, not a folder")
+    if out.is_dir():
+        try:                                        # a real probe: access() can be wrong for root
+            handle, probe = tempfile.mkstemp(dir=out, prefix=".pe-mujoco-probe.")
+        except OSError as error:
+            raise OutputFolderError(f"{flag} {out} is not writable ({error.strerror})") from None
+        os.close(handle)
+        os.unlink(probe)
+        return out
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputFolderError(f"{flag} {out} cannot be created: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputFolderError(f"{flag} {out} cannot be created: {parent} is not writable")
+    return out
+
+
+def check_file(path, flag: str) -> Path:
+    """An output file's path: not a folder, in a folder that exists or can be created and is writable."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputFolderError(f"{flag} {path} is a folder, not a file")
+    check_folder(path.parent if str(path.parent) else Path("."), flag=f"{flag}'s folder")
+    return path
+
+
+# --- the lock ---------------------------------------------------------------------------------------
+def _holder_text(holder: dict | None) -> str:
+    if not holder:
+        return "an unknown process"
+    started = holder.get("started")
+    when = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(started)) if isinstance(started, (int, float)) else "?"
+    return f"pid {holder.get('pid')} on {holder.get('host')}, `{holder.get('command')}` since {when}"
+
+
+def _read_holder(fd: int) -> dict | None:
+    try:
+        os.lseek(fd, 0, os.SEEK_SET)
+        data = json.loads(os.read(fd, 65536).decode() or "null")
+        return data if isinstance(data, dict) else None
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+
+
+def _alive(pid) -> bool:
+    if not isinstance(pid, int) or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _acquire(path: Path) -> tuple[int, dict | None]:
+    """(fd of the held lock file, the previous holder's record or None)."""
+    for _ in range(100):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            import fcntl
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            flocked = True
+        except BlockingIOError:
+            holder = _read_holder(fd)
+            os.close(fd)
+            raise OutputFolderError(f"{path.parent} is in use by another run ({_holder_text(holder)}); wait for it "
+                                    f"to finish or choose another --out") from None
+        except (ImportError, OSError):             # no flock here (ENOLCK, ENOSYS...): the pid decides
+            flocked = False
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:                                # released (and unlinked) under us: try again
+            os.close(fd)
+            continue
+        holder = _read_holder(fd)
+        if not flocked and holder and holder.get("host") == socket.gethostname() and holder.get("pid") != os.getpid() \
+                and _alive(holder.get("pid")):
+            os.close(fd)
+            raise OutputFolderError(f"{path.parent} is in use by another run ({_holder_text(holder)}); wait for it "
+                                    f"to finish or choose another --out")
+        return fd, holder
+    raise OutputFolderError(f"cannot take the lock {path}: it keeps changing")
+
+
+@contextmanager
+def owned(out, command: str):
+    """Hold `out`'s lock for the duration (creating `out`); see the module doc."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / LOCK_NAME
+    fd, holder = _acquire(path)
+    try:
+        if holder:
+            print(f"pe-mujoco: note: taking over the lock left in {out} by a run that is no longer running "
+                  f"({_holder_text(holder)})", file=sys.stderr)
+        record = {"pid": os.getpid(), "host": socket.gethostname(), "command": command, "started": time.time()}
+        os.ftruncate(fd, 0)
+        os.lseek(fd, 0, os.SEEK_SET)
+        os.write(fd, json.dumps(record).encode())
+        yield out
+    finally:
+        try:
+            os.unlink(path)                         # while still holding it; a waiter re-checks the inode
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
+# --- moving earlier outputs aside ------------------------------------------------------------------
+def move_aside(out, names, log=None) -> Path | None:
+    """Move the entries of `out` matching `names` (glob patterns) into out/previous-<UTC time>/;
+    returns that folder, or None when there was nothing to move."""
+    out = Path(out)
+    found = sorted({p for pattern in names for p in out.glob(pattern)
+                    if p.name != LOCK_NAME and not p.name.startswith(PREVIOUS_PREFIX)})
+    if not found:
+        return None
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    target, n = out / f"{PREVIOUS_PREFIX}{stamp}", 1
+    while target.exists():
+        n += 1
+        target = out / f"{PREVIOUS_PREFIX}{stamp}-{n}"
+    target.mkdir()
+    for path in found:
+        os.rename(path, target / path.name)
+    if log is not None:
+        log(f"moved the earlier outputs in {out} aside into {target} (pass --resume to continue them instead)")
+    return target
+
+
+# --- configurations and fingerprints -------------------------------------------------------------------
+def config_fingerprint(config: RunConfig) -> str:
+    """A hash of everything in `config` that can change results (all but physics.threads)."""
+    data = config.to_dict()
+    data["physics"] = {k: v for k, v in data["physics"].items() if k != "threads"}
+    return fingerprint(data)
+
+
+def config_differences(saved: RunConfig, config: RunConfig) -> list[str]:
+    """The dotted names whose values differ between two configurations (physics.threads aside)."""
+    def flat(data, prefix=""):
+        items = {}
+        for key, value in data.items():
+            if isinstance(value, dict):
+                items.update(flat(value, f"{prefix}{key}."))
+            else:
+                items[f"{prefix}{key}"] = value
+        return items
+    from ..core.files import jsonable
+    a, b = flat(jsonable(saved.to_dict())), flat(jsonable(config.to_dict()))
+    return sorted(k for k in set(a) | set(b) if k != "physics.threads" and a.get(k) != b.get(k))
+
+
+def load_run_config(path) -> RunConfig:
+    """A run's saved config.json, every key checked: ConfigError naming the file and the key."""
+    from ..core.files import read_json
+    from .validation import check_value
+    path = Path(path)
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path} must hold a JSON object, got {type(data).__name__}")
+    template = RunConfig().to_dict()
+    sections = {f.name for f in dataclasses.fields(RunConfig) if isinstance(template[f.name], dict)}
+    for key, value in data.items():
+        if key not in template:
+            raise ConfigError(f"{path}: unknown key {key!r}; allowed: {sorted(template)}")
+        if key in sections:
+            if not isinstance(value, dict):
+                raise ConfigError(f"{path}: {key} must be an object of parameters, got {type(value).__name__}")
+            for name, item in value.items():
+                if name not in template[key]:
+                    raise ConfigError(f"{path}: unknown key {key}.{name}; allowed: {sorted(template[key])}")
+                check_value(f"{path}: {key}.{name}", template[key][name], item)
+        else:
+            check_value(f"{path}: {key}", template[key], value)
+    for key in sections - {"physics"}:
+        if key not in data:
+            raise ConfigError(f"{path}: missing section {key!r}")
+    try:
+        return RunConfig.from_dict(data)
+    except ConfigError as error:
+        raise ConfigError(f"{path}: {error}") from None
+    except (TypeError, KeyError, ValueError, AttributeError) as error:
+        raise ConfigError(f"{path} is not a valid run configuration: {type(error).__name__}: {error}") from None
+
+
+def resume_conflicts(saved: RunConfig, given: dict) -> list[str]:
+    """The flags in `given` ({"--seed": 3, "--set": {key: value}, ...}) that would change `saved`."""
+    from ..core.config import with_overrides
+    conflicts = []
+    for flag, attribute in (("--seed", "seed"), ("--mode", "mode"), ("--scale", "scale")):
+        if flag in given and given[flag] != getattr(saved, attribute):
+            conflicts.append(f"{flag} {given[flag]} (the run has {getattr(saved, attribute)})")
+    for key, value in (given.get("--set") or {}).items():
+        if key == "physics.threads":
+            continue
+        changed = with_overrides(saved, {key: value})
+        if config_differences(saved, changed):
+            section, _, name = key.partition(".")
+            old = getattr(getattr(saved, section), name) if name else getattr(saved, key)
+            conflicts.append(f"--set {key}={json.dumps(value) if not isinstance(value, str) else value} (the run has {old!r})")
+    return conflicts
+
+
+__all__ = ["COMPARE_OUTPUTS", "LOCK_NAME", "OutputFolderError", "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file",
+           "check_folder", "config_differences", "config_fingerprint", "load_run_config", "move_aside", "owned",
+           "resume_conflicts"]

@@ -1,0 +1,147 @@
+"""`pe-mujoco play`: one game between two policies, in one mode or in both, with its files.
+
+    games = play(config, "classical", "sharp-turn", start=(6, 7), modes=["kinematic"], out=Path("runs/play"))
+
+With `out`, writes play.json (policies, start, modes, capture times, the configuration),
+trajectory.npz (one (plays + 1, 2, 3) path per mode) and paths.png; `video` writes a .mp4/.gif
+(side by side when both modes are played).
+
+Every argument (horizon, start, video settings and path, `out`) is checked before the game is
+played (see :mod:`pe_mujoco.study.validation`); `out` is held locked while its files are
+written. Games longer than PROGRESS_PLAYS periods show a progress bar unless quiet.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..control import policy_files
+from ..control.rollout import play_games
+from ..core import files as storage
+from ..core.config import EVADER, PURSUER, RunConfig
+from ..core.game import BatchedGame
+from ..core.progress import progress_bar
+from . import outdir, validation
+
+VIDEO_SUFFIXES = (".mp4", ".gif")
+PROGRESS_PLAYS = 20_000
+
+
+class _Counted:
+    """A policy that advances a progress bar each period it is asked for a steering."""
+
+    def __init__(self, policy, bar):
+        self._policy, self._bar = policy, bar
+
+    def __call__(self, obs):
+        self._bar.update(1)
+        return self._policy(obs)
+
+    def __getattr__(self, name):
+        return getattr(self._policy, name)
+
+
+def evaluate_pair(config: RunConfig, pursuer, evader, start):
+    """One recorded game from `start` (x, y) in config.mode with config.physics, at most
+    config.eval_plays periods: (capture time in s or None, poses (plays + 1, 2, 3))."""
+    game = BatchedGame(config.game, 1, config.mode, config.physics)
+    try:
+        rollout = play_games(game, pursuer, evader, np.asarray(start, dtype=float)[None, :], config.eval_plays, record=True)
+    finally:
+        game.close()
+    capture = rollout.capture_time[0]
+    return (float(capture) if np.isfinite(capture) else None), rollout.trajectory[: rollout.plays[0] + 1, 0]
+
+
+@dataclass
+class Game:
+    mode: str
+    capture_time_s: float | None
+    path: np.ndarray                  # (plays + 1, 2, 3)
+    horizon_s: float
+
+    @property
+    def outcome(self) -> str:
+        if self.capture_time_s is not None:
+            return f"captured at {self.capture_time_s:.2f} s"
+        return f"evader escaped (no capture within {self.horizon_s:.0f} s)"
+
+
+def check_video_path(video) -> None:
+    if video is not None and Path(video).suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(f"--video must end in .mp4 or .gif, got {str(video)!r}")
+    if video is not None:
+        outdir.check_file(video, "--video")
+
+
+def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, modes=None, out: Path | None = None,
+         video: Path | None = None, video_settings: dict | None = None, quiet: bool = True) -> dict:
+    """Play the two policies (names or saved files) in each of `modes` (default [config.mode]).
+
+    Returns {"labels", "start", "games": [Game], "written": [paths]}."""
+    validation.check_plays("--max-plays", config.eval_plays)
+    validation.check_run_config(config)
+    start = validation.check_start(start)
+    check_video_path(video)
+    if video is not None:
+        video_settings = validation.check_video(video_settings or {})
+    if out is not None:
+        outdir.check_folder(out)
+    pursuer = policy_files.load_policy(pursuer_spec, PURSUER, config.game)
+    evader = policy_files.load_policy(evader_spec, EVADER, config.game)
+    start = tuple(float(v) for v in (start if start is not None else config.game.eval_evader_start))
+    labels = (policy_files.policy_label(pursuer_spec), policy_files.policy_label(evader_spec))
+    modes = list(modes or [config.mode])
+    horizon = config.eval_plays * config.game.control_period
+    games = []
+    for mode in modes:
+        bar = progress_bar(None, desc=f"play ({mode})", quiet=quiet or config.eval_plays < PROGRESS_PLAYS,
+                           total=config.eval_plays)
+        try:
+            capture, path = evaluate_pair(dataclasses.replace(config, mode=mode), _Counted(pursuer, bar), evader, start)
+        finally:
+            bar.close()
+        games.append(Game(mode, capture, path, horizon))
+    written = []
+    if out is not None:
+        out = Path(out)
+        with outdir.owned(out, "play"):
+            written.append(storage.write_json(out / "play.json", {
+                "pursuer": pursuer_spec, "evader": evader_spec, "start": list(start), "modes": modes,
+                "capture_time_s": {g.mode: g.capture_time_s for g in games}, "config": config.to_dict()}))
+            written.append(storage.write_npz(out / "trajectory.npz", **{g.mode: g.path for g in games}))
+            written.append(draw_paths(out / "paths.png", games, labels))
+    if video is not None:
+        from ..envs.render import write_chase_video
+        path, frames = write_chase_video(video, [(g.path, g.capture_time_s, g.mode) for g in games], labels=labels,
+                                         game=config.game, physics=config.physics, **(video_settings or {}))
+        written.append(Path(path))
+        return {"labels": labels, "start": start, "games": games, "written": written, "video_frames": frames}
+    return {"labels": labels, "start": start, "games": games, "written": written}
+
+
+def draw_paths(path: Path, games: list[Game], labels) -> Path:
+    """Both robots' paths of each game (kinematic dashed when both modes are drawn)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .figures import save
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for game in games:
+        style = "--" if game.mode == "kinematic" and len(games) > 1 else "-"
+        ax.plot(game.path[:, 0, 0], game.path[:, 0, 1], "r" + style, label=f"pursuer ({game.mode})")
+        ax.plot(game.path[:, 1, 0], game.path[:, 1, 1], "b" + style, label=f"evader ({game.mode})")
+        ax.plot(*game.path[-1, :, :2].T, "ko", ms=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{labels[0]} vs {labels[1]}: " + "; ".join(f"{g.mode}: {g.outcome}" for g in games), fontsize=8)
+    save(fig, Path(path))
+    return Path(path)
+
+
+__all__ = ["Game", "check_video_path", "draw_paths", "evaluate_pair", "play"]

@@ -1,0 +1,458 @@
+"""`pe-mujoco reproduce --out DIR --seeds K`: the paper pipeline for seeds 0 ... K-1, as jobs
+(in parallel, resumable, on the local pool or Ray, by :mod:`pe_mujoco.study.jobs`), and the
+figures over seeds.
+
+    DIR/seed_N/          one `reproduce` run (:func:`pe_mujoco.study.reproduce.run`), unchanged,
+                         plus heldout.json (every held-out game's capture time)
+    DIR/summary.json     per seed and over seeds (mean with a 95% Student-t interval)
+    DIR/summary.md       the same in words and tables, the across-seeds figures first
+    DIR/seeds.json       the study's settings (scale, mode, overrides), for --resume
+    DIR/jobs/seed_N/     each seed job's result.json (a finished job is skipped on --resume)
+
+What is measured, per seed:
+    capture_time_s       from the paper's start (6, 7), each technique's pursuer against its own
+                         evader (None: the evader escaped within the horizon)
+    heldout              on HELDOUT_STARTS fixed random starts (the training distribution: bearing
+                         U[-pi, pi), distance U[2, 10] m, drawn from default_rng(HELDOUT_SEED), so
+                         the same for every seed and technique and apart from the training's and
+                         the GA validation's streams), for every pursuer technique against every
+                         evader technique, classical included: key "<pursuer>_vs_<evader>", each
+                         {capture_rate, capture_time_mean_s, captured, escaped, failed, games}. An
+                         escape counts in the rate (as no capture); a failed game (diverged physics)
+                         is neither and is left out of the rate. capture_time_mean_s is the mean
+                         over the captures (None when there is none). Horizon: config.eval_plays.
+    path_gap_to_classical_m   mean distance (m) of each learned technique's paths from the classical
+                         strategy's: from (6, 7) and averaged over the held-out starts
+    selection            the GA stages' reported controllers under both GAConfig.select options,
+                         on the same training run (selection does not change training): the
+                         held-out figures of the QLBGFC and reward-based GA pairs under each
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from . import driver, figures, outdir, stats
+from . import jobs as job_runner
+from . import techniques as tech
+from ..control.policies import FuzzyPolicy
+from ..core import files as storage
+from ..core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
+from ..core.game import BatchedGame
+from ..control.rollout import play_games
+from ..learn.coevolution import capture_time_fitness, parents_kept, reward_fitness, select_controllers
+
+HELDOUT_SEED = 2009_0611            # the held-out starts' own stream (training: seed / [seed, 1]; GA validation: its own)
+HELDOUT_STARTS = 200
+SELECT_OPTIONS = ("validation", "last")
+STUDY_OUTPUTS = ("jobs", "seed_*", "summary.json", "summary.md", "seeds.json")   # what a fresh study moves aside
+SELECTION_KEYS = ("qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga",
+                  "qlbgfc_vs_qlbgfc", "reward_ga_vs_reward_ga")
+
+
+def seed_name(seed: int) -> str:
+    return f"seed_{seed}"
+
+
+def heldout_starts(game_config, count: int = HELDOUT_STARTS) -> np.ndarray:
+    """(count, 2) evader starts of the training distribution, fixed by HELDOUT_SEED."""
+    game = BatchedGame(game_config, 1)
+    try:
+        return game.random_evader_starts(np.random.default_rng(HELDOUT_SEED), count)
+    finally:
+        game.close()
+
+
+# --- one seed -------------------------------------------------------------------------------------
+def outcome(capture_time, failed=None) -> dict:
+    """Capture rate and mean capture time of a batch of games: NaN = escape; failed games are
+    neither a capture nor an escape."""
+    times = np.asarray(capture_time, dtype=float)
+    failed = np.zeros(times.shape, dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
+    played = times[~failed]
+    captured = np.isfinite(played)
+    games = int(played.size)
+    return {"capture_rate": (int(captured.sum()) / games) if games else None,
+            "capture_time_mean_s": float(played[captured].mean()) if captured.any() else None,
+            "captured": int(captured.sum()), "escaped": int(games - captured.sum()), "failed": int(failed.sum()),
+            "games": int(times.size)}
+
+
+class HeldoutGames:
+    """Games from the held-out starts in config.mode, one batched game reused for every matchup."""
+
+    def __init__(self, config: RunConfig, starts: np.ndarray):
+        self.config, self.starts = config, np.asarray(starts, dtype=float)
+        self.game = BatchedGame(config.game, len(self.starts), config.mode, config.physics)
+
+    def play(self, pursuer, evader, *, record: bool = False):
+        """(rollout, failed (B,))."""
+        rollout = play_games(self.game, pursuer, evader, self.starts, self.config.eval_plays, record=record)
+        failed = getattr(self.game.simulator, "failed", None)
+        failed = np.zeros(len(self.starts), dtype=bool) if failed is None else np.asarray(failed, dtype=bool).copy()
+        return rollout, failed
+
+    def close(self) -> None:
+        self.game.close()
+
+
+def mean_path_gap(rollout, reference) -> float:
+    """Mean over games of figures.path_gap between two recorded rollouts from the same starts."""
+    gaps = [figures.path_gap(rollout.trajectory[: rollout.plays[b] + 1, b], reference.trajectory[: reference.plays[b] + 1, b])
+            for b in range(rollout.trajectory.shape[1])]
+    return float(np.mean(gaps))
+
+
+def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tuple[dict, dict, dict]:
+    """(heldout {matchup: outcome}, capture times {matchup: list}, path gap {technique: m}) of
+    every pursuer against every evader of `players` {technique: (pursuer, evader)}."""
+    games = HeldoutGames(config, starts)
+    heldout, times, gaps = {}, {}, {}
+    try:
+        recorded = {}
+        for name in players:                      # self-play recorded, for the path gaps
+            rollout, failed = games.play(*players[name], record=True)
+            recorded[name] = rollout
+            key = tech.matchup_key(name, name)
+            heldout[key], times[key] = outcome(rollout.capture_time, failed), rollout.capture_time.tolist()
+        if "classical" in recorded:
+            gaps = {name: mean_path_gap(recorded[name], recorded["classical"]) for name in players if name != "classical"}
+        recorded.clear()
+        for pursuer in players:
+            for evader in players:
+                key = tech.matchup_key(pursuer, evader)
+                if key not in heldout:
+                    rollout, failed = games.play(players[pursuer][PURSUER], players[evader][EVADER])
+                    heldout[key], times[key] = outcome(rollout.capture_time, failed), rollout.capture_time.tolist()
+    finally:
+        games.close()
+    order = [tech.matchup_key(p, e) for p in players for e in players]
+    return {k: heldout[k] for k in order}, {k: times[k] for k in order}, gaps
+
+
+def other_select(option: str) -> str:
+    return "last" if option == "validation" else "validation"
+
+
+def selected_controllers(result, stage: str, config: RunConfig, option: str) -> list[np.ndarray]:
+    """[pursuer, evader] fuzzy parameters of a finished GA stage ("stage2" or "reward_ga") under
+    select = option, from its final populations (the same training run)."""
+    ga = getattr(config, stage)
+    if option == ga.select:
+        return result.best
+    if option == "last":
+        return result.last
+    fitness = capture_time_fitness(ga.plays * config.game.control_period) if stage == "stage2" else reward_fitness
+    minimize = (True, False) if stage == "stage2" else (False, False)
+    chosen, _ = select_controllers(result.populations, config.game, dataclasses.replace(ga, select="validation"),
+                                   fitness, minimize, mode=config.mode, physics=config.physics,
+                                   ranked_rows=parents_kept(ga))
+    return [result.populations[PURSUER][chosen[PURSUER]], result.populations[EVADER][chosen[EVADER]]]
+
+
+def evaluate_selection(config: RunConfig, trained: dict, starts: np.ndarray, heldout: dict) -> dict:
+    """{option: {key: outcome}} for SELECTION_KEYS under both select options; the configured option's
+    figures are those of `heldout`, the other's are played here."""
+    default = config.stage2.select
+    if config.reward_ga.select != default:
+        default = None                            # mixed settings: play both options
+    classical = driver.policies_of("classical", trained, config)
+    games = HeldoutGames(config, starts)
+    results = {}
+    try:
+        for option in SELECT_OPTIONS:
+            if option == default:
+                results[option] = {key: heldout[key] for key in SELECTION_KEYS}
+                continue
+            pairs = {"classical": classical}
+            for name, (run, stage) in (("qlbgfc", (trained["qlbgfc"].stage2, "stage2")),
+                                       ("reward_ga", (trained["reward_ga"].reward_ga, "reward_ga"))):
+                params = selected_controllers(run, stage, config, option)
+                pairs[name] = tuple(FuzzyPolicy(r, params[r], config.game) for r in (PURSUER, EVADER))
+            entry = {}
+            for key in SELECTION_KEYS:
+                pursuer, evader = tech.parse_matchup_key(key)
+                rollout, failed = games.play(pairs[pursuer][PURSUER], pairs[evader][EVADER])
+                entry[key] = outcome(rollout.capture_time, failed)
+            results[option] = entry
+    finally:
+        games.close()
+    return results
+
+
+def seed_job(folder: Path, *, config: dict, out: str, resume: bool = False, video: dict | None = None,
+             quiet: bool = True) -> dict:
+    """One seed: the whole `reproduce` run into `out` (continued from its checkpoints when resume),
+    then the held-out evaluation. Returns the seed's summary entry."""
+    from . import reproduce
+    config = RunConfig.from_dict(config)
+    out = Path(out)
+    resume = resume and (out / "config.json").is_file()
+    results = reproduce.run(config, out, quiet=quiet, log=lambda *a: None, video=dict(video) if video else None,
+                            resume=resume)
+    config = RunConfig.from_dict(storage.read_json(out / "config.json"))
+    trained = driver.train_all(tech.LEARNED, config, out / "checkpoint", resume=True)   # reloads the checkpoints
+    players = {name: driver.policies_of(name, trained, config) for name in tech.NAMES}
+    starts = heldout_starts(config.game)
+    heldout, times, gaps = evaluate_heldout(config, players, starts)
+    selection = evaluate_selection(config, trained, starts, heldout)
+    chosen = {"stage1": trained["qlbgfc"].stage1.chosen, "stage2": trained["qlbgfc"].stage2.chosen,
+              "reward_ga": trained["reward_ga"].reward_ga.chosen}
+    storage.write_json(out / "heldout.json", {"seed": config.seed, "mode": config.mode, "starts": starts.tolist(),
+                                              "horizon_s": config.eval_plays * config.game.control_period,
+                                              "capture_time_s": times})
+    return {"seed": config.seed, "capture_time_s": results["capture_time_s"], "heldout": heldout,
+            "path_gap_to_classical_m": {"eval_start": results["path_gap_to_classical_m"], "heldout": gaps},
+            "selection": {"select": {s: getattr(config, s).select for s in ("stage1", "stage2", "reward_ga")},
+                          "chosen": {k: (None if v is None else [int(i) for i in v]) for k, v in chosen.items()},
+                          "heldout": selection},
+            "learning_time_s": results["learning_time_s"],
+            "q": {"q_norm_final": results["q_norm_final"], "q_range": results["q_range"],
+                  "q_range_final": results["q_range_final"]}}
+
+
+# --- over seeds -----------------------------------------------------------------------------------
+def _over_seeds(values) -> dict:
+    """mean_ci of the seeds' values (None skipped), with min and max."""
+    finite = [float(v) for v in values if v is not None and math.isfinite(v)]
+    entry = stats.mean_ci(finite)
+    entry.update(min=min(finite) if finite else None, max=max(finite) if finite else None)
+    return entry
+
+
+def aggregate(per_seed: list[dict]) -> dict:
+    """The same figures over seeds: each a mean with a 95% interval (and min, max)."""
+    names = list(per_seed[0]["capture_time_s"])
+    capture = {}
+    for name in names:
+        values = [entry["capture_time_s"][name] for entry in per_seed]
+        capture[name] = {**_over_seeds(values), "escapes": sum(v is None for v in values)}
+    heldout = {}
+    for key in per_seed[0]["heldout"]:
+        heldout[key] = {field: _over_seeds([entry["heldout"][key][field] for entry in per_seed])
+                        for field in ("capture_rate", "capture_time_mean_s")}
+        heldout[key]["failed"] = sum(entry["heldout"][key]["failed"] for entry in per_seed)
+    gaps = {where: {name: _over_seeds([entry["path_gap_to_classical_m"][where].get(name) for entry in per_seed])
+                    for name in per_seed[0]["path_gap_to_classical_m"][where]}
+            for where in ("eval_start", "heldout")}
+    selection = {option: {key: {field: _over_seeds([entry["selection"]["heldout"][option][key][field] for entry in per_seed])
+                                for field in ("capture_rate", "capture_time_mean_s")}
+                          for key in SELECTION_KEYS}
+                 for option in SELECT_OPTIONS}
+    return {"capture_time_s": capture, "heldout": heldout, "path_gap_to_classical_m": gaps, "selection": selection}
+
+
+def summarize(per_seed: list[dict], settings: dict, horizon_s: float, starts: int = HELDOUT_STARTS) -> dict:
+    per_seed = sorted(per_seed, key=lambda entry: entry["seed"])
+    keep = ("seed", "capture_time_s", "heldout", "path_gap_to_classical_m", "selection", "learning_time_s", "q",
+            "wall_time_s")
+    return {"seeds": [entry["seed"] for entry in per_seed], "mode": settings["mode"], "scale": settings["scale"],
+            "overrides": settings.get("overrides", {}), "heldout_starts": starts, "heldout_seed": HELDOUT_SEED,
+            "horizon_s": horizon_s, "per_seed": [{k: entry[k] for k in keep if k in entry} for entry in per_seed],
+            "aggregate": aggregate(per_seed)}
+
+
+# --- words ----------------------------------------------------------------------------------------
+def _pct(value) -> str:
+    return "–" if value is None else f"{100 * value:.0f}%"
+
+
+def _s(value) -> str:
+    return "escape" if value is None else f"{value:.2f} s"
+
+
+def _ci(entry: dict, fmt) -> str:
+    if entry["mean"] is None:
+        return "–"
+    if entry["half_width"] is None:
+        return fmt(entry["mean"])
+    return f"{fmt(entry['mean'])} ± {fmt(entry['half_width'])}"
+
+
+def caveat(game_config) -> str:
+    """The geometry of the paper's start: why (6, 7) alone says little."""
+    x, y = game_config.eval_evader_start
+    px, py, _ = game_config.pursuer_start
+    d0 = math.hypot(x - px, y - py)
+    vp, ve = game_config.speeds
+    return (f"From ({x:g}, {y:g}) any pursuer that steers toward the line of sight catches an evader that flees "
+            f"straight away in about D₀/(V_p − V_e) = {d0:.2f}/({vp:g} − {ve:g}) ≈ {d0 / (vp - ve):.1f} s, so the one "
+            "capture time from that start says little about a learned controller; the held-out starts do.")
+
+
+def headline(summary: dict) -> list[str]:
+    """The across-seeds sentences that lead summary.md, report.md and the README."""
+    k = len(summary["seeds"])
+    agg, n = summary["aggregate"]["heldout"], summary["heldout_starts"]
+    lines = []
+    for learned, label in (("qlbgfc", "QLBGFC"), ("reward_ga", "reward-based GA")):
+        p = agg[tech.matchup_key(learned, "classical")]
+        e = agg[tech.matchup_key("classical", learned)]
+        rate, time = p["capture_rate"], p["capture_time_mean_s"]
+        caught = e["capture_rate"]
+        lines.append(
+            f"- The learned **{label}** pursuer captures the classical evader from {_pct(rate['min'])}"
+            + ("" if rate["min"] == rate["max"] else f"–{_pct(rate['max'])}")
+            + f" of the {n} held-out starts in every one of the {k} seeds (mean {_pct(rate['mean'])}), "
+            f"in {_ci(time, lambda v: f'{v:.1f}')} s on average (classical pursuer: "
+            f"{_ci(agg['classical_vs_classical']['capture_time_mean_s'], lambda v: f'{v:.1f}')} s). "
+            f"The learned {label} evader is caught by the classical pursuer from {_pct(caught['min'])}–{_pct(caught['max'])} "
+            f"of them across seeds (mean {_pct(caught['mean'])}; the classical evader: "
+            f"{_pct(agg['classical_vs_classical']['capture_rate']['mean'])}).")
+    return lines
+
+
+def summary_markdown(summary: dict, game_config) -> str:
+    seeds, agg = summary["seeds"], summary["aggregate"]
+    k, n = len(seeds), summary["heldout_starts"]
+    names = list(summary["per_seed"][0]["capture_time_s"])
+    lines = [f"# Across {k} seeds: {summary['mode']} mode, scale `{summary['scale']}`", "",
+             f"Seeds {seeds[0]}–{seeds[-1]}; held-out set: {n} random starts (bearing U[−π, π), distance U[2, 10] m, "
+             f"`default_rng({summary['heldout_seed']})`, the same for every seed and technique); horizon "
+             f"{summary['horizon_s']:.0f} s. Means are over seeds with a 95% Student-t interval (±).", ""]
+    lines += headline(summary)
+    lines += ["", f"- {caveat(game_config)}", "",
+              "## Held-out capture rate, pursuer (rows) against evader (columns), mean over seeds", "",
+              "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |",
+              "|---|" + "---|" * len(names)]
+    for p in names:
+        lines.append(f"| {tech.LABELS[p]} | " + " | ".join(
+            f"{_ci(agg['heldout'][tech.matchup_key(p, e)]['capture_rate'], _pct)} "
+            f"(min {_pct(agg['heldout'][tech.matchup_key(p, e)]['capture_rate']['min'])})" for e in names) + " |")
+    lines += ["", "## Held-out mean capture time (s, over the captures), mean over seeds", "",
+              "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |", "|---|" + "---|" * len(names)]
+    for p in names:
+        lines.append(f"| {tech.LABELS[p]} | " + " | ".join(
+            _ci(agg["heldout"][tech.matchup_key(p, e)]["capture_time_mean_s"], lambda v: f"{v:.1f}") for e in names) + " |")
+    failed = sum(entry["failed"] for entry in agg["heldout"].values())
+    if failed:
+        lines += ["", f"{failed} held-out games failed (diverged physics); they count as neither capture nor escape."]
+    lines += ["", "## Per seed", "",
+              "| seed | " + " | ".join(f"(6, 7): {tech.LABELS[m]}" for m in names)
+              + " | QLBGFC P vs classical E | classical P vs QLBGFC E | reward GA P vs classical E | classical P vs reward GA E"
+              " | QLBGFC path gap, held-out (m) |",
+              "|---|" + "---|" * (len(names) + 5)]
+    for entry in summary["per_seed"]:
+        h = entry["heldout"]
+        lines.append(f"| {entry['seed']} | " + " | ".join(_s(entry["capture_time_s"][m]) for m in names) + " | "
+                     + " | ".join(_pct(h[key]["capture_rate"]) for key in ("qlbgfc_vs_classical", "classical_vs_qlbgfc",
+                                                                            "reward_ga_vs_classical", "classical_vs_reward_ga"))
+                     + f" | {entry['path_gap_to_classical_m']['heldout'].get('qlbgfc', float('nan')):.2f} |")
+    cap = agg["capture_time_s"]
+    lines.append("| mean ± 95% | " + " | ".join(
+        _ci(cap[m], lambda v: f"{v:.2f} s") + (f" ({cap[m]['escapes']} escapes)" if cap[m]["escapes"] else "") for m in names)
+        + " | " + " | ".join(_ci(agg["heldout"][key]["capture_rate"], _pct) for key in (
+            "qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga"))
+        + f" | {_ci(agg['path_gap_to_classical_m']['heldout'].get('qlbgfc', {'mean': None}), lambda v: f'{v:.2f}')} |")
+    lines += ["", "Capture times from (6, 7): the mean is over the seeds with a capture; escapes are counted beside it.", "",
+              "## Path gap to the classical strategy (m), mean over seeds", "", "| technique | from (6, 7) | held-out starts |",
+              "|---|---|---|"]
+    for name in agg["path_gap_to_classical_m"]["eval_start"]:
+        lines.append(f"| {tech.LABELS[name]} | {_ci(agg['path_gap_to_classical_m']['eval_start'][name], lambda v: f'{v:.2f}')} | "
+                     f"{_ci(agg['path_gap_to_classical_m']['heldout'][name], lambda v: f'{v:.2f}')} |")
+    lines += selection_markdown(summary)
+    lines += ["", "Each seed's own report: `seed_N/report.md`; every held-out game: `seed_N/heldout.json`."]
+    return "\n".join(lines) + "\n"
+
+
+def selection_markdown(summary: dict) -> list[str]:
+    """validation against last, on the same training runs (paired by seed)."""
+    sel = summary["aggregate"]["selection"]
+    used = summary["per_seed"][0]["selection"]["select"]
+    lines = ["", "## Which GA controller is reported: `select = validation` against `last`", "",
+             f"This study ran with stage1.select = `{used['stage1']}`, stage2.select = `{used['stage2']}`, "
+             f"reward_ga.select = `{used['reward_ga']}`. The other option's controllers come from the same final "
+             "populations (selection does not change training), so the two columns are paired seed by seed.", "",
+             "| held-out figure | validation | last | seeds where validation is better / worse |", "|---|---|---|---|"]
+    better_if = {"qlbgfc_vs_classical": +1, "reward_ga_vs_classical": +1, "classical_vs_qlbgfc": -1,
+                 "classical_vs_reward_ga": -1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
+    for key in SELECTION_KEYS:
+        pursuer, evader = tech.parse_matchup_key(key)
+        sign = better_if[key]
+        wins = losses = 0
+        for entry in summary["per_seed"]:
+            v = entry["selection"]["heldout"]["validation"][key]["capture_rate"]
+            last = entry["selection"]["heldout"]["last"][key]["capture_rate"]
+            if sign and v is not None and last is not None:
+                wins += (v - last) * sign > 1e-12
+                losses += (v - last) * sign < -1e-12
+        judged = f"{wins} / {losses}" if sign else "– (self-play)"
+        lines.append(f"| capture rate, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
+                     f"{_ci(sel['validation'][key]['capture_rate'], _pct)} | {_ci(sel['last'][key]['capture_rate'], _pct)} | {judged} |")
+    lines += ["", "A learned pursuer is better with a higher rate against the classical evader; a learned evader with a "
+              "lower rate against the classical pursuer."]
+    return lines
+
+
+# --- the study ------------------------------------------------------------------------------------
+def seed_jobs(out: Path, settings: dict, seeds: int, *, resume: bool, video: dict | None, threads: int | None) -> list:
+    jobs = []
+    for seed in range(seeds):
+        config = with_overrides(preset(settings["scale"], seed=seed, mode=settings["mode"]), settings.get("overrides", {}))
+        if threads and "physics.threads" not in settings.get("overrides", {}):
+            config = with_overrides(config, {"physics.threads": threads})
+        folder = Path(out) / seed_name(seed)
+        jobs.append(job_runner.Job(seed_name(seed), "pe_mujoco.study.seeds:seed_job",
+                                   dict(config=config.to_dict(), out=str(folder), resume=bool(resume), video=video),
+                                   fingerprint=outdir.config_fingerprint(config)))
+    return jobs
+
+
+def run(out: Path, *, seeds: int, scale: str = "paper", mode: str = "kinematic", overrides: dict | None = None,
+        backend: str = "local", address: str | None = None, workers: int | None = None, video: dict | None = None,
+        quiet: bool = True, log=print, resume: bool = False) -> dict:
+    """Every seed's reproduce run as a job, then summary.json and summary.md; returns the summary.
+
+    resume=True keeps the finished seed jobs, continues an unfinished one from its checkpoints, and
+    uses the scale, mode and overrides saved in out/seeds.json (seeds may grow); otherwise the
+    earlier outputs (jobs, seed folders, summaries) are moved aside into out/previous-<time>/ and
+    every seed starts over. The study holds out's lock while it runs (see outdir)."""
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
+        raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
+    job_runner.check_backend(backend, address)
+    workers = job_runner.default_workers() if workers is None else workers
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"--jobs must be an integer >= 1, got {workers!r}")
+    out = Path(out)
+    settings = {"scale": scale, "mode": mode, "overrides": dict(overrides or {})}
+    saved = out / "seeds.json"
+    if resume:
+        if not saved.is_file():
+            raise FileNotFoundError(f"nothing to resume in {out}: no seeds.json")
+        settings = {key: storage.read_json(saved)[key] for key in ("scale", "mode", "overrides")}
+    config = with_overrides(preset(settings["scale"], seed=0, mode=settings["mode"]), settings["overrides"])   # validates
+    threads = max(1, job_runner.default_workers() // max(1, min(workers, seeds)))
+    jobs = seed_jobs(out, settings, seeds, resume=resume, video=video, threads=threads)
+    with outdir.owned(out, "reproduce --seeds"):
+        if not resume:
+            outdir.move_aside(out, STUDY_OUTPUTS, log)
+        storage.write_json(saved, {**settings, "seeds": seeds, "backend": backend})
+        submit = job_runner.submitter(backend, address, quiet=quiet)
+        try:
+            per_seed = job_runner.run_jobs(jobs, out, workers=workers, quiet=quiet, desc=f"reproduce: {seeds} seeds",
+                                           submit=submit)
+        finally:
+            job_runner.shutdown(backend, address)
+        summary = summarize(per_seed, settings, config.eval_plays * config.game.control_period)
+        storage.write_json(out / "summary.json", summary)
+        storage.write_text(out / "summary.md", summary_markdown(summary, config.game))
+        rewrite_seed_reports(out, summary)
+    log(f"wrote {out / 'summary.json'}, {out / 'summary.md'}")
+    return summary
+
+
+def rewrite_seed_reports(out: Path, summary: dict) -> None:
+    """Each seed's report.md again, led by the figures over all seeds."""
+    from . import report
+    for seed in summary["seeds"]:
+        folder = Path(out) / seed_name(seed)
+        results = storage.read_json(folder / "results.json")
+        config = RunConfig.from_dict(storage.read_json(folder / "config.json"))
+        storage.write_text(folder / "report.md", report.report_markdown(results, config, across_seeds=summary))
+
+
+__all__ = ["HELDOUT_SEED", "HELDOUT_STARTS", "aggregate", "caveat", "evaluate_heldout", "headline", "heldout_starts",
+           "outcome", "run", "seed_job", "summarize", "summary_markdown"]
