@@ -162,7 +162,9 @@ def cmd_reproduce(args) -> int:
     from .study.reproduce import run
     results = run(config, Path(args.out), quiet=args.quiet, log=_log(args), video=video, resume=args.resume)
     times = results["learning_time_s"]
-    capture = ", ".join(f"{k} {'escape' if v is None else f'{v:.2f} s'}" for k, v in results["capture_time_s"].items())
+    failures = results.get("failures", {})
+    capture = ", ".join(f"{k} {'FAILED (not a result)' if k in failures else 'escape' if v is None else f'{v:.2f} s'}"
+                        for k, v in results["capture_time_s"].items())
     print(f"reproduce ({results['mode']}, {results['scale']}, seed {results['seed']}): QLBGFC learned in "
           f"{times['phase1'] + times['stage1'] + times['stage2']:.1f} s, reward-based GA in {times['reward_ga']:.1f} s; "
           f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
@@ -221,9 +223,8 @@ def _play_arguments(parser) -> None:
             "pe-mujoco play --pursuer runs/paper/policies/qlbgfc_pursuer.json --evader runs/paper/policies/qlbgfc_evader.json",
             arguments=_play_arguments)
 def cmd_play(args) -> int:
-    from .study import play
     from .core.config import RunConfig
-    from .study import outdir, validation
+    from .study import outdir, play, validation
     validation.check_plays("--max-plays", args.max_plays)
     validation.check_start(args.start)
     if args.out:
@@ -245,13 +246,14 @@ def cmd_play(args) -> int:
     labels, games = played["labels"], played["games"]
     for game in games:
         print(f"{labels[0]} vs {labels[1]} from {played['start']} ({game.mode}): {game.outcome}")
+    failed = any(game.failure for game in games)
     if args.out:
         out = Path(args.out)
         print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
     if args.video:
         print(f"wrote {played['written'][-1]} ({played['video_frames']} frames"
               f"{', kinematic left, physics right' if len(games) > 1 else ''})")
-    return 0
+    return 1 if failed else 0               # a failed game is not a result: say so in the exit status too
 
 
 def _play_live(args, config) -> int:
@@ -362,7 +364,8 @@ def _regimes_arguments(parser) -> None:
                         help="one grid axis: physics.NAME, game.NAME or speed_scale (multiplies both speeds); repeat "
                              "for more axes (default --grid physics.friction=1.2,0.4,0.1 --grid speed_scale=1,2,4)")
     parser.add_argument("--policies", default=None, metavar="RUN_DIR",
-                        help="also play the learned pairs of a reproduce run (RUN_DIR/policies/*.json)")
+                        help="the learned pairs: a reproduce run's RUN_DIR (RUN_DIR/policies/*.json); default: trained once "
+                             "here in kinematic mode at the quick scale into OUT/policies/; 'none': the classical pair only")
     parser.add_argument("--preset", default="quick", help="quick (13 starts, 60 s games, default) or full (25 starts, 120 s)")
     parser.add_argument("--starts", type=int, default=None, help="evader starts per grid point (default: the preset's)")
     parser.add_argument("--horizon", type=float, default=None, help="seconds per game (default: the preset's)")
@@ -378,7 +381,7 @@ def cmd_regimes(args) -> int:
     try:
         study = run(Path(args.out), grid=dict(args.grid) or None, policies=args.policies, preset=args.preset,
                     starts=args.starts, horizon_s=args.horizon, workers=args.jobs, quiet=args.quiet, submit=submit,
-                    base=dict(args.overrides), log=_log(args))
+                    base=dict(args.overrides), seed=args.seed, log=_log(args))
     finally:
         job_runner.shutdown(args.backend, args.address)
     for point in study["points"]:

@@ -62,3 +62,50 @@ def test_step_before_reset_and_bad_starts():
         game.reset(np.zeros((3, 2)), max_plays=5)
     with pytest.raises(ConfigError, match="max_plays"):
         game.reset(np.ones((2, 2)), max_plays=0)
+
+
+# --- bounds the study checks before any work (pe_mujoco.study.validation) ----------------------------
+from pe_mujoco.study import validation  # noqa: E402
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"qlambda.state_step": 1e-4}, "beyond the 4,000,000 entries"),        # 20001^2 states: a 33 GiB table
+    ({"qlambda.state_step": 5.0}, "single state per input"),
+    ({"qlambda.action_step": 5.0}, "the pursuer a single action"),
+    ({"qlambda.action_step": 2.5}, "the pursuer a single action"),          # 2 x 0.5 / 2.5 rounds to 0: one action
+    ({"qlambda.state_step": 0.004}, "the evader a Q table of 251,001 x 21"),
+    ({"eval_plays": 1_000_001}, "eval_plays must be an integer in [1, 1000000]"),
+    ({"game.train_start_distance": 5}, "list of 2 numbers"),
+    ({"game.train_start_distance": [1, 2, 3]}, "list of 2 numbers"),
+    ({"game.pursuer_start": ["a", 0, 0]}, "list of 3 numbers"),
+    ({"stage2.population": 8.5}, "must be an integer"),
+    ({"physics.collide_cars": "yes"}, "true or false"),
+    ({"scale": 3}, "must be a string"),
+    ({"game": {"pursuer_speed": 2}}, "is a section"),
+    ({"nothing.here": 1}, "unknown parameter"),
+])
+def test_overrides_outside_the_bounds_are_refused_by_name(overrides, message):
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        validation.apply_overrides(preset("quick"), overrides)
+
+
+def test_the_bounds_let_the_paper_and_sensible_variations_through():
+    assert validation.apply_overrides(preset("paper"), {}) == preset("paper")
+    finer = validation.apply_overrides(preset("quick"), {"qlambda.state_step": 0.02, "qlambda.action_step": 0.02,
+                                                         "game.train_start_distance": [1, 4]})
+    assert finer.qlambda.state_step == 0.02 and finer.game.train_start_distance == (1, 4)
+    assert validation.apply_overrides(preset("quick"), {"physics.steer_rate_limit": 2}).physics.steer_rate_limit == 2
+
+
+@pytest.mark.parametrize("settings, message", [
+    ({"width": 15}, "--width"), ({"width": 7681}, "--width"), ({"height": 4321}, "--height"),
+    ({"fps": math.inf}, "--fps"), ({"fps": 0.0}, "--fps"), ({"fps": 240.5}, "--fps"), ({"fps": math.nan}, "--fps"),
+    ({"max_seconds": -1.0}, "--video-seconds"), ({"quality": "best"}, "--quality"), ({"camera": "moon"}, "--camera"),
+])
+def test_video_settings_outside_the_bounds_are_refused(settings, message):
+    with pytest.raises(ConfigError, match=message):
+        validation.check_video(settings)
+
+
+def test_video_settings_at_the_bounds_pass():
+    assert validation.check_video({"width": 16, "height": 4320, "fps": 240.0, "camera": "top"})["fps"] == 240.0

@@ -124,11 +124,12 @@ def _fuzzy_populations(rng, size, config):
             for role, limit in enumerate(config.steer_limits)]
 
 
-def test_the_batched_game_and_the_fused_rollout_play_one_rule_set_bit_for_bit(rng):
+@pytest.mark.parametrize("reward", GameConfig.REWARDS)
+def test_the_batched_game_and_the_fused_rollout_play_one_rule_set_bit_for_bit(rng, reward):
     # the same games through BatchedGame.step and through the compiled rollout: every outcome and
     # the whole end state of the game agree to the bit, with games captured at the start, captured
-    # inside a period, and escaping
-    config = GameConfig()
+    # inside a period, and escaping; under either game.reward
+    config = GameConfig(reward=reward)
     b = 48
     # 8 starts within the capture radius, 20 just outside it in front of the pursuer and heading at it,
     # 20 far away (the pursuer starts at the origin heading +x)

@@ -58,10 +58,15 @@ def test_state_and_action_spaces_are_the_papers():
     np.testing.assert_array_equal(idx, [69, 110])
 
 
-def test_compiled_and_plain_drivers_learn_identical_tables():
-    config = QLambdaConfig(episodes=8, max_plays=400)
-    fused = qlambda.train(GameConfig(), config, np.random.default_rng(3), fused=True)
-    plain = qlambda.train(GameConfig(), config, np.random.default_rng(3), fused=False)
+ABLATIONS = [(a, r) for a in QLambdaConfig.ALPHA_SCHEDULES for r in GameConfig.REWARDS]
+
+
+@pytest.mark.parametrize("alpha_schedule, reward", ABLATIONS)
+def test_compiled_and_plain_drivers_learn_identical_tables(alpha_schedule, reward):
+    config = QLambdaConfig(episodes=8, max_plays=400, alpha_schedule=alpha_schedule)
+    game = GameConfig(reward=reward)
+    fused = qlambda.train(game, config, np.random.default_rng(3), fused=True)
+    plain = qlambda.train(game, config, np.random.default_rng(3), fused=False)
     for role in (0, 1):
         np.testing.assert_array_equal(fused.q_tables[role], plain.q_tables[role])
         np.testing.assert_array_equal(fused.visits[role], plain.visits[role])
@@ -69,11 +74,12 @@ def test_compiled_and_plain_drivers_learn_identical_tables():
     np.testing.assert_array_equal(fused.episode_captured, plain.episode_captured)
 
 
-def test_compiled_and_plain_drivers_agree_on_games_captured_at_the_start_and_inside_a_period():
+@pytest.mark.parametrize("alpha_schedule, reward", ABLATIONS)
+def test_compiled_and_plain_drivers_agree_on_games_captured_at_the_start_and_inside_a_period(alpha_schedule, reward):
     # starts from 0.02 m to 0.6 m: some episodes begin within the capture radius (0.1 m), most end
     # with a capture inside a period; the two drivers share the period's rules and must agree
-    game = GameConfig(train_start_distance=(0.02, 0.6))
-    config = QLambdaConfig(episodes=60, max_plays=200)
+    game = GameConfig(train_start_distance=(0.02, 0.6), reward=reward)
+    config = QLambdaConfig(episodes=60, max_plays=200, alpha_schedule=alpha_schedule)
     fused = qlambda.train(game, config, np.random.default_rng(4), fused=True)
     plain = qlambda.train(game, config, np.random.default_rng(4), fused=False)
     for role in (0, 1):

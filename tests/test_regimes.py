@@ -131,11 +131,12 @@ def test_without_policies_the_learned_pairs_are_trained_once_in_kinematic_mode_a
                 pair = [policy_files.load_policy(str(out / "policies" / f"{name}_{role}.json"), r, point_game)
                         for r, role in enumerate(("pursuer", "evader"))]
                 played = [evaluate_pair(config, *pair, start) for start in starts]
-                assert point["pairs"][name][mode]["capture_times_s"] == pytest.approx([t for t, _ in played], abs=1e-6)
+                assert point["pairs"][name][mode]["capture_times_s"] == pytest.approx([t for t, _, _ in played], abs=1e-6)
                 path = played[0][1]
                 assert paths[f"{name}_{mode}"][: len(path)] == pytest.approx(path.astype(np.float32), abs=1e-4)
     report = (out / "report.md").read_text()
     assert "trained once by this study in kinematic mode" in report and "| qlbgfc |" in report
+    assert (out / "figures" / "heatmap_gap_pairs.png").stat().st_size > 1000     # every pair's gap side by side
     # a rerun resumes: neither training nor the points run again
     stamps = {f: f.stat().st_mtime_ns for f in (out / "jobs").glob("*/result.json")}
     assert len(stamps) == 4                                             # two trainings, two points

@@ -114,8 +114,53 @@ def test_same_seed_same_results_on_any_number_of_threads(tmp_path, mode):
     assert outcomes[0] == outcomes[1]
 
 
-def test_checkpoints_are_written_during_a_run(tmp_path):
-    run(tiny("kinematic"), tmp_path, log=lambda *a: None)
+def test_checkpoints_are_written_during_a_run_and_every_file_honours_the_umask(tmp_path):
+    previous = os.umask(0o027)
+    try:
+        run(tiny("kinematic"), tmp_path, log=lambda *a: None)
+    finally:
+        os.umask(previous)
     names = sorted(p.name for p in (tmp_path / "checkpoint").glob("*.npz"))
     assert names == ["phase1.npz", "reward_ga.npz", "stage1.npz", "stage2.npz"]
     assert not any(name.endswith(".tmp") for name in os.listdir(tmp_path))
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    kinds = {p.parent.name if p.parent != tmp_path else p.suffix for p in files}
+    assert {"checkpoint", "figures", "policies", "history", ".json", ".md"} <= kinds
+    modes = {str(p.relative_to(tmp_path)): oct(p.stat().st_mode & 0o777) for p in files}
+    assert set(modes.values()) == {oct(0o640)}, modes                  # 0o666 & ~0o027, checkpoints and figures too
+
+
+def test_every_checkpoint_carries_the_fingerprint_of_its_configuration(tmp_path):
+    from pe_mujoco.study import driver
+    config = tiny("kinematic")
+    run(config, tmp_path, log=lambda *a: None)
+    for stage, trainer in (("phase1", "qlbgfc"), ("stage1", "qlbgfc"), ("stage2", "qlbgfc"), ("reward_ga", "reward_ga")):
+        meta = json.loads(str(np.load(tmp_path / "checkpoint" / f"{stage}.npz")["__meta__"]))
+        assert meta["fingerprint"] == driver.stage_fingerprint(config, stage, trainer)
+        other = with_overrides(config, {"stage2.population": 8, "reward_ga.population": 8, "qlambda.episodes": 6,
+                                        "stage1.population": 10})
+        assert meta["fingerprint"] != driver.stage_fingerprint(other, stage, trainer)
+
+
+def test_resume_refuses_a_checkpoint_of_another_population_size(tmp_path):
+    run(tiny("kinematic"), tmp_path / "a", log=lambda *a: None)
+    run(with_overrides(tiny("kinematic"), {"stage2.population": 8}), tmp_path / "b", log=lambda *a: None)
+    (tmp_path / "a" / "results.json").unlink()
+    (tmp_path / "b" / "checkpoint" / "stage2.npz").replace(tmp_path / "a" / "checkpoint" / "stage2.npz")
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "reproduce", "--out", str(tmp_path / "a"), "--resume",
+                             "--no-video", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2 and "another configuration" in result.stderr and "stage2.npz" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "a" / "results.json").exists()
+
+
+def test_two_runs_into_one_folder_cannot_mix(tmp_path):
+    """The second run moves the first one's outputs aside: no file of seed 1 is left beside seed 2's config."""
+    run(tiny("kinematic"), tmp_path, log=lambda *a: None)
+    run(with_overrides(tiny("kinematic"), {"seed": 2}), tmp_path, log=lambda *a: None)
+    assert json.loads((tmp_path / "results.json").read_text())["seed"] == 2
+    for name in ("qlbgfc_pursuer.json", "reward_ga_evader.json"):
+        assert json.loads((tmp_path / "policies" / name).read_text()) != \
+            json.loads(next(tmp_path.glob(f"previous-*/policies/{name}")).read_text())
+    (previous,) = tmp_path.glob("previous-*")
+    assert json.loads((previous / "results.json").read_text())["seed"] == 1
+    assert json.loads((previous / "config.json").read_text())["seed"] == 1

@@ -4,7 +4,6 @@ layout, resume of a multi-seed run, validation selection, and a quick-scale regr
 import dataclasses
 import json
 import math
-import os
 
 import numpy as np
 import pytest
@@ -220,7 +219,11 @@ def test_multi_seed_run_writes_the_documented_summary_and_resumes(tmp_path):
     for option in ("validation", "last"):
         assert set(agg["selection"][option]) == set(seeds.SELECTION_KEYS)
     text = (out / "summary.md").read_text()
-    assert text.startswith("# Across 2 seeds") and "held-out starts in every one of the 2 seeds" in text
+    assert text.startswith("# Across 2 seeds")
+    lead = text.split("## ")[0]                                        # the headline comes before every table
+    rates = sorted(round(100 * e["heldout"]["qlbgfc_vs_classical"]["capture_rate"]) for e in saved["per_seed"])
+    span = f"{rates[0]}%" if rates[0] == rates[1] else f"{rates[0]}%–{rates[1]}%"
+    assert f"QLBGFC** pursuer captures the classical evader from {span} of the 200 held-out starts in each of the 2 seeds" in lead
     assert "D₀/(V_p − V_e)" in text and "`select = validation` against `last`" in text
 
     # resume: a finished seed job is kept as it is, an unfinished one is continued
@@ -251,6 +254,39 @@ def test_cli_reproduce_seeds_arguments(tmp_path, capsys):
     from pe_mujoco.cli import main
     assert main(["reproduce", "--out", str(tmp_path / "x"), "--jobs", "2"]) == 2
     assert "--seeds" in capsys.readouterr().err
-    assert main(["reproduce", "--out", str(tmp_path / "x"), "--seeds", "2", "--seed", "3"]) == 2
-    assert "--seed" in capsys.readouterr().err
+    for seed in ("3", "0"):                                            # an explicit --seed, even 0, is refused
+        assert main(["reproduce", "--out", str(tmp_path / "x"), "--seeds", "2", "--seed", seed]) == 2
+        assert "--seed N is for one run" in capsys.readouterr().err
+    assert main(["reproduce", "--out", str(tmp_path / "x"), "--seeds", "0"]) == 2
+    assert "--seeds" in capsys.readouterr().err
+    assert main(["reproduce", "--out", str(tmp_path / "x"), "--seeds", "2", "--set", "stage2.select=first"]) == 2
+    assert "select" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+# --- regression over seeds ------------------------------------------------------------------------
+# QLBGFC (phase 1, stages 1 and 2) at the paper's budgets, the reward-based GA not trained: the cheap
+# part of the paper scale (~10-40 s a seed here). Measured on the 200 held-out starts against the
+# classical evader: 100% in each of 10 seeds of `reproduce --seeds 10` and of 4 seeds at these
+# budgets; at the quick scale, or with half of stage 2, the pursuer fails outright in some seeds
+# (0-1% of the starts; the failure is all or nothing), which is what the floor catches, with room
+# for a few hard starts.
+REGRESSION_FLOOR = 0.9
+REGRESSION = {"qlambda.episodes": 1000, "qlambda.max_plays": 6000, "stage1.iterations": 300, "stage1.population": 200,
+              "stage1.plays": 600, "stage2.iterations": 200, "stage2.population": 100, "stage2.plays": 600,
+              "eval_plays": 1000}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_learned_pursuer_captures_the_classical_evader_from_held_out_starts_in_every_seed(seed):
+    from pe_mujoco.study import driver
+    config = with_overrides(preset("quick", seed=seed), REGRESSION)
+    trained = {"qlbgfc": driver.train("qlbgfc", config)}
+    pursuer, _ = driver.policies_of("qlbgfc", trained, config)
+    heldout, times, _ = seeds.evaluate_heldout(config, {"qlbgfc": (pursuer, ClassicalPolicy(EVADER, config.game))},
+                                               seeds.heldout_starts(config.game))
+    entry = heldout["qlbgfc_vs_qlbgfc"]            # the learned pursuer against the classical evader here
+    assert entry["games"] == 200 and entry["failed"] == 0
+    assert entry["capture_rate"] >= REGRESSION_FLOOR, f"seed {seed}: {entry}"
+    # and about as fast as the classical pursuer (14.8 s on these starts): not a lucky slow chase
+    assert entry["capture_time_mean_s"] < 1.3 * 14.8

@@ -9,7 +9,8 @@ imported, not passed as an argument: numba's on-disk cache of functions that tak
 functions as arguments breaks when several processes share it.)
 
 ``sim_params`` is the simulator's parameter array (it moves the cars), ``rules`` the game's
-(:func:`pe_mujoco.core.period.game_rules`: T, capture radius, Delta D_max).
+(:func:`pe_mujoco.core.period.game_rules`: T, capture radius, Delta D_max, reward kind). Each game
+carries its previous eq. (8) value (0 at a start) for the period's rules, as the batched game does.
 """
 from __future__ import annotations
 
@@ -22,12 +23,13 @@ from .fuzzy import flc_scalar
 
 
 @njit(cache=True)
-def game_period(sim_params, rules, poses, b, steer_p, steer_e, delta_p, delta_e, distance, plays):
-    """One control period of game b from the observation (delta_p, delta_e, distance) after `plays`
-    periods: the simulator's kernel, then :func:`period_rules`. Returns what period_rules returns:
-    (delta_p, delta_e, rate_p, rate_e, distance, reward_p, captured, capture_time)."""
+def game_period(sim_params, rules, poses, b, steer_p, steer_e, delta_p, delta_e, distance, previous_reward, plays):
+    """One control period of game b from the observation (delta_p, delta_e, distance) and the previous
+    eq. (8) value after `plays` periods: the simulator's kernel, then :func:`period_rules`. Returns
+    what period_rules returns: (delta_p, delta_e, rate_p, rate_e, distance, reward_p, eq8_p,
+    captured, capture_time)."""
     fraction = advance_game(poses, b, steer_p, steer_e, sim_params)
-    return period_rules(poses, b, delta_p, delta_e, distance, fraction, plays, rules)
+    return period_rules(poses, b, delta_p, delta_e, distance, previous_reward, fraction, plays, rules)
 
 
 @njit(cache=True, parallel=True)
@@ -42,13 +44,14 @@ def fuzzy_rollout(sim_params, rules, poses, params_p, params_e, limit_p, limit_e
         rate_e = 0.0
         time = 0.0 if caught else np.nan
         total = 0.0
+        eq8 = 0.0                                 # the previous eq. (8) value: 0 at the start
         played = 0
         if not caught:
             for play in range(max_plays):
                 steer_p = flc_scalar(params_p, b, dp, rate_p, limit_p)
                 steer_e = flc_scalar(params_e, b, de, rate_e, limit_e)
-                dp, de, rate_p, rate_e, dist, reward, caught, time = game_period(
-                    sim_params, rules, poses, b, steer_p, steer_e, dp, de, dist, play)
+                dp, de, rate_p, rate_e, dist, reward, eq8, caught, time = game_period(
+                    sim_params, rules, poses, b, steer_p, steer_e, dp, de, dist, eq8, play)
                 total += reward
                 played = play + 1
                 if caught:

@@ -13,14 +13,30 @@ from .policies import FuzzyPolicy
 
 @dataclass
 class Rollout:
-    capture_time: np.ndarray      # (B,) seconds; NaN where the evader escaped within max_plays
+    capture_time: np.ndarray      # (B,) seconds; NaN where the evader escaped within max_plays, or the game failed
     reward_sum: np.ndarray        # (B, 2) summed eq. (8) rewards [pursuer, evader]
     plays: np.ndarray             # (B,) plays until the game ended
     trajectory: np.ndarray | None  # (plays + 1, B, 2, 3) poses, when recorded
+    failed: np.ndarray | None = None          # (B,) bool: a diverged or invalid world, neither capture nor escape
+    failure_reason: np.ndarray | None = None  # (B,) str, "" where the game did not fail
+
+    def __post_init__(self) -> None:
+        if self.failed is None:
+            self.failed = np.zeros(np.shape(self.capture_time), dtype=bool)
+        if self.failure_reason is None:
+            self.failure_reason = np.full(np.shape(self.capture_time), "", dtype=object)
 
     @property
     def captured(self) -> np.ndarray:
-        return np.isfinite(self.capture_time)
+        return np.isfinite(self.capture_time) & ~self.failed
+
+    @property
+    def escaped(self) -> np.ndarray:
+        return ~np.isfinite(self.capture_time) & ~self.failed
+
+    def outcomes(self) -> list[str]:
+        """Per game: "captured", "escaped" or "failed"."""
+        return ["failed" if f else "captured" if c else "escaped" for f, c in zip(self.failed, self.captured)]
 
 
 def play_games(game: BatchedGame, pursuer, evader, evader_starts, max_plays: int, *, record: bool = False,
@@ -46,7 +62,7 @@ def play_games(game: BatchedGame, pursuer, evader, evader_starts, max_plays: int
         if record:
             frames.append(obs.poses)
     trajectory = np.stack(frames) if record else None
-    return Rollout(game.capture_time.copy(), reward_sum, plays, trajectory)
+    return Rollout(game.capture_time.copy(), reward_sum, plays, trajectory, game.failed.copy(), game.failure_reason.copy())
 
 
 def _fused_fuzzy_games(game: BatchedGame, pursuer: FuzzyPolicy, evader: FuzzyPolicy, evader_starts,
@@ -64,4 +80,5 @@ def _fused_fuzzy_games(game: BatchedGame, pursuer: FuzzyPolicy, evader: FuzzyPol
                   pursuer.steer_limit, evader.steer_limit, max_plays,
                   delta, delta_rate, distance, captured, capture_time, reward_sum, plays)
     game.record_outcome(poses, plays, delta, delta_rate, distance, captured, capture_time)
-    return Rollout(capture_time, np.stack([reward_sum, -reward_sum], axis=1), plays, None)
+    return Rollout(game.capture_time.copy(), np.stack([reward_sum, -reward_sum], axis=1), plays, None,
+                   game.failed.copy(), game.failure_reason.copy())

@@ -10,7 +10,7 @@ Shapes (batch axis first):
     delta       (B, 2)     eq. (16), wrapped to (-pi, pi]
     delta_rate  (B, 2)     wrapped difference of successive deltas / T
     distance    (B,)       eq. (5)
-    reward      (B, 2)     eq. (8): [pursuer, evader], zero-sum
+    reward      (B, 2)     eq. (8) (or its difference, game.reward): [pursuer, evader], zero-sum
 """
 from __future__ import annotations
 
@@ -35,7 +35,8 @@ class StepResult:
     observation: Observation
     reward: np.ndarray        # (B, 2)
     captured: np.ndarray      # (B,) bool, captured during this step
-    done: np.ndarray          # (B,) bool, game over (captured earlier, now, or out of plays)
+    done: np.ndarray          # (B,) bool, game over (captured, failed, or out of plays)
+    failed: np.ndarray | None = None   # (B,) bool, failed during this step (a diverged or invalid world)
 
 
 def make_simulator(mode: str, config: GameConfig, batch_size: int, physics: PhysicsConfig | dict | None = None):
@@ -81,15 +82,18 @@ class BatchedGame:
         self.mode = mode
         self.simulator = simulator if simulator is not None else make_simulator(mode, config, batch_size, physics)
         self.steer_limits = np.array(config.steer_limits)
-        self.rules = game_rules(config)          # [T, capture radius, Delta D_max] for the period kernels
+        self.rules = game_rules(config)          # [T, capture radius, Delta D_max, reward kind] for the period kernels
         b = batch_size
         self.delta = np.zeros((b, 2))
         self.delta_rate = np.zeros((b, 2))
         self.distance = np.zeros(b)
+        self.previous_reward = np.zeros(b)       # each game's last eq. (8) value (pursuer's), for game.reward = "difference"
         self.plays = 0
         self.max_plays = 0
         self.done = np.ones(b, dtype=bool)
         self.captured = np.zeros(b, dtype=bool)
+        self.failed = np.zeros(b, dtype=bool)               # (B,) the game failed: neither capture nor escape
+        self.failure_reason = np.full(b, "", dtype=object)
         self.capture_time = np.full(b, np.nan)
         self._steering = np.zeros((b, 2))
         self._reward = np.zeros((b, 2))
@@ -104,6 +108,11 @@ class BatchedGame:
         if evader.shape not in ((self.batch_size, 2), (self.batch_size, 3)) or not np.isfinite(evader).all():
             raise ValueError(f"evader_starts must be finite with shape ({self.batch_size}, 2) or ({self.batch_size}, 3), got {evader.shape}")
         poses = np.empty((self.batch_size, 2, 3))
+        if pursuer_poses is not None:
+            pursuer_poses = np.asarray(pursuer_poses, dtype=float)
+            if pursuer_poses.shape not in ((3,), (self.batch_size, 3)) or not np.isfinite(pursuer_poses).all():
+                raise ValueError(f"pursuer_starts must be finite (x, y, theta) with shape ({self.batch_size}, 3), "
+                                 f"got {pursuer_poses.tolist()!r}")
         poses[:, 0] = self.config.pursuer_start if pursuer_poses is None else pursuer_poses
         poses[:, 1, :2] = evader[:, :2]
         poses[:, 1, 2] = evader[:, 2] if evader.shape[1] == 3 else self.config.evader_heading
@@ -127,8 +136,10 @@ class BatchedGame:
         self.max_plays = int(max_plays)
         self.plays = 0
         start_batch(self.simulator.poses, self.rules, self.delta, self.delta_rate, self.distance,
-                    self.captured, self.capture_time)        # a game may be captured at the start
+                    self.previous_reward, self.captured, self.capture_time)        # a game may be captured at the start
         self.done[:] = self.captured
+        self.failed[:] = False
+        self.failure_reason[:] = ""
         return self.observation()
 
     def observation(self) -> Observation:
@@ -147,16 +158,34 @@ class BatchedGame:
         poses, fraction = self.simulator.advance(steering, active)
         reward, captured_now = self._reward, self._captured_now
         period_batch(poses, fraction, active, self.plays, self.rules, self.delta, self.delta_rate,
-                     self.distance, reward, captured_now, self.capture_time)
-        failed = getattr(self.simulator, "failed", None)
+                     self.distance, self.previous_reward, reward, captured_now, self.capture_time)
+        failed_now = self._failures(poses, active)
+        if failed_now.any():                 # a failure is an outcome of its own: no capture, no reward
+            captured_now[failed_now] = False
+            self.capture_time[failed_now] = np.nan
+            reward[failed_now] = 0.0
         self.plays += 1
         self.captured |= captured_now
-        self.done |= captured_now
-        if failed is not None:
-            self.done |= failed
+        self.done |= captured_now | self.failed
         if self.plays >= self.max_plays:
             self.done[:] = True
-        return StepResult(self.observation(), reward.copy(), captured_now.copy(), self.done.copy())
+        return StepResult(self.observation(), reward.copy(), captured_now.copy(), self.done.copy(), failed_now)
+
+    def _failures(self, poses: np.ndarray, active: np.ndarray) -> np.ndarray:
+        """(B,) games that failed in this period: the simulator says its world diverged or is
+        invalid (physics: non-finite state, a MuJoCo warning such as mjWARN_BADQACC, a reset by
+        MuJoCo), or the poses are not finite (either mode). Records them in failed / failure_reason."""
+        simulator_failed = getattr(self.simulator, "failed", None)
+        failed_now = active & ~np.isfinite(poses).all(axis=(1, 2))
+        reasons = np.where(failed_now, "the car poses are not finite", "")
+        if simulator_failed is not None:
+            diverged = active & np.asarray(simulator_failed, dtype=bool) & ~failed_now
+            reasons = np.where(diverged, f"the {self.mode} world diverged (MuJoCo warning or non-finite state)", reasons)
+            failed_now |= diverged
+        failed_now &= ~self.failed
+        self.failed |= failed_now
+        self.failure_reason[failed_now] = reasons[failed_now]
+        return failed_now
 
     def record_outcome(self, poses, plays, delta, delta_rate, distance, captured, capture_time) -> None:
         """Take the end state of games a compiled fast path played from the last reset (all of
@@ -173,7 +202,11 @@ class BatchedGame:
         self.distance[:] = distance
         self.captured[:] = captured
         self.capture_time[:] = capture_time
-        self.done[:] = self.captured | (plays >= self.max_plays)
+        self.failed[:] = ~np.isfinite(np.asarray(poses)).all(axis=(1, 2))
+        self.failure_reason[:] = np.where(self.failed, "the car poses are not finite", "")
+        self.captured &= ~self.failed
+        self.capture_time[self.failed] = np.nan
+        self.done[:] = self.captured | self.failed | (plays >= self.max_plays)
         if self.plays >= self.max_plays:
             self.done[:] = True
 

@@ -27,7 +27,14 @@ from dm_control import mjcf  # noqa: E402
 from .config import ConfigError, GameConfig, PhysicsConfig
 
 # models/ sits at the top of the source tree and is installed as the package data pe_mujoco.models
-MODELS_DIR = Path(str(resources.files("pe_mujoco.models")))
+def _models_dir() -> Path:
+    try:
+        return Path(str(resources.files("pe_mujoco.models")))
+    except ModuleNotFoundError:       # the source tree's pe_mujoco/ imported beside a non-editable install
+        return Path(__file__).resolve().parents[2] / "models"
+
+
+MODELS_DIR = _models_dir()
 ROLE_COLORS = {"pursuer": (0.85, 0.15, 0.15, 1.0), "evader": (0.15, 0.35, 0.9, 1.0)}
 WHEELBASE = 1.0          # m, the paper's R: the default; each car's comes from GameConfig
 TRACK = 0.8              # m

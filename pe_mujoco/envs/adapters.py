@@ -112,6 +112,12 @@ class ChaseAdapter:
     _closed = False
     _render_size = (640, 480)
 
+    def _failure_info(self) -> dict:
+        """`failed` (a diverged or invalid world: the episode ends, truncated, and is not a result)
+        and its `failure_reason`, for the step's info."""
+        task = self.env.task
+        return {"failed": bool(task.failed), "failure_reason": str(task.game.failure_reason[0]) if task.failed else ""}
+
     def _setup(self, caller: str, mode: str, render_mode, *, observation: str, normalize_actions: bool, dtype,
                render_width: int, render_height: int, task_options: dict, extra_keywords=()) -> None:
         check_keywords(caller, task_options, [*task_option_names(), *extra_keywords])
@@ -202,7 +208,7 @@ class ChaseAdapter:
         if self._renderer is None:
             from .render import ChaseRenderer
             width, height = self._render_size
-            self._renderer = ChaseRenderer(width=width, height=height, game=self.env.task.game_config)
+            self._renderer = ChaseRenderer.for_env(self.env, width=width, height=height)
         return self._renderer.env_frame(self.env)
 
     def _show(self) -> None:

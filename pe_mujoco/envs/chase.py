@@ -125,10 +125,10 @@ class Chase(base.Task):
         self._bind(physics)
         result = self.game.step(pursuer, evader)
         self._last_reward[:] = result.reward[0]
-        failed = getattr(self.game.simulator, "failed", None)
-        if failed is not None and failed[0] and not self.failed:
+        if self.game.failed[0] and not self.failed:           # a diverged or invalid world: a failure, not a result
             self.failed = True
-            warnings.warn("physics diverged; the episode ends as a failure (not a result)", RuntimeWarning)
+            warnings.warn(f"{self.game.failure_reason[0]}; the episode ends as a failure (not a result)", RuntimeWarning,
+                          stacklevel=2)
         self._write_scene(physics)
 
     def _bind(self, physics: Physics) -> None:

@@ -65,7 +65,7 @@ class ChaseEnv(ChaseAdapter, gymnasium.Env):
         captured = bool(step.last() and step.discount == 0.0)
         truncated = bool(step.last() and not captured)
         self._over = captured or truncated
-        info = {"captured": captured, "time": float(self.env.physics.data.time)}
+        info = {"captured": captured, "time": float(self.env.physics.data.time), **self._failure_info()}
         if self.render_mode == "human":
             self._show()
         return self._observe(step.observation, self.role), float(step.reward[self.role]), captured, truncated, info

@@ -95,7 +95,8 @@ class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
         truncated = (over and not captured) or (self.max_cycles is not None and self.cycles >= self.max_cycles)
         terminations = {agent: captured for agent in ROLES}
         truncations = {agent: bool(truncated and not captured) for agent in ROLES}
-        infos = {agent: {"captured": captured, "time": float(self.env.physics.data.time)} for agent in ROLES}
+        infos = {agent: {"captured": captured, "time": float(self.env.physics.data.time), **self._failure_info()}
+                 for agent in ROLES}
         if captured or truncated:
             self.agents = []
         if self.render_mode == "human":

@@ -89,8 +89,9 @@ def coevolve(game: BatchedGame, populations: list[np.ndarray], config: GAConfig,
         scores = fitness(rollout)
         for role in (PURSUER, EVADER):
             score = np.asarray(scores[role], dtype=float)
-            best[iteration, role] = score.min() if minimize[role] else score.max()
-            mean[iteration, role] = score.mean()
+            played = score[np.isfinite(score)]                   # failed games ranked last, kept out of the curves
+            best[iteration, role] = (played.min() if minimize[role] else played.max()) if played.size else np.nan
+            mean[iteration, role] = played.mean() if played.size else np.nan
             low, high = bounds[role]
             populations[role] = next_generation(rng, populations[role], score, minimize=minimize[role],
                                                 config=config, low=low, high=high)     # steps 2d-f
@@ -105,13 +106,15 @@ def capture_time_fitness(horizon_s: float) -> Fitness:
     the pursuer's is sorted ascending, the evader's descending)."""
     def fitness(rollout: Rollout):
         time = np.where(rollout.captured, rollout.capture_time, horizon_s)
-        return time, time
+        # a failed game (diverged physics) is neither: it ranks last for both populations
+        return np.where(rollout.failed, np.inf, time), np.where(rollout.failed, -np.inf, time)
     return fitness
 
 
 def reward_fitness(rollout: Rollout):
-    """Reward-based GA: each robot's summed eq. (8) reward over the game, which both maximise."""
-    return rollout.reward_sum[:, PURSUER], rollout.reward_sum[:, EVADER]
+    """Reward-based GA: each robot's summed eq. (8) reward over the game, which both maximise
+    (a failed game ranks last for both)."""
+    return tuple(np.where(rollout.failed, -np.inf, rollout.reward_sum[:, role]) for role in (PURSUER, EVADER))
 
 
 # The validation starts' own stream (training draws from default_rng(seed) or [seed, 1]; the

@@ -9,6 +9,11 @@ Both robots learn at once in the same games. Per robot:
     action  steering by 0.1 -> 11 (pursuer, [-0.5, 0.5]) or 21 (evader, [-1, 1])
     episode i: alpha = 1/i (eq. 21), epsilon = 0.2 - 0.2 i / episodes (eq. 22), first actions random
 
+Ablations (documented, not defaults): qlambda.alpha_schedule = "play" takes alpha = 1/t at the
+t-th play counted over all episodes so far (t >= 1) instead of 1/i per episode; game.reward =
+"difference" learns from the difference of successive eq. (8) values (the period's rules,
+:mod:`pe_mujoco.core.period`). Both ways of running an episode implement both.
+
 Replacing traces (eq. 14) decay by gamma*lambda = 0.24 per play, so only the last ~26 visited
 states carry a trace above 1e-16. The traces are kept as that short list instead of a dense
 121 x A table: the update of eq. (15) is then the same to float64 rounding and ~100x cheaper.
@@ -171,33 +176,42 @@ class QLambdaResult:
 
 
 @njit(cache=True)
+def play_alpha(t):
+    """qlambda.alpha_schedule = "play": alpha = 1/t at the t-th play over all episodes (t >= 1)."""
+    return 1.0 / t
+
+
+@njit(cache=True)
 def fused_episode(sim_params, rules, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse, tae, tve, nce, ve,
-                  actions_p, actions_e, first_p, first_e, draws, alpha, epsilon, discount, trace_decay,
-                  trace_floor, state_limit, state_step, per_axis):
+                  actions_p, actions_e, first_p, first_e, draws, alpha, alpha_per_play, plays_before, epsilon,
+                  discount, trace_decay, trace_floor, state_limit, state_step, per_axis):
     """Algorithm 1 steps 4c-4f for one episode (game 0 of poses (1, 2, 3)), simulator and learners
     in one compiled loop: the plain loop of :func:`train` line for line, on the same kernels
     (start_rules; game_period = the simulator's kernel + period_rules; state_index, epsilon_greedy,
-    learn_step).
+    learn_step). The learning rate is `alpha`, or with alpha_per_play 1/t at the t-th play overall
+    (plays_before: the plays of the earlier episodes).
     Returns (plays, captured)."""
     delta_p, delta_e, distance, captured = start_rules(poses, 0, rules)                # step 4c
     if captured:
         return 0, True
+    eq8 = 0.0                                              # the previous eq. (8) value: 0 at a start
     sp = state_index(delta_p, 0.0, state_limit, state_step, per_axis)
     se = state_index(delta_e, 0.0, state_limit, state_step, per_axis)
     ap, ae = first_p, first_e                                                             # step 4d
     for play in range(draws.shape[0]):                                                    # step 4e
         # take a_t for T; i) receive r_{t+1} (eq. 8) and the new (delta, delta_rate) by the period's rules
-        delta_p, delta_e, rate_p, rate_e, distance, reward, captured, _ = game_period(
-            sim_params, rules, poses, 0, actions_p[ap], actions_e[ae], delta_p, delta_e, distance, play)
+        delta_p, delta_e, rate_p, rate_e, distance, reward, eq8, captured, _ = game_period(
+            sim_params, rules, poses, 0, actions_p[ap], actions_e[ae], delta_p, delta_e, distance, eq8, play)
+        rate = play_alpha(plays_before + play + 1) if alpha_per_play else alpha
         # the pursuer: ii) observe s_{t+1}; iii) select a_{t+1} (eq. 9); iv-v) traces and Q (eq. 13-15)
         next_sp = state_index(delta_p, rate_p, state_limit, state_step, per_axis)
         next_ap = epsilon_greedy(qp, next_sp, epsilon, draws[play, PURSUER, 0], draws[play, PURSUER, 1])
-        learn_step(qp, tsp, tap, tvp, ncp, vp, sp, ap, reward, next_sp, captured, alpha, discount,
+        learn_step(qp, tsp, tap, tvp, ncp, vp, sp, ap, reward, next_sp, captured, rate, discount,
                    trace_decay, trace_floor)
         # the evader, the same with r_e = -r_p
         next_se = state_index(delta_e, rate_e, state_limit, state_step, per_axis)
         next_ae = epsilon_greedy(qe, next_se, epsilon, draws[play, EVADER, 0], draws[play, EVADER, 1])
-        learn_step(qe, tse, tae, tve, nce, ve, se, ae, -reward, next_se, captured, alpha, discount,
+        learn_step(qe, tse, tae, tve, nce, ve, se, ae, -reward, next_se, captured, rate, discount,
                    trace_decay, trace_floor)
         if captured:                                                                      # step 4f
             return play + 1, True
@@ -228,11 +242,13 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
     history = {key: np.zeros((config.episodes, 2)) for key in ("q_norm", "q_min", "q_max")}
     plays = np.zeros(config.episodes, dtype=np.int64)
     captured = np.zeros(config.episodes, dtype=bool)
+    per_play = config.alpha_schedule == "play"
+    total_plays = 0                                        # plays of the earlier episodes (alpha_schedule "play")
     try:
         # Algorithm 1 step 4: for each episode
         for episode in progress_bar(range(config.episodes), desc="phase 1: Q(lambda)", quiet=quiet):
             i = episode + 1
-            alpha = 1.0 / i                                                                # eq. (21)
+            alpha = 1.0 / i                                 # eq. (21); alpha_schedule "play": 1/t per play, below
             epsilon = config.epsilon_start - config.epsilon_start * i / config.episodes    # eq. (22)
             for agent in agents:
                 agent.clear_traces()                           # e = 0 at the start of every episode
@@ -250,8 +266,8 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                     pursuer.trace_count, pursuer.visits,
                     evader.q_table, evader.trace_state, evader.trace_action, evader.trace_value,
                     evader.trace_count, evader.visits,
-                    pursuer.actions, evader.actions, first[PURSUER], first[EVADER], draws, alpha, epsilon,
-                    config.discount, config.trace_decay, config.trace_floor, config.state_limit,
+                    pursuer.actions, evader.actions, first[PURSUER], first[EVADER], draws, alpha, per_play,
+                    total_plays, epsilon, config.discount, config.trace_decay, config.trace_floor, config.state_limit,
                     config.state_step, per_axis)
             else:
                 # step 4c: s_t = (delta, delta_rate = 0) by eq. (16); a start within the capture
@@ -264,6 +280,7 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                 while not game.done[0]:                                                     # step 4e: each play
                     # take a_t for T; i) receive r_{t+1} (eq. 8) and the new (delta, delta_rate)
                     play = plays[episode]
+                    rate = float(play_alpha(total_plays + play + 1)) if per_play else alpha
                     result = game.step([pursuer.actions[actions[PURSUER]]], [evader.actions[actions[EVADER]]])
                     caught = bool(result.captured[0])
                     for r, agent in enumerate(agents):
@@ -272,11 +289,12 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                                                  config.state_limit, config.state_step, per_axis)
                         next_action = epsilon_greedy(agent.q_table, next_state, epsilon, draws[play, r, 0],
                                                      draws[play, r, 1])
-                        agent.learn(states[r], actions[r], result.reward[0, r], next_state, caught, alpha, config)
+                        agent.learn(states[r], actions[r], result.reward[0, r], next_state, caught, rate, config)
                         states[r], actions[r] = next_state, next_action
                     plays[episode] += 1
                     captured[episode] = caught
                 # step 4f: the episode ends at capture, after max_plays, or at a physics failure
+            total_plays += int(plays[episode])
             for r, agent in enumerate(agents):
                 history["q_norm"][episode, r] = np.abs(agent.q_table).sum()                 # eq. (25)
                 history["q_min"][episode, r] = agent.q_table.min()

@@ -34,18 +34,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import driver
-from . import jobs as job_runner
-from . import outdir
-from . import stats
-from . import validation
-from . import techniques as tech
 from ..control import policy_files
+from ..control.policies import ClassicalPolicy
+from ..control.rollout import play_games
 from ..core import files as storage
 from ..core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
 from ..core.game import BatchedGame
-from ..control.policies import ClassicalPolicy
-from ..control.rollout import play_games
+from . import driver, outdir, stats, validation
+from . import jobs as job_runner
+from . import techniques as tech
 
 TECHNIQUES = tech.NAMES
 LEARNED = tech.LEARNED
@@ -114,7 +111,7 @@ def eval_job(folder: Path, *, study: str, config: dict, train_modes=MODES, techn
     train_modes = list(dict.fromkeys(train_modes))
     techniques = list(techniques)
     game = BatchedGame(config.game, len(starts), mode, config.physics)
-    self_play, trajectories = {}, {}
+    self_play, trajectories, failed = {}, {}, {}          # failed: key -> (B,) games that failed (diverged)
     try:
         players = {m: load_players(Path(study), m, config.seed, config.game, techniques) for m in train_modes}
         for train_mode in train_modes:
@@ -124,6 +121,7 @@ def eval_job(folder: Path, *, study: str, config: dict, train_modes=MODES, techn
                 key = tech.controller_key(technique, train_mode)
                 rollout = play_games(game, *players[train_mode][technique], starts, horizon_plays, record=True)
                 self_play[key] = rollout.capture_time.tolist()
+                failed[key] = rollout.failed.tolist()
                 trajectories[key] = rollout.trajectory.astype(np.float32)
                 trajectories[tech.plays_key(key)] = rollout.plays
         cross_play = {}
@@ -131,11 +129,12 @@ def eval_job(folder: Path, *, study: str, config: dict, train_modes=MODES, techn
             for evader in techniques:
                 rollout = play_games(game, players[mode][pursuer][PURSUER], players[mode][evader][EVADER], starts, horizon_plays)
                 cross_play[tech.matchup_key(pursuer, evader)] = rollout.capture_time.tolist()
+                failed[tech.matchup_key(pursuer, evader)] = rollout.failed.tolist()
     finally:
         game.close()
     storage.write_npz(Path(folder) / "trajectories.npz", **trajectories)
     return {"mode": mode, "seed": config.seed, "repeat": repeat, "horizon_s": horizon_plays * config.game.control_period,
-            "self_play": self_play, "cross_play": cross_play}
+            "self_play": self_play, "cross_play": cross_play, "failed": failed}
 
 
 def eval_name(mode: str, seed: int, repeat: int = 0) -> str:
@@ -204,8 +203,11 @@ def divergence_between(first_files, second_files, keys) -> dict:
     return divergence
 
 
-def _capture_summary(times) -> dict:
-    return {**stats.capture_rate(times), "capture_time_s": stats.mean_ci(times)}
+def _capture_summary(runs: list[dict], table: str, key: str) -> dict:
+    """Capture rate (failed games apart) and capture time over the runs' games of `key` in `table`."""
+    times = np.concatenate([r[table][key] for r in runs]).astype(float)
+    failed = np.concatenate([r.get("failed", {}).get(key, np.zeros(len(r[table][key]), dtype=bool)) for r in runs]).astype(bool)
+    return {**stats.capture_rate(times, failed), "capture_time_s": stats.mean_ci(times[~failed])}
 
 
 def controller_keys(techniques, train_modes) -> list[str]:
@@ -232,7 +234,7 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
         classical_mean = stats.mean_ci(classical)["mean"]
         summary[eval_mode] = {}
         for key in keys:
-            entry = _capture_summary(np.concatenate([r["self_play"][key] for r in runs]).astype(float))
+            entry = _capture_summary(runs, "self_play", key)
             mean = entry["capture_time_s"]["mean"]
             entry["gap_to_classical_s"] = None if mean is None or classical_mean is None else mean - classical_mean
             summary[eval_mode][key] = entry
@@ -240,7 +242,7 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
         for pursuer in techniques:
             for evader in techniques:
                 key = tech.matchup_key(pursuer, evader)
-                cross[eval_mode][key] = _capture_summary(np.concatenate([r["cross_play"][key] for r in runs]).astype(float))
+                cross[eval_mode][key] = _capture_summary(runs, "cross_play", key)
     divergence = {}
     slots = eval_slots(modes)
     if len(slots) == 2:

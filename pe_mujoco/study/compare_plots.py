@@ -173,17 +173,19 @@ def report_markdown(results: dict) -> str:
     lines = [f"# Ideal vs physics: {results['seeds']} seeds x {n_starts} starts, scale `{results['scale']}`", "",
              f"Horizon {results['horizon_s']:.0f} s per game. Capture time: mean ± 95% CI (Student t) over the captured "
              "games of all seeds and starts; rate: captured / games. Gap: mean capture time minus the classical "
-             "strategy's in the same evaluation mode.", "", "## Reading", ""]
+             "strategy's in the same evaluation mode. A failed game (diverged physics) is neither a capture nor an "
+             "escape: it is counted apart and left out of the rate.", "", "## Reading", ""]
     lines += reading(results)
-    lines += ["", "## Capture rate and time", "", "| technique | trained in | evaluated in | capture rate | capture time (s) | gap to classical (s) |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "## Capture rate and time", "",
+              "| technique | trained in | evaluated in | capture rate | capture time (s) | gap to classical (s) | failed |",
+              "|---|---|---|---|---|---|---|"]
     for technique in techniques:
         for train_mode in ([None] if technique == "classical" else modes):
             for eval_mode in modes:
                 entry = _entry(results, technique, train_mode, eval_mode)
                 gap = entry["gap_to_classical_s"]
                 lines.append(f"| {LABELS[technique]} | {train_mode or '–'} | {eval_mode} | {entry['rate']:.0%} ({entry['captured']}/{entry['games']}) "
-                             f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} |")
+                             f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} | {entry.get('failed', 0)} |")
     if results["divergence"]:
         first, second = results["modes"][:2]
         lines += ["", f"## {first.capitalize()} vs {second} trajectories of the same controllers", "",

@@ -14,6 +14,10 @@ Random streams: qlambda and qlbgfc draw from np.random.default_rng(seed), the re
 from np.random.default_rng([seed, 1]); a trainer's result never depends on which other trainers
 ran, and QLBGFC's phase 1 is bit for bit the Q(lambda) technique of the same seed.
 
+Reported controllers: stage 1, stage 2 and the reward-based GA each choose theirs by GAConfig.select
+(validation starts of their own stream; the choice never draws from the trainer's generator, so
+training is the same under either option); the choice is saved in the stage's checkpoint.
+
 Checkpoints (`checkpoint` folder; None: none): phase1.npz after phase 1, stage1.npz after stage 1,
 stage2.npz / reward_ga.npz every 10 GA iterations and at the end, each with the Generator's state
 and a fingerprint of the configuration sections it depends on. resume=True continues (or reuses)

@@ -33,7 +33,6 @@ from pathlib import Path
 from ..core import files as storage
 from ..core.progress import progress_bar
 
-
 BACKENDS = ("local", "ray")
 
 

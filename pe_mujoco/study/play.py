@@ -46,14 +46,19 @@ class _Counted:
 
 def evaluate_pair(config: RunConfig, pursuer, evader, start):
     """One recorded game from `start` (x, y) in config.mode with config.physics, at most
-    config.eval_plays periods: (capture time in s or None, poses (plays + 1, 2, 3))."""
+    config.eval_plays periods: (capture time in s or None, poses (plays + 1, 2, 3), failure).
+
+    failure is None, or the reason the game failed (a diverged or invalid world): a failed game
+    is neither a capture nor an escape, and its capture time is None."""
     game = BatchedGame(config.game, 1, config.mode, config.physics)
     try:
         rollout = play_games(game, pursuer, evader, np.asarray(start, dtype=float)[None, :], config.eval_plays, record=True)
     finally:
         game.close()
     capture = rollout.capture_time[0]
-    return (float(capture) if np.isfinite(capture) else None), rollout.trajectory[: rollout.plays[0] + 1, 0]
+    failure = str(rollout.failure_reason[0]) if rollout.failed[0] else None
+    captured = bool(rollout.captured[0])
+    return (float(capture) if captured else None), rollout.trajectory[: rollout.plays[0] + 1, 0], failure
 
 
 @dataclass
@@ -62,9 +67,13 @@ class Game:
     capture_time_s: float | None
     path: np.ndarray                  # (plays + 1, 2, 3)
     horizon_s: float
+    failure: str | None = None        # why the game failed (diverged physics), else None
+    plays_limit: int = 1              # the horizon in periods (horizon_s / control period)
 
     @property
     def outcome(self) -> str:
+        if self.failure is not None:
+            return f"FAILED after {(len(self.path) - 1) * self.horizon_s / max(1, self.plays_limit):.2f} s: {self.failure} (not a result)"
         if self.capture_time_s is not None:
             return f"captured at {self.capture_time_s:.2f} s"
         return f"evader escaped (no capture within {self.horizon_s:.0f} s)"
@@ -101,17 +110,20 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
         bar = progress_bar(None, desc=f"play ({mode})", quiet=quiet or config.eval_plays < PROGRESS_PLAYS,
                            total=config.eval_plays)
         try:
-            capture, path = evaluate_pair(dataclasses.replace(config, mode=mode), _Counted(pursuer, bar), evader, start)
+            capture, path, failure = evaluate_pair(dataclasses.replace(config, mode=mode), _Counted(pursuer, bar), evader, start)
         finally:
             bar.close()
-        games.append(Game(mode, capture, path, horizon))
+        games.append(Game(mode, capture, path, horizon, failure, config.eval_plays))
     written = []
     if out is not None:
         out = Path(out)
         with outdir.owned(out, "play"):
             written.append(storage.write_json(out / "play.json", {
                 "pursuer": pursuer_spec, "evader": evader_spec, "start": list(start), "modes": modes,
-                "capture_time_s": {g.mode: g.capture_time_s for g in games}, "config": config.to_dict()}))
+                "capture_time_s": {g.mode: g.capture_time_s for g in games},
+                "outcome": {g.mode: "failed" if g.failure else "captured" if g.capture_time_s is not None else "escaped"
+                            for g in games},
+                "failure": {g.mode: g.failure for g in games if g.failure}, "config": config.to_dict()}))
             written.append(storage.write_npz(out / "trajectory.npz", **{g.mode: g.path for g in games}))
             written.append(draw_paths(out / "paths.png", games, labels))
     if video is not None:

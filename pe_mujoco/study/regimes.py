@@ -49,6 +49,7 @@ from ..core.config import (
 from . import jobs as job_runner
 from . import stats
 from .checkpoint import fingerprint
+from .techniques import LABELS
 
 G = 9.81
 PAIRS_LEARNED = ("qlbgfc", "reward_ga", "qlambda")
@@ -201,7 +202,7 @@ def probe(game: GameConfig, physics: PhysicsConfig) -> dict:
     try:
         for _ in range(PROBE_PERIODS):
             sim_game.step([limits[PURSUER]], [limits[EVADER]])
-            if sim_game.simulator.failed[0]:
+            if sim_game.failed[0]:
                 break
             poses.append(sim_game.simulator.poses[0].copy())
             slip.append(sim_game.simulator.lateral_slip()[0].copy())
@@ -266,9 +267,8 @@ def _play(game_config: GameConfig, physics: PhysicsConfig, mode: str, pair, star
             frames.append(obs.poses)
             if mode == "physics":
                 slip = np.maximum(slip, np.abs(game.simulator.lateral_slip()[active]).max(axis=0, initial=0.0))
-        failed = getattr(game.simulator, "failed", np.zeros(len(starts), dtype=bool))
         return {"capture_time": game.capture_time.copy(), "paths": np.stack(frames), "plays": played,
-                "peak_slip": slip, "failed": np.asarray(failed).copy()}
+                "peak_slip": slip, "failed": game.failed.copy()}
     finally:
         game.close()
 
@@ -455,6 +455,45 @@ def draw(out: Path, study: dict) -> list[str]:
             fig.savefig(folder / name, dpi=120)
             plt.close(fig)
             written.append(f"figures/{name}")
+    pairs = list(points[0]["pairs"]) if points else []
+    if len(pairs) > 1:                    # every pair side by side: the path gap and the two capture rates
+        from matplotlib.colors import LogNorm
+        for group in groups:
+            chosen = [p for p in points if tuple(p["values"][k] for k in rest) == group]
+            gaps = np.full((len(pairs), len(ys), len(xs)), np.nan)
+            rates = np.full((len(pairs), len(ys), len(xs), 2), np.nan)
+            for p in chosen:
+                i = ys.index(p["values"][y_key]) if y_key else 0
+                j = xs.index(p["values"][x_key])
+                for n, pair in enumerate(pairs):
+                    gaps[n, i, j] = _gap_value(p, pair)
+                    rates[n, i, j] = [p["pairs"][pair][mode]["capture_rate"]["rate"] for mode in MODES]
+            finite = gaps[np.isfinite(gaps) & (gaps > 0)]
+            norm = LogNorm(vmin=max(finite.min(), 1e-3), vmax=max(finite.max(), 1e-2)) if finite.size else None
+            fig, axes = plt.subplots(1, len(pairs), figsize=(0.4 + (1.3 * len(xs) + 0.6) * len(pairs), 1.6 + 1.0 * len(ys)),
+                                     squeeze=False)
+            for n, (pair, ax) in enumerate(zip(pairs, axes[0])):
+                image = ax.imshow(gaps[n], cmap="magma_r", norm=norm, aspect="auto", origin="lower")
+                for (i, j), v in np.ndenumerate(gaps[n]):
+                    if np.isfinite(v):
+                        k, ph = rates[n, i, j]
+                        dark = norm is not None and norm(v) > 0.55
+                        ax.text(j, i, f"{v:.2f} m\n{k:.0%}→{ph:.0%}", ha="center", va="center", fontsize=7,
+                                color="white" if dark else "black")
+                ax.set_xticks(range(len(xs)), [str(x) for x in xs])
+                ax.set_xlabel(x_key)
+                ax.set_yticks(range(len(ys)), [str(y) for y in ys] if y_key and n == 0 else [""] * len(ys))
+                if y_key and n == 0:
+                    ax.set_ylabel(y_key)
+                ax.set_title(LABELS.get(pair, pair), fontsize=9)
+            suffix = "" if not rest else "_" + "_".join(f"{k}={v}" for k, v in zip(rest, group))
+            fig.suptitle("kinematic-physics path gap [m] per pair (log colour); capture rate kinematic→physics"
+                         + (f"; {suffix[1:]}" if suffix else ""), fontsize=9)
+            fig.colorbar(image, ax=list(axes[0]), shrink=0.9, label="path gap [m]")
+            name = f"heatmap_gap_pairs{suffix}.png".replace("/", "-")
+            fig.savefig(folder / name, dpi=120, bbox_inches="tight")
+            plt.close(fig)
+            written.append(f"figures/{name}")
     # achieved radius against the friction demand at the speed each car kept, with the Coulomb bound:
     # R >= v^2 / (mu g), i.e. R / R_ideal >= v^2 tan(u) / (L mu g)
     fig, ax = plt.subplots(figsize=(5.5, 4))
@@ -561,6 +600,15 @@ def point_reading(point: dict) -> str:
             f"capture rate {_fmt(rate_k, '.0%')} ideal vs {_fmt(rate_p, '.0%')} physics)")
     if reasons:
         text += ": " + "; ".join(reasons)
+    learned = []
+    for name, entry in point["pairs"].items():
+        if name == "classical":
+            continue
+        k, ph = (entry[mode]["capture_rate"]["rate"] for mode in MODES)
+        learned.append(f"{LABELS.get(name, name)} {_fmt(k, '.0%')} → {_fmt(ph, '.0%')}, paths "
+                       f"{_fmt(entry['gap']['path_gap_m']['mean'])} m apart")
+    if learned:
+        text += ". Learned pairs, capture rate ideal → physics: " + "; ".join(learned)
     return text + "."
 
 

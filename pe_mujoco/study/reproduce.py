@@ -21,13 +21,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import driver, figures, report
-from . import techniques as tech
 from ..control.fuzzy import decision_table
 from ..control.policies import ClassicalPolicy, SharpTurnEvader
 from ..core import files as storage
 from ..core.config import EVADER, PURSUER, ROLES, RunConfig
-from . import outdir, validation
+from . import driver, figures, outdir, report, validation
+from . import techniques as tech
 from .play import evaluate_pair
 
 TECHNIQUES = tech.NAMES
@@ -91,17 +90,27 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
     # Evaluation from the paper's start (Fig. 7, 8)
     players = {name: driver.policies_of(name, trained, config) for name in tech.NAMES}
     eval_start = game.eval_evader_start
-    capture_time, paths = {}, {}
+    capture_time, paths, failures = {}, {}, {}
     for name, (pursuer, evader) in players.items():
-        capture_time[name], paths[name] = evaluate_pair(config, pursuer, evader, eval_start)
+        capture_time[name], paths[name], failure = evaluate_pair(config, pursuer, evader, eval_start)
+        if failure:
+            failures[name] = failure
     sharp_key = tech.matchup_key("classical", "sharp_turn")
-    sharp_time, paths[sharp_key] = evaluate_pair(config, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game), eval_start)
+    sharp_time, paths[sharp_key], failure = evaluate_pair(config, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game),
+                                                          eval_start)
+    if failure:
+        failures[sharp_key] = failure
+    if failures:
+        log(f"warning: {len(failures)} evaluation game(s) failed (diverged physics), reported as failures: {sorted(failures)}")
     storage.write_npz(out / "trajectories.npz", **paths)
 
     results = {
         "mode": config.mode, "scale": config.scale, "seed": config.seed,
         "eval_start": list(eval_start), "eval_horizon_s": config.eval_plays * game.control_period,
-        "capture_time_s": capture_time,
+        "capture_time_s": capture_time,       # null: the evader escaped, or the game failed (see outcome)
+        "outcome": {name: "failed" if name in failures else "captured" if capture_time[name] is not None else "escaped"
+                    for name in capture_time},
+        "failures": failures,                 # technique (or matchup) -> why its game failed
         "baselines": {f"{sharp_key}_s": sharp_time},
         "learning_time_s": learning_time,
         "q_norm_final": {ROLES[r]: float(phase1.q_norm[-1, r]) for r in (PURSUER, EVADER)},

@@ -91,9 +91,7 @@ class HeldoutGames:
     def play(self, pursuer, evader, *, record: bool = False):
         """(rollout, failed (B,))."""
         rollout = play_games(self.game, pursuer, evader, self.starts, self.config.eval_plays, record=record)
-        failed = getattr(self.game.simulator, "failed", None)
-        failed = np.zeros(len(self.starts), dtype=bool) if failed is None else np.asarray(failed, dtype=bool).copy()
-        return rollout, failed
+        return rollout, rollout.failed.copy()
 
     def close(self) -> None:
         self.game.close()
@@ -272,6 +270,15 @@ def _ci(entry: dict, fmt) -> str:
     return f"{fmt(entry['mean'])} ± {fmt(entry['half_width'])}"
 
 
+def _rate(entry: dict) -> str:
+    """A capture rate over seeds: mean, and the range over seeds (min–max)."""
+    if entry["mean"] is None:
+        return "–"
+    if entry["min"] == entry["max"]:
+        return f"{_pct(entry['mean'])} (all seeds)" if entry["n"] > 1 else _pct(entry["mean"])
+    return f"{_pct(entry['mean'])} ({_pct(entry['min'])}–{_pct(entry['max'])})"
+
+
 def caveat(game_config) -> str:
     """The geometry of the paper's start: why (6, 7) alone says little."""
     x, y = game_config.eval_evader_start
@@ -287,21 +294,20 @@ def headline(summary: dict) -> list[str]:
     """The across-seeds sentences that lead summary.md, report.md and the README."""
     k = len(summary["seeds"])
     agg, n = summary["aggregate"]["heldout"], summary["heldout_starts"]
+    span = lambda e: _pct(e["min"]) if e["min"] == e["max"] else f"{_pct(e['min'])}–{_pct(e['max'])}"   # noqa: E731
+    secs = lambda e: _ci(e, lambda v: f"{v:.1f}") + " s"                                          # noqa: E731
+    classical = agg["classical_vs_classical"]
     lines = []
     for learned, label in (("qlbgfc", "QLBGFC"), ("reward_ga", "reward-based GA")):
         p = agg[tech.matchup_key(learned, "classical")]
         e = agg[tech.matchup_key("classical", learned)]
-        rate, time = p["capture_rate"], p["capture_time_mean_s"]
-        caught = e["capture_rate"]
         lines.append(
-            f"- The learned **{label}** pursuer captures the classical evader from {_pct(rate['min'])}"
-            + ("" if rate["min"] == rate["max"] else f"–{_pct(rate['max'])}")
-            + f" of the {n} held-out starts in every one of the {k} seeds (mean {_pct(rate['mean'])}), "
-            f"in {_ci(time, lambda v: f'{v:.1f}')} s on average (classical pursuer: "
-            f"{_ci(agg['classical_vs_classical']['capture_time_mean_s'], lambda v: f'{v:.1f}')} s). "
-            f"The learned {label} evader is caught by the classical pursuer from {_pct(caught['min'])}–{_pct(caught['max'])} "
-            f"of them across seeds (mean {_pct(caught['mean'])}; the classical evader: "
-            f"{_pct(agg['classical_vs_classical']['capture_rate']['mean'])}).")
+            f"- The learned **{label}** pursuer captures the classical evader from {span(p['capture_rate'])} of the "
+            f"{n} held-out starts in each of the {k} seeds (mean {_pct(p['capture_rate']['mean'])}), in "
+            f"{secs(p['capture_time_mean_s'])} on average (the classical pursuer: {_pct(classical['capture_rate']['mean'])} "
+            f"in {secs(classical['capture_time_mean_s'])}). The learned {label} evader is caught by the classical pursuer "
+            f"from {span(e['capture_rate'])} of them across seeds (mean {_pct(e['capture_rate']['mean'])}, in "
+            f"{secs(e['capture_time_mean_s'])}).")
     return lines
 
 
@@ -315,13 +321,12 @@ def summary_markdown(summary: dict, game_config) -> str:
              f"{summary['horizon_s']:.0f} s. Means are over seeds with a 95% Student-t interval (±).", ""]
     lines += headline(summary)
     lines += ["", f"- {caveat(game_config)}", "",
-              "## Held-out capture rate, pursuer (rows) against evader (columns), mean over seeds", "",
+              "## Held-out capture rate, pursuer (rows) against evader (columns): mean over seeds (range over seeds)", "",
               "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |",
               "|---|" + "---|" * len(names)]
     for p in names:
         lines.append(f"| {tech.LABELS[p]} | " + " | ".join(
-            f"{_ci(agg['heldout'][tech.matchup_key(p, e)]['capture_rate'], _pct)} "
-            f"(min {_pct(agg['heldout'][tech.matchup_key(p, e)]['capture_rate']['min'])})" for e in names) + " |")
+            _rate(agg["heldout"][tech.matchup_key(p, e)]["capture_rate"]) for e in names) + " |")
     lines += ["", "## Held-out mean capture time (s, over the captures), mean over seeds", "",
               "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |", "|---|" + "---|" * len(names)]
     for p in names:
@@ -342,9 +347,9 @@ def summary_markdown(summary: dict, game_config) -> str:
                                                                             "reward_ga_vs_classical", "classical_vs_reward_ga"))
                      + f" | {entry['path_gap_to_classical_m']['heldout'].get('qlbgfc', float('nan')):.2f} |")
     cap = agg["capture_time_s"]
-    lines.append("| mean ± 95% | " + " | ".join(
+    lines.append("| mean (± 95%; rates: range) | " + " | ".join(
         _ci(cap[m], lambda v: f"{v:.2f} s") + (f" ({cap[m]['escapes']} escapes)" if cap[m]["escapes"] else "") for m in names)
-        + " | " + " | ".join(_ci(agg["heldout"][key]["capture_rate"], _pct) for key in (
+        + " | " + " | ".join(_rate(agg["heldout"][key]["capture_rate"]) for key in (
             "qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga"))
         + f" | {_ci(agg['path_gap_to_classical_m']['heldout'].get('qlbgfc', {'mean': None}), lambda v: f'{v:.2f}')} |")
     lines += ["", "Capture times from (6, 7): the mean is over the seeds with a capture; escapes are counted beside it.", "",
@@ -367,6 +372,8 @@ def selection_markdown(summary: dict) -> list[str]:
              f"reward_ga.select = `{used['reward_ga']}`. The other option's controllers come from the same final "
              "populations (selection does not change training), so the two columns are paired seed by seed.", "",
              "| held-out figure | validation | last | seeds where validation is better / worse |", "|---|---|---|---|"]
+    better_time = {"qlbgfc_vs_classical": -1, "reward_ga_vs_classical": -1, "classical_vs_qlbgfc": +1,
+                   "classical_vs_reward_ga": +1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
     better_if = {"qlbgfc_vs_classical": +1, "reward_ga_vs_classical": +1, "classical_vs_qlbgfc": -1,
                  "classical_vs_reward_ga": -1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
     for key in SELECTION_KEYS:
@@ -381,9 +388,22 @@ def selection_markdown(summary: dict) -> list[str]:
                 losses += (v - last) * sign < -1e-12
         judged = f"{wins} / {losses}" if sign else "– (self-play)"
         lines.append(f"| capture rate, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
-                     f"{_ci(sel['validation'][key]['capture_rate'], _pct)} | {_ci(sel['last'][key]['capture_rate'], _pct)} | {judged} |")
-    lines += ["", "A learned pursuer is better with a higher rate against the classical evader; a learned evader with a "
-              "lower rate against the classical pursuer."]
+                     f"{_rate(sel['validation'][key]['capture_rate'])} | {_rate(sel['last'][key]['capture_rate'])} | {judged} |")
+        sign = better_time[key]
+        wins = losses = 0
+        for entry in summary["per_seed"]:
+            v = entry["selection"]["heldout"]["validation"][key]["capture_time_mean_s"]
+            last = entry["selection"]["heldout"]["last"][key]["capture_time_mean_s"]
+            if sign and v is not None and last is not None:
+                wins += (v - last) * sign > 1e-9
+                losses += (v - last) * sign < -1e-9
+        judged = f"{wins} / {losses}" if sign else "– (self-play)"
+        fmt = lambda v: f"{v:.1f} s"   # noqa: E731
+        lines.append(f"| mean capture time, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
+                     f"{_ci(sel['validation'][key]['capture_time_mean_s'], fmt)} | "
+                     f"{_ci(sel['last'][key]['capture_time_mean_s'], fmt)} | {judged} |")
+    lines += ["", "A learned pursuer is better with a higher rate and a shorter time against the classical evader; a "
+              "learned evader with a lower rate and a longer time against the classical pursuer."]
     return lines
 
 

@@ -39,8 +39,13 @@ def mean_ci(samples) -> dict:
     return {"n": n, "mean": mean, "ci95": [mean - half, mean + half], "half_width": half}
 
 
-def capture_rate(capture_times) -> dict:
-    """Share of games that ended in capture (a capture time is finite; NaN is an escape)."""
+def capture_rate(capture_times, failed=None) -> dict:
+    """Share of the games played to an outcome that ended in capture (a capture time is finite;
+    NaN is an escape). Failed games (a diverged world, `failed` True) are neither: they are counted
+    on their own and left out of the rate."""
     times = np.asarray(capture_times, dtype=float)
-    captured = int(np.isfinite(times).sum())
-    return {"captured": captured, "games": int(times.size), "rate": captured / times.size if times.size else None}
+    failed = np.zeros(times.shape, dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
+    played = times[~failed]
+    captured = int(np.isfinite(played).sum())
+    return {"captured": captured, "escaped": int(played.size - captured), "failed": int(failed.sum()),
+            "games": int(times.size), "rate": captured / played.size if played.size else None}

@@ -158,7 +158,7 @@ def check_overrides(config: RunConfig, overrides: dict) -> None:
 
 def apply_overrides(config: RunConfig, overrides: dict) -> RunConfig:
     """with_overrides, with every key and type checked first and the result bounded."""
-    overrides = dict(overrides or {})
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in dict(overrides or {}).items()}  # as config.json loads
     check_overrides(config, overrides)
     try:
         config = with_overrides(config, overrides)
@@ -181,15 +181,15 @@ def check_run_config(config: RunConfig) -> RunConfig:
         raise ConfigError(f"qlambda.state_step = {q.state_step!r} (state_limit {q.state_limit!r}) gives {per_axis} states "
                           f"per input, a Q table beyond the {MAX_Q_ENTRIES:,} entries allowed")
     if round(ratio) + 1 < MIN_STATES_PER_AXIS:
-        raise ConfigError(f"qlambda.state_step = {q.state_step!r} leaves a single state per input; it must be at most "
-                          f"2 x state_limit = {2 * q.state_limit:g} for {MIN_STATES_PER_AXIS} states")
+        raise ConfigError(f"qlambda.state_step = {q.state_step!r} leaves a single state per input; it must be below "
+                          f"4 x state_limit = {4 * q.state_limit:g} for {MIN_STATES_PER_AXIS} states")
     states = (int(round(ratio)) + 1) ** 2
     for role, limit in zip(("pursuer", "evader"), config.game.steer_limits):
         count = 2 * limit / q.action_step
         actions = int(round(count)) + 1 if math.isfinite(count) else math.inf
         if actions < MIN_ACTIONS:
             raise ConfigError(f"qlambda.action_step = {q.action_step!r} leaves the {role} a single action (steering "
-                              f"range +-{limit:g} rad); it must be at most {limit:g} rad for 2 actions")
+                              f"range +-{limit:g} rad); it must be below {4 * limit:g} rad for 2 actions")
         if states * actions > MAX_Q_ENTRIES:
             raise ConfigError(f"qlambda.state_step = {q.state_step!r} and action_step = {q.action_step!r} give the "
                               f"{role} a Q table of {states:,} x {actions:,} entries; at most {MAX_Q_ENTRIES:,} allowed")
