@@ -19,18 +19,39 @@ from pathlib import Path
 import numpy as np
 
 
-def make_env_fn(learner: str, mode: str, opponent: str, time_limit: float, seed: int):
+def make_env_fn(learner: str, mode: str, opponent: str, time_limit: float, seed: int, observation: str = "relative"):
     def make():
         from pe_mujoco.gym import ChaseEnv
         env = ChaseEnv(learner=learner, mode=mode, opponent=opponent, normalize_actions=True,
-                       observation="relative", dtype=np.float32, time_limit=time_limit)
+                       observation=observation, dtype=np.float32, time_limit=time_limit)
         env.reset(seed=seed)
         return env
     return make
 
 
+def check_export(model, venv, policy, learner: str, mode: str, opponent: str, observation: str, seed: int,
+                 plays: int = 200) -> float:
+    """Largest |exported action - model.predict(VecNormalize(obs), deterministic=True)| (normalised action
+    units) over `plays` observations of a game driven by the exported policy."""
+    from pe_mujoco.gym import ChaseEnv
+    env = ChaseEnv(learner=learner, mode=mode, opponent=opponent, normalize_actions=True, observation=observation,
+                   dtype=np.float32, time_limit=60.0)
+    obs, _ = env.reset(seed=seed)
+    worst = 0.0
+    for _ in range(plays):
+        expected, _ = model.predict(venv.normalize_obs(obs[None]), deterministic=True)
+        steering = np.asarray(policy(env.env.task.game.observation()), dtype=np.float64)
+        worst = max(worst, float(np.max(np.abs(steering / env.limit - expected[0]))))
+        obs, _, terminated, truncated, _ = env.step(expected[0])
+        if terminated or truncated:
+            obs, _ = env.reset()
+    env.close()
+    return worst
+
+
 def evaluate(policy, learner: str, mode: str, opponent: str, starts: int, time_limit: float, seed: int) -> dict:
-    """Play the saved policy (numpy, as `play` would) from `starts` held-out random starts."""
+    """Play a policy (the saved file through pe_mujoco's loader, as `play` would) from `starts` held-out
+    random starts: the training environments' game (same task, opponent and start distribution)."""
     from pe_mujoco.gym import ChaseEnv
     env = ChaseEnv(learner=learner, mode=mode, opponent=opponent, normalize_actions=True, observation="relative",
                    dtype=np.float32, time_limit=time_limit)
@@ -60,9 +81,24 @@ def main(argv=None) -> int:
     parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
     parser.add_argument("--n-steps", type=int, default=512, help="PPO rollout length per environment")
     parser.add_argument("--batch-size", type=int, default=64)
-    parser.add_argument("--time-limit", type=float, default=30.0, help="episode length in s")
+    parser.add_argument("--n-epochs", type=int, default=10)
+    parser.add_argument("--gamma", type=float, default=0.99)
+    parser.add_argument("--gae-lambda", type=float, default=0.95)
+    parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--ent-coef", type=float, default=0.0)
+    parser.add_argument("--log-std-init", type=float, default=-1.0,
+                        help="initial log std of the Gaussian actions (normalised units; SB3's default is 0)")
+    parser.add_argument("--net", default="64,64", help="hidden layer sizes of the actor and the critic")
+    parser.add_argument("--observation", choices=["relative", "absolute"], default="relative")
+    parser.add_argument("--time-limit", type=float, default=30.0, help="episode length in s (training and evaluation)")
+    parser.add_argument("--train-time-limit", type=float, default=None, help="training episode length in s (default --time-limit)")
+    parser.add_argument("--eval-mode", choices=["kinematic", "physics"], nargs="+", default=None,
+                        help="modes to evaluate the saved policy in (default: --mode)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-starts", type=int, default=40, help="held-out random starts to score the policy on")
+    parser.add_argument("--eval-seed", type=int, default=10_000,
+                        help="held-out start i is the random start of reset(seed=EVAL_SEED + i), "
+                             "the same for every training seed")
     parser.add_argument("--out", default="runs/sb3/ppo_policy.json", help="the policy file (kind sb3) to write")
     parser.add_argument("--compare", nargs="*", default=["classical"], metavar="POLICY",
                         help="policies for the learner's robot scored on the same held-out starts (names or files)")
@@ -79,31 +115,39 @@ def main(argv=None) -> int:
 
     role = ROLES.index(args.learner)
     vec_cls = SubprocVecEnv if args.subproc else DummyVecEnv
-    venv = make_vec_env(make_env_fn(args.learner, args.mode, args.opponent, args.time_limit, args.seed),
+    train_time_limit = args.time_limit if args.train_time_limit is None else args.train_time_limit
+    venv = make_vec_env(make_env_fn(args.learner, args.mode, args.opponent, train_time_limit, args.seed, args.observation),
                         n_envs=args.envs, seed=args.seed, vec_env_cls=vec_cls)
-    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=0.99)
-    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, seed=args.seed, verbose=0,
-                device="cpu")
+    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=args.gamma)
+    net = [int(size) for size in args.net.split(",") if size]
+    model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
+                gamma=args.gamma, gae_lambda=args.gae_lambda, learning_rate=args.learning_rate, ent_coef=args.ent_coef,
+                policy_kwargs={"log_std_init": args.log_std_init, "net_arch": {"pi": net, "vf": net}},
+                seed=args.seed, verbose=0, device="cpu")
     start = time.perf_counter()
     model.learn(total_timesteps=args.timesteps)
     learning_time = time.perf_counter() - start
     game = GameConfig()                  # the game the environments run (no overrides here)
-    out = save_sb3_policy(Path(args.out), role, model, game, observation="relative", normalize_actions=True,
+    out = save_sb3_policy(Path(args.out), role, model, game, observation=args.observation, normalize_actions=True,
                           vec_normalize=venv, technique="ppo")
-    venv.close()
-    print(f"trained PPO for the {args.learner} ({args.mode}) for {args.timesteps} steps in {learning_time:.1f} s; "
-          f"saved {out}")
+    std = float(np.exp(model.policy.log_std.detach().cpu().numpy()).mean())
+    print(f"trained PPO for the {args.learner} ({args.mode}) for {args.timesteps} steps in {learning_time:.1f} s "
+          f"(final action std {std:.3f} in normalised units); saved {out}")
 
-    from pe_mujoco.control.sb3_policy import load_sb3_policy
-    policy = load_sb3_policy(out, role, game)
-    score = evaluate(policy, args.learner, args.mode, args.opponent, args.eval_starts, args.time_limit,
-                     seed=10_000 + args.seed)
-    report(f"held-out ({args.mode}, {args.eval_starts} random starts, opponent {args.opponent}): ppo", score, args.learner)
     from pe_mujoco.control.policy_files import load_policy
-    for spec in args.compare:
-        other = evaluate(load_policy(spec, role, game), args.learner, args.mode, args.opponent, args.eval_starts,
-                         args.time_limit, seed=10_000 + args.seed)
-        report(f"  same starts: {Path(spec).stem}", other, args.learner)
+    policy = load_policy(str(out), role, game)            # the saved file, as `play --pursuer FILE` plays it
+    worst = check_export(model, venv, policy, args.learner, args.mode, args.opponent, args.observation, seed=99)
+    venv.close()
+    print(f"export check: saved policy vs model.predict(deterministic=True), max |difference| {worst:.1e}")
+    for mode in args.eval_mode or [args.mode]:
+        label = f"held-out ({mode}, {args.eval_starts} random starts, opponent {args.opponent})"
+        score = evaluate(policy, args.learner, mode, args.opponent, args.eval_starts, args.time_limit,
+                         seed=args.eval_seed)
+        report(f"{label}: ppo", score, args.learner)
+        for spec in args.compare:
+            other = evaluate(load_policy(spec, role, game), args.learner, mode, args.opponent, args.eval_starts,
+                             args.time_limit, seed=args.eval_seed)
+            report(f"  same starts: {Path(spec).stem}", other, args.learner)
     return 0
 
 

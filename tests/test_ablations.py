@@ -133,3 +133,38 @@ def test_each_option_changes_what_is_learned():
     for other in (play, difference):
         for role in (0, 1):
             assert not np.array_equal(base.q_tables[role], other.q_tables[role])
+
+
+def test_the_curve_shape_of_a_rise_that_levels_off_and_of_an_early_peak():
+    from pe_mujoco.study.report import q_curve_shape
+    rise = np.concatenate([np.linspace(0.0, 10.0, 11)[1:], np.full(20, 10.0)])    # 1 ... 10, then flat
+    shape = q_curve_shape(rise)
+    assert shape["rising_share"] == 1.0 and shape["peak_over_final"] == 1.0
+    assert shape["levels_off_episode"] == 10                   # 9.5 (episode 10) onward is within 5% of 10
+    peak = q_curve_shape(np.array([5.0, 20.0, 12.0, 10.0, 10.0, 10.0]))
+    assert peak["peak_over_final"] == 2.0 and peak["levels_off_episode"] == 4
+    assert peak["rising_share"] == pytest.approx(3 / 5)         # flat steps count as not falling
+
+
+def test_n_eff_is_the_final_l1_norm_over_the_largest_value_over_training():
+    from pe_mujoco.study.report import q_statistics
+    q_norm = np.array([[4.0, 1.0], [30.0, 6.0]])
+    q_min = np.array([[-3.0, -0.5], [-1.0, -0.2]])
+    q_max = np.array([[1.0, 0.1], [2.0, 0.3]])
+    stats = q_statistics(q_norm, q_min, q_max)
+    assert stats["pursuer"]["n_eff"] == 10.0 and stats["pursuer"]["n_eff_final"] == 15.0
+    assert stats["evader"]["n_eff"] == 12.0 and stats["evader"]["n_eff_final"] == 20.0
+    assert stats["pursuer"]["q_range"] == [-3.0, 2.0] and stats["pursuer"]["q_range_final"] == [-1.0, 2.0]
+
+
+def test_the_report_names_this_runs_reading_and_the_measured_comparison():
+    from pe_mujoco.study import report
+    text = "\n".join(report.q_ablation_lines(preset("paper")))
+    assert "This run's reading: **episode/paper** (the paper's, the default)" in text
+    for alpha_schedule, reward in report.Q_READINGS:
+        assert f"| {alpha_schedule}/{reward} |" in text
+    assert report.Q_ABLATIONS_COMMAND in text
+    # the documented verdict is the one its figures give
+    assert f"**{report.closest_reading(report.Q_ABLATIONS['aggregate'])}** comes closest" in text
+    played = "\n".join(report.q_ablation_lines(with_overrides(preset("paper"), {"game.reward": "difference"})))
+    assert "This run's reading: **episode/difference** (an ablation" in played

@@ -101,8 +101,9 @@ def export_actor(model) -> tuple[list, str]:
 def save_sb3_policy(path, role: int, model, game: GameConfig, *, observation: str, normalize_actions: bool,
                     vec_normalize=None, technique: str = "ppo"):
     """Write an SB3 model's actor (and the VecNormalize observation statistics) as a policy file of kind "sb3"."""
-    from .policy_files import POLICY_FORMAT, POLICY_FORMAT_VERSION
     import dataclasses
+
+    from .policy_files import POLICY_FORMAT, POLICY_FORMAT_VERSION
     layers, activation = export_actor(model)
     data = {"format": POLICY_FORMAT, "format_version": POLICY_FORMAT_VERSION, "kind": "sb3", "role": ROLES[role],
             "game": dataclasses.asdict(game), "technique": technique, "observation": observation,
@@ -126,8 +127,8 @@ def sb3_policy_from_data(data: dict, role: int, game: GameConfig) -> SB3Policy:
 
 def load_sb3_policy(path, role: int, game: GameConfig) -> SB3Policy:
     """An SB3Policy from a policy file of kind "sb3" (``load_policy`` reads these too)."""
-    from .policy_files import POLICY_FORMAT, PolicyFileError
     from ..core.files import CorruptFileError, read_json
+    from .policy_files import POLICY_FORMAT, PolicyFileError
     try:
         data = read_json(path)
     except CorruptFileError as error:

@@ -191,7 +191,7 @@ class BatchedGame:
         """Take the end state of games a compiled fast path played from the last reset (all of
         them to the end): poses (B, 2, 3), plays (B,) each game played, delta and delta_rate (B, 2),
         distance, captured and capture_time (B,). The game is left as the plain loop of steps
-        would leave it."""
+        would leave it (previous_reward aside: the games are over, and reset() starts it at 0)."""
         plays = np.asarray(plays)
         if plays.shape != (self.batch_size,) or np.any(plays > self.max_plays):
             raise ValueError(f"plays must have shape ({self.batch_size},) and be <= max_plays")
