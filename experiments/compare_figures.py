@@ -7,8 +7,8 @@ pe_mujoco.study.techniques).
 import argparse
 from pathlib import Path
 
-from pe_mujoco.study import compare_plots
 from pe_mujoco.core import files as storage
+from pe_mujoco.study import compare_plots
 
 
 def main() -> None:

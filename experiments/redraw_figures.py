@@ -7,10 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pe_mujoco.study import figures
-from pe_mujoco.study import report
 from pe_mujoco.core import files as storage
 from pe_mujoco.core.config import ROLES, RunConfig
+from pe_mujoco.study import figures, report
 
 
 def main() -> None:

@@ -3,11 +3,20 @@ vector environments, for the pursuer against the classical evader or for the eva
 classical pursuer, in either mode. Saves a policy file of kind "sb3" that `play` and `compare` load.
 
     pip install -e ".[rl]"
-    python experiments/sb3_ppo.py --learner pursuer --mode kinematic --timesteps 200000 --out runs/sb3/ppo_pursuer.json
-    python experiments/sb3_ppo.py --learner evader --mode physics --envs 8 --out runs/sb3/ppo_evader.json
+    python experiments/sb3_ppo.py --learner pursuer --mode kinematic --eval-mode kinematic physics \
+        --out runs/sb3/ppo_pursuer.json --compare classical runs/paper/policies/qlbgfc_pursuer.json
+    python experiments/sb3_ppo.py --learner evader --mode physics --envs 8 --subproc --out runs/sb3/ppo_evader.json
 
-It ends with the held-out score of the saved policy (random starts from another seed than
-training's): the capture rate and mean capture time (pursuer), or the escape rate (evader).
+It checks that the saved file acts as `model.predict(..., deterministic=True)`, then scores the
+saved file, loaded as `play` loads it, on held-out random starts (reset seeds EVAL_SEED + i, never
+met in training): the capture rate and mean capture time (pursuer), or the escape rate (evader).
+
+The defaults (gamma 0.95, learning rate 1e-3, 4 x 1024-step rollouts, gSDE exploration, 120k
+steps) are what made PPO capture at all: with SB3's defaults (gamma 0.99, white Gaussian noise of
+std 1 in normalised units, i.e. +-0.5 rad of the pursuer's +-0.5 rad steering, every 0.1 s) the
+deterministic policy learns to aim off the evader by 0.1-0.5 rad and circles it at 0.2-0.7 m,
+never inside the 0.1 m capture radius: eq. (8)'s closing-speed reward changes by under 1 % for
+such an offset, and a near miss costs less than one reward unit.
 """
 from __future__ import annotations
 
@@ -55,20 +64,24 @@ def evaluate(policy, learner: str, mode: str, opponent: str, starts: int, time_l
     from pe_mujoco.gym import ChaseEnv
     env = ChaseEnv(learner=learner, mode=mode, opponent=opponent, normalize_actions=True, observation="relative",
                    dtype=np.float32, time_limit=time_limit)
-    captures, times = 0, []
+    captures, times, closest = 0, [], []
     for episode in range(starts):
         env.reset(seed=seed + episode)
-        done = False
+        done, nearest = False, np.inf
         while not done:
             steering = policy(env.env.task.game.observation())      # rad, as play/compare drive it
             _, _, terminated, truncated, info = env.step(np.asarray(steering) / env.limit)
+            nearest = min(nearest, float(env.env.task.game.distance[0]))
             done = terminated or truncated
         if terminated:
             captures += 1
             times.append(info["time"])
+        else:
+            closest.append(nearest)
     env.close()
     return {"starts": starts, "captures": captures, "capture_rate": captures / starts,
-            "mean_capture_time_s": float(np.mean(times)) if times else None}
+            "mean_capture_time_s": float(np.mean(times)) if times else None,
+            "median_closest_approach_m": float(np.median(closest)) if closest else None}
 
 
 def main(argv=None) -> int:
@@ -76,18 +89,21 @@ def main(argv=None) -> int:
     parser.add_argument("--learner", choices=["pursuer", "evader"], default="pursuer")
     parser.add_argument("--mode", choices=["kinematic", "physics"], default="kinematic")
     parser.add_argument("--opponent", default="classical", help="the other robot: classical, sharp-turn or a policy file")
-    parser.add_argument("--timesteps", type=int, default=200_000)
+    parser.add_argument("--timesteps", type=int, default=120_000)
     parser.add_argument("--envs", type=int, default=4, help="vector environments")
     parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
-    parser.add_argument("--n-steps", type=int, default=512, help="PPO rollout length per environment")
+    parser.add_argument("--n-steps", type=int, default=1024, help="PPO rollout length per environment")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--n-epochs", type=int, default=10)
-    parser.add_argument("--gamma", type=float, default=0.99)
+    parser.add_argument("--gamma", type=float, default=0.95)
     parser.add_argument("--gae-lambda", type=float, default=0.95)
-    parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--learning-rate", type=float, default=1e-3)
     parser.add_argument("--ent-coef", type=float, default=0.0)
-    parser.add_argument("--log-std-init", type=float, default=-1.0,
-                        help="initial log std of the Gaussian actions (normalised units; SB3's default is 0)")
+    parser.add_argument("--log-std-init", type=float, default=0.0, help="initial log std of the exploration noise")
+    parser.add_argument("--use-sde", action=argparse.BooleanOptionalAction, default=True,
+                        help="generalised state-dependent exploration, its noise held SDE_SAMPLE_FREQ periods "
+                             "(--no-use-sde: white Gaussian noise every period)")
+    parser.add_argument("--sde-sample-freq", type=int, default=4)
     parser.add_argument("--net", default="64,64", help="hidden layer sizes of the actor and the critic")
     parser.add_argument("--observation", choices=["relative", "absolute"], default="relative")
     parser.add_argument("--time-limit", type=float, default=30.0, help="episode length in s (training and evaluation)")
@@ -122,6 +138,7 @@ def main(argv=None) -> int:
     net = [int(size) for size in args.net.split(",") if size]
     model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
                 gamma=args.gamma, gae_lambda=args.gae_lambda, learning_rate=args.learning_rate, ent_coef=args.ent_coef,
+                use_sde=args.use_sde, sde_sample_freq=args.sde_sample_freq if args.use_sde else -1,
                 policy_kwargs={"log_std_init": args.log_std_init, "net_arch": {"pi": net, "vf": net}},
                 seed=args.seed, verbose=0, device="cpu")
     start = time.perf_counter()
@@ -132,7 +149,7 @@ def main(argv=None) -> int:
                           vec_normalize=venv, technique="ppo")
     std = float(np.exp(model.policy.log_std.detach().cpu().numpy()).mean())
     print(f"trained PPO for the {args.learner} ({args.mode}) for {args.timesteps} steps in {learning_time:.1f} s "
-          f"(final action std {std:.3f} in normalised units); saved {out}")
+          f"(final {'gSDE ' if args.use_sde else ''}exp(log_std) {std:.3f}); saved {out}")
 
     from pe_mujoco.control.policy_files import load_policy
     policy = load_policy(str(out), role, game)            # the saved file, as `play --pursuer FILE` plays it
@@ -154,8 +171,10 @@ def main(argv=None) -> int:
 def report(label: str, score: dict, learner: str) -> None:
     rate, mean = score["capture_rate"], score["mean_capture_time_s"]
     if learner == "pursuer":
+        closest = score["median_closest_approach_m"]
         print(f"{label}: captured {score['captures']}/{score['starts']} ({100 * rate:.0f}%), "
-              f"mean capture time {'-' if mean is None else f'{mean:.2f} s'}")
+              f"mean capture time {'-' if mean is None else f'{mean:.2f} s'}"
+              + ("" if closest is None else f"; the others' median closest approach {closest:.2f} m"))
     else:
         print(f"{label}: escaped {score['starts'] - score['captures']}/{score['starts']} ({100 * (1 - rate):.0f}%)")
 

@@ -15,9 +15,9 @@ import argparse
 import os
 import sys
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ def _common(parser: argparse.ArgumentParser, *, out_default: str | None, study: 
 
 
 def _video_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--camera", default="follow", help="follow (top view keeping both cars in frame), chase, or a model camera (top, evader/chase)")
+    parser.add_argument("--camera", default="follow",
+                        help="follow (top view keeping both cars in frame), chase, or a model camera (top, evader/chase)")
     parser.add_argument("--quality", default="fast", help="fast (no shadows, reflections or multisampling), default, high")
     parser.add_argument("--fps", type=float, default=None, help="frames per second (default 1/T: one frame per period, real time)")
     parser.add_argument("--width", type=int, default=640, help="frame width in pixels (default 640)")
@@ -150,15 +151,8 @@ def cmd_reproduce(args) -> int:
         return _reproduce_seeds(args)
     if args.jobs is not None or args.backend is not None or args.address is not None:
         raise ValueError("--jobs, --backend and --address go with --seeds")
-    video = None if args.no_video else _video_settings(args)
     config = _reproduce_config(args)                      # validated before any work
-    if video is not None:
-        from .envs import gl
-        try:
-            gl.configure(args.gl)
-        except gl.RenderingUnavailable as error:
-            print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
-            video = None
+    video = _reproduce_video(args)
     from .study.reproduce import run
     results = run(config, Path(args.out), quiet=args.quiet, log=_log(args), video=video, resume=args.resume)
     times = results["learning_time_s"]
@@ -169,6 +163,19 @@ def cmd_reproduce(args) -> int:
           f"{times['phase1'] + times['stage1'] + times['stage2']:.1f} s, reward-based GA in {times['reward_ga']:.1f} s; "
           f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
     return 0
+
+
+def _reproduce_video(args) -> dict | None:
+    """The validated video settings of `reproduce`, or None (--no-video, or no GL back-end: a warning)."""
+    video = None if args.no_video else _video_settings(args)
+    if video is not None:
+        from .envs import gl
+        try:
+            gl.configure(args.gl)
+        except gl.RenderingUnavailable as error:
+            print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
+            video = None
+    return video
 
 
 def _reproduce_seeds(args) -> int:
@@ -186,14 +193,7 @@ def _reproduce_seeds(args) -> int:
             raise ValueError(f"--resume continues the study in {args.out} with its saved seeds.json; drop {', '.join(given)}")
     else:
         _config(args, args.scale)                         # validates scale, mode and --set before any work
-    video = None if args.no_video else _video_settings(args)
-    if video is not None:
-        from .envs import gl
-        try:
-            gl.configure(args.gl)
-        except gl.RenderingUnavailable as error:
-            print(f"pe-mujoco reproduce: warning: no video ({error})", file=sys.stderr)
-            video = None
+    video = _reproduce_video(args)
     summary = seeds.run(Path(args.out), seeds=args.seeds, scale=args.scale, mode=args.mode, overrides=dict(args.overrides),
                         backend=args.backend or "local", address=args.address, workers=args.jobs, video=video,
                         quiet=args.quiet, log=_log(args), resume=args.resume)
@@ -403,7 +403,8 @@ COMMANDS = {name: command.run for name, command in SUBCOMMANDS.items()}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="pe-mujoco", description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
+    parser = _Parser(prog="pe-mujoco",
+                     description="Pursuit-evasion of two car-like robots that learn their steering (Desouky & Schwartz, SMC 2009).")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for command in SUBCOMMANDS.values():
         epilog = "example: " + "\n         ".join(command.examples)

@@ -13,7 +13,7 @@ from pe_mujoco.core.files import jsonable
 from pe_mujoco.study import compare, driver, jobs, stats
 from pe_mujoco.study import techniques as tech
 
-TINY = {"qlambda.episodes": 6, "qlambda.max_plays": 200, "stage1.iterations": 4, "stage1.population": 8,
+TINY = {"qlambda.episodes": 6, "qlambda.max_plays": 200, "stage1.iterations": 4, "stage1.population": 8, "stage1.plays": 80,
         "stage2.iterations": 2, "stage2.population": 6, "stage2.plays": 80, "reward_ga.iterations": 2,
         "reward_ga.population": 6, "reward_ga.plays": 80}
 KINEMATIC_TWICE = ("kinematic", "kinematic")
@@ -35,7 +35,8 @@ def test_confidence_interval_from_known_samples():
 
 
 def test_capture_rate_from_known_outcomes():
-    assert stats.capture_rate([12.0, np.nan, 30.5, np.nan]) == {"captured": 2, "games": 4, "rate": 0.5}
+    assert stats.capture_rate([12.0, np.nan, 30.5, np.nan]) == {"captured": 2, "escaped": 2, "failed": 0, "games": 4,
+                                                                "rate": 0.5}
 
 
 def test_evaluation_starts_are_the_paper_start_and_a_grid():

@@ -219,11 +219,8 @@ def test_supersuit_pettingzoo_env_to_vec_env(mode):
     vec.close()
 
 
-@pytest.mark.parametrize("mode", [
-    "kinematic",
-    pytest.param("physics", marks=pytest.mark.xfail(reason="physics env pickling: issue 10", strict=False)),
-])
-def test_supersuit_concat_vec_envs(mode):
+@pytest.mark.parametrize("mode", MODES)
+def test_supersuit_concat_vec_envs(mode):           # concat_vec_envs copies the env: physics envs pickle
     vec = _vec_env(mode, copies=2)
     observations, _ = vec.reset(seed=0)
     assert observations.shape == (4, 4) and observations.dtype == np.float32

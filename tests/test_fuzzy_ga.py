@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from pe_mujoco.core.config import GAConfig
 from pe_mujoco.control.fuzzy import decision_table, flc_on_points, flc_output, parameter_bounds
+from pe_mujoco.core.config import GAConfig
 from pe_mujoco.learn.ga import initial_population, next_generation
 
 
@@ -44,8 +44,8 @@ def test_population_calls_agree_with_single_controllers(rng):
     points = rng.uniform(-1, 1, (5, 2))
     grid = flc_on_points(population, points, 1.0)
     for p in range(7):
-        for l in range(5):
-            assert grid[p, l] == pytest.approx(hand_eq_24(population[p], *points[l]), rel=1e-10)
+        for point in range(5):
+            assert grid[p, point] == pytest.approx(hand_eq_24(population[p], *points[point]), rel=1e-10)
     per_game = flc_output(population, points[np.arange(7) % 5], 1.0)
     np.testing.assert_allclose(per_game, grid[np.arange(7), np.arange(7) % 5])
 

@@ -21,7 +21,7 @@ from pe_mujoco.study import compare, driver, outdir
 from pe_mujoco.study import jobs as job_runner
 from pe_mujoco.study import play as play_module
 
-TINY = {"qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 3, "stage1.population": 6,
+TINY = {"qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 3, "stage1.population": 6, "stage1.plays": 60,
         "stage2.iterations": 2, "stage2.population": 4, "stage2.plays": 60, "reward_ga.iterations": 2,
         "reward_ga.population": 4, "reward_ga.plays": 60, "eval_plays": 150}
 

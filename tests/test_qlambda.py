@@ -61,17 +61,23 @@ def test_state_and_action_spaces_are_the_papers():
 ABLATIONS = [(a, r) for a in QLambdaConfig.ALPHA_SCHEDULES for r in GameConfig.REWARDS]
 
 
-@pytest.mark.parametrize("alpha_schedule, reward", ABLATIONS)
-def test_compiled_and_plain_drivers_learn_identical_tables(alpha_schedule, reward):
-    config = QLambdaConfig(episodes=8, max_plays=400, alpha_schedule=alpha_schedule)
-    game = GameConfig(reward=reward)
-    fused = qlambda.train(game, config, np.random.default_rng(3), fused=True)
-    plain = qlambda.train(game, config, np.random.default_rng(3), fused=False)
+def _assert_drivers_agree(game, config, seed):
+    """The compiled and the plain driver learn bit-identical tables from the same seed; returns the compiled run."""
+    fused = qlambda.train(game, config, np.random.default_rng(seed), fused=True)
+    plain = qlambda.train(game, config, np.random.default_rng(seed), fused=False)
     for role in (0, 1):
         np.testing.assert_array_equal(fused.q_tables[role], plain.q_tables[role])
         np.testing.assert_array_equal(fused.visits[role], plain.visits[role])
     np.testing.assert_array_equal(fused.episode_plays, plain.episode_plays)
     np.testing.assert_array_equal(fused.episode_captured, plain.episode_captured)
+    return fused
+
+
+@pytest.mark.parametrize("alpha_schedule, reward", ABLATIONS)
+def test_compiled_and_plain_drivers_learn_identical_tables(alpha_schedule, reward):
+    config = QLambdaConfig(episodes=8, max_plays=400, alpha_schedule=alpha_schedule)
+    game = GameConfig(reward=reward)
+    _assert_drivers_agree(game, config, seed=3)
 
 
 @pytest.mark.parametrize("alpha_schedule, reward", ABLATIONS)
@@ -80,13 +86,7 @@ def test_compiled_and_plain_drivers_agree_on_games_captured_at_the_start_and_ins
     # with a capture inside a period; the two drivers share the period's rules and must agree
     game = GameConfig(train_start_distance=(0.02, 0.6), reward=reward)
     config = QLambdaConfig(episodes=60, max_plays=200, alpha_schedule=alpha_schedule)
-    fused = qlambda.train(game, config, np.random.default_rng(4), fused=True)
-    plain = qlambda.train(game, config, np.random.default_rng(4), fused=False)
-    for role in (0, 1):
-        np.testing.assert_array_equal(fused.q_tables[role], plain.q_tables[role])
-        np.testing.assert_array_equal(fused.visits[role], plain.visits[role])
-    np.testing.assert_array_equal(fused.episode_plays, plain.episode_plays)
-    np.testing.assert_array_equal(fused.episode_captured, plain.episode_captured)
+    fused = _assert_drivers_agree(game, config, seed=4)
     assert np.any(fused.episode_plays == 0) and np.all(fused.episode_captured[fused.episode_plays == 0])
     assert np.any(fused.episode_captured & (fused.episode_plays > 0))
     assert np.abs(fused.q_tables[0]).max() > 0

@@ -12,11 +12,11 @@ import pytest
 
 from pe_mujoco import preset
 from pe_mujoco.core.config import with_overrides
+from pe_mujoco.core.files import CorruptFileError, read_npz, write_npz
 from pe_mujoco.study.checkpoint import Checkpoint
 from pe_mujoco.study.reproduce import run
-from pe_mujoco.core.files import CorruptFileError, read_npz, write_npz
 
-SETTINGS = {"qlambda.episodes": 40, "qlambda.max_plays": 500, "stage1.iterations": 30, "stage1.population": 30,
+SETTINGS = {"qlambda.episodes": 40, "qlambda.max_plays": 500, "stage1.iterations": 30, "stage1.population": 30, "stage1.plays": 60,
             "stage2.iterations": 60, "stage2.population": 20, "stage2.plays": 300,
             "reward_ga.iterations": 150, "reward_ga.population": 20, "reward_ga.plays": 300, "eval_plays": 600}
 
@@ -95,7 +95,7 @@ def test_checkpoint_restores_the_random_state(tmp_path):
 
 def tiny(mode):
     return with_overrides(preset("quick", seed=1, mode=mode), {
-        "qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 4, "stage1.population": 8,
+        "qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 4, "stage1.population": 8, "stage1.plays": 60,
         "stage2.iterations": 3, "stage2.population": 6, "stage2.plays": 60, "reward_ga.iterations": 3,
         "reward_ga.population": 6, "reward_ga.plays": 60, "eval_plays": 150})
 
@@ -138,7 +138,7 @@ def test_every_checkpoint_carries_the_fingerprint_of_its_configuration(tmp_path)
         meta = json.loads(str(np.load(tmp_path / "checkpoint" / f"{stage}.npz")["__meta__"]))
         assert meta["fingerprint"] == driver.stage_fingerprint(config, stage, trainer)
         other = with_overrides(config, {"stage2.population": 8, "reward_ga.population": 8, "qlambda.episodes": 6,
-                                        "stage1.population": 10})
+                                        "stage1.population": 10, "stage1.plays": 60})
         assert meta["fingerprint"] != driver.stage_fingerprint(other, stage, trainer)
 
 

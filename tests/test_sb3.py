@@ -15,8 +15,8 @@ from pe_mujoco import GameConfig  # noqa: E402
 SCRIPT = Path(__file__).resolve().parents[1] / "experiments" / "sb3_ppo.py"
 
 
-@pytest.mark.parametrize("observation", ["relative", "absolute"])
-def test_saved_sb3_policy_is_the_models_deterministic_action(tmp_path, observation):
+@pytest.mark.parametrize("observation, use_sde", [("relative", True), ("absolute", False)])
+def test_saved_sb3_policy_is_the_models_deterministic_action(tmp_path, observation, use_sde):
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -28,7 +28,8 @@ def test_saved_sb3_policy_is_the_models_deterministic_action(tmp_path, observati
                                       dtype=np.float32, time_limit=3.0)
 
     venv = VecNormalize(DummyVecEnv([make, make]), norm_obs=True, norm_reward=True, clip_obs=5.0)
-    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=2, seed=0, device="cpu",
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=2, seed=0, device="cpu", use_sde=use_sde,
+                sde_sample_freq=4 if use_sde else -1,
                 policy_kwargs={"log_std_init": -1.0, "net_arch": {"pi": [16, 16], "vf": [16]}})
     model.learn(total_timesteps=256)
     path = save_sb3_policy(tmp_path / "ppo_pursuer.json", 0, model, GameConfig(), observation=observation,
@@ -51,7 +52,7 @@ def test_saved_sb3_policy_is_the_models_deterministic_action(tmp_path, observati
 def test_sb3_ppo_script_saves_a_policy_that_play_loads(tmp_path):
     out = tmp_path / "ppo_pursuer.json"
     result = subprocess.run([sys.executable, str(SCRIPT), "--timesteps", "128", "--envs", "2", "--n-steps", "32",
-                             "--batch-size", "32", "--net", "16,16", "--time-limit", "2", "--eval-starts", "2",
+                             "--batch-size", "32", "--net", "16,16", "--use-sde", "--time-limit", "2", "--eval-starts", "2",
                              "--eval-mode", "kinematic", "physics", "--out", str(out)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr

@@ -13,8 +13,7 @@ from pe_mujoco.control.policies import ClassicalPolicy, FuzzyPolicy
 from pe_mujoco.control.rollout import play_games
 from pe_mujoco.core.config import EVADER, PURSUER, ConfigError, GAConfig, with_overrides
 from pe_mujoco.learn import qlbgfc, reward_ga
-from pe_mujoco.learn.coevolution import (VALIDATION_SEED, capture_time_fitness, select_controllers,
-                                         validation_starts)
+from pe_mujoco.learn.coevolution import VALIDATION_SEED, capture_time_fitness, select_controllers, validation_starts
 from pe_mujoco.study import seeds
 
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")

@@ -66,8 +66,8 @@ def _flc_per_game(params, inputs, steer_limit, out):
 @njit(cache=True)
 def _flc_on_points(params, points, steer_limit, out):
     for p in range(params.shape[0]):
-        for l in range(points.shape[0]):
-            out[p, l] = flc_scalar(params, p, points[l, 0], points[l, 1], steer_limit)
+        for point in range(points.shape[0]):
+            out[p, point] = flc_scalar(params, p, points[point, 0], points[point, 1], steer_limit)
 
 
 def flc_output(params: np.ndarray, inputs: np.ndarray, steer_limit: float) -> np.ndarray:

@@ -63,7 +63,8 @@ def load_policy(spec: str, role: int, game: GameConfig):
     if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT:
         raise PolicyFileError(f"{path} is not a pe-mujoco policy file")
     if data.get("format_version") != POLICY_FORMAT_VERSION:
-        raise PolicyFileError(f"{path} has policy format version {data.get('format_version')!r}; this version reads {POLICY_FORMAT_VERSION}")
+        raise PolicyFileError(f"{path} has policy format version {data.get('format_version')!r}; "
+                              f"this version reads {POLICY_FORMAT_VERSION}")
     if data.get("role") != ROLES[role]:
         raise PolicyFileError(f"{path} steers the {data.get('role')}, not the {ROLES[role]}")
     trained = data.get("game", {})

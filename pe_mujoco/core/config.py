@@ -234,7 +234,7 @@ class PhysicsConfig:
         return int(round(ratio))
 
     @classmethod
-    def coerce(cls, value: "PhysicsConfig | dict | None") -> "PhysicsConfig":
+    def coerce(cls, value: PhysicsConfig | dict | None) -> PhysicsConfig:
         """A PhysicsConfig from itself, a dict of its fields (unknown names refused) or None (defaults)."""
         if value is None:
             return cls()
@@ -277,7 +277,7 @@ class RunConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict) -> "RunConfig":
+    def from_dict(cls, data: dict) -> RunConfig:
         data = dict(data)
         game = GameConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.pop("game").items()})
         return cls(game=game, qlambda=QLambdaConfig(**data.pop("qlambda")),

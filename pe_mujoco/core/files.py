@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 
-
 class CorruptFileError(ValueError):
     """A result, checkpoint or policy file is truncated or corrupt."""
 

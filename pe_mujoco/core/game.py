@@ -106,7 +106,8 @@ class BatchedGame:
         if evader.ndim == 1:
             evader = np.broadcast_to(evader, (self.batch_size, evader.shape[0]))
         if evader.shape not in ((self.batch_size, 2), (self.batch_size, 3)) or not np.isfinite(evader).all():
-            raise ValueError(f"evader_starts must be finite with shape ({self.batch_size}, 2) or ({self.batch_size}, 3), got {evader.shape}")
+            raise ValueError(f"evader_starts must be finite with shape ({self.batch_size}, 2) or ({self.batch_size}, 3), "
+                             f"got {evader.shape}")
         poses = np.empty((self.batch_size, 2, 3))
         if pursuer_poses is not None:
             pursuer_poses = np.asarray(pursuer_poses, dtype=float)

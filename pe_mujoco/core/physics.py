@@ -127,7 +127,8 @@ class _CarWorlds:
         """Poses and capture fractions of rows from their substep track (n, substeps, 2, 3)."""
         diverged = diverged | ~np.isfinite(track).all(axis=(1, 2, 3))
         if diverged.any():
-            warnings.warn(f"physics diverged in {int(diverged.sum())} game(s); they end as failures", RuntimeWarning)
+            warnings.warn(f"physics diverged in {int(diverged.sum())} game(s); they end as failures", RuntimeWarning,
+                          stacklevel=3)
             self.failed[rows[diverged]] = True
         finite = ~diverged
         self.poses[rows[finite]] = track[finite, -1]

@@ -26,6 +26,7 @@ from dm_control import mjcf  # noqa: E402
 
 from .config import ConfigError, GameConfig, PhysicsConfig
 
+
 # models/ sits at the top of the source tree and is installed as the package data pe_mujoco.models
 def _models_dir() -> Path:
     try:

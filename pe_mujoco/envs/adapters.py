@@ -12,8 +12,9 @@ import os
 
 import numpy as np
 
-from .chase import OBSERVATION_KEYS, load as load_chase
 from ..core.config import EVADER, PURSUER, ROLES, GameConfig
+from .chase import OBSERVATION_KEYS
+from .chase import load as load_chase
 
 OBSERVATION_SIZE = 8          # delta, delta_rate, distance, x, y, theta, opponent x, opponent y
 RELATIVE_OBSERVATION_SIZE = 4  # delta, delta_rate, distance, opponent heading relative to own

@@ -16,8 +16,8 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 
-from .adapters import ChaseAdapter, resolve_opponent
 from ..core.config import PURSUER, ROLES
+from .adapters import ChaseAdapter, resolve_opponent
 
 ENV_KEYWORDS = ("learner", "mode", "opponent", "render_mode", "observation", "normalize_actions", "dtype",
                 "render_width", "render_height")

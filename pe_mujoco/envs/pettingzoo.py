@@ -18,8 +18,8 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import conversions, wrappers
 
-from .adapters import ChaseAdapter
 from ..core.config import ROLES
+from .adapters import ChaseAdapter
 
 ENV_KEYWORDS = ("mode", "render_mode", "max_cycles", "observation", "normalize_actions", "dtype",
                 "render_width", "render_height")

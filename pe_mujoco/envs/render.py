@@ -35,7 +35,7 @@ FIELD_OF_VIEW = 45.0
 
 
 def _mujoco():
-    from ..core import scene as car_model   # sets the GL variables first
+    from ..core import scene as car_model  # sets the GL variables first
     return car_model
 
 
@@ -149,12 +149,12 @@ class ChaseRenderer:
         mujoco = self.mujoco
         scene = self._renderer.scene
 
-        def add(kind, size, pos, rgba, mat=np.eye(3)):
+        def add(kind, size, pos, rgba, mat=None):
             if scene.ngeom >= scene.maxgeom:
                 return None
             geom = scene.geoms[scene.ngeom]
             mujoco.mjv_initGeom(geom, kind, np.asarray(size, float), np.asarray(pos, float),
-                                np.asarray(mat, float).ravel(), np.asarray(rgba, np.float32))
+                                np.asarray(np.eye(3) if mat is None else mat, float).ravel(), np.asarray(rgba, np.float32))
             scene.ngeom += 1
             return geom
 
@@ -329,7 +329,7 @@ def write_chase_video(path, games, *, labels=("", ""), game: GameConfig | None =
                 fresh = [next(s, None) for s in streams]
                 if all(f is None for f in fresh):
                     return
-                last = [f if f is not None else l for f, l in zip(fresh, last)]
+                last = [new if new is not None else old for new, old in zip(fresh, last)]
                 yield last[0] if len(last) == 1 else side_by_side(last)
         return write_video(path, frames(), fps)
     finally:

@@ -15,9 +15,9 @@ import dm_env
 import numpy as np
 from dm_env import specs
 
+from ..core.config import PURSUER, ROLES
 from .adapters import resolve_opponent
 from .chase import load as load_chase
-from ..core.config import PURSUER, ROLES
 
 
 class SingleAgentChase(dm_env.Environment):

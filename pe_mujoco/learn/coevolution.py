@@ -10,17 +10,17 @@ draw from VALIDATION_SEED, a stream of their own (never the run's generator, so 
 not change training, and never the held-out evaluation's starts)."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import parameter_bounds
-from ..core.game import BatchedGame
 from ..control.policies import FuzzyPolicy
-from ..core.progress import progress_bar
 from ..control.rollout import Rollout, play_games
+from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
+from ..core.game import BatchedGame
+from ..core.progress import progress_bar
 from .ga import next_generation
 
 # A fitness maps the iteration's rollout to (pursuer fitness (P,), evader fitness (P,)).
@@ -46,7 +46,7 @@ class CoevolutionResult:
         return arrays
 
     @classmethod
-    def from_arrays(cls, arrays: dict, iterations_done: int) -> "CoevolutionResult":
+    def from_arrays(cls, arrays: dict, iterations_done: int) -> CoevolutionResult:
         chosen = arrays.get("chosen")
         return cls([arrays["pursuer"], arrays["evader"]], arrays["best_fitness"], arrays["mean_fitness"],
                    arrays["starts"], iterations_done, None if chosen is None else np.asarray(chosen, dtype=np.int64),
@@ -150,20 +150,20 @@ def select_controllers(populations: list[np.ndarray], game_config: GameConfig, c
     if config.select == "last":
         return np.zeros(2, dtype=np.int64), None
     k = candidate_count(config, [p.shape[0] for p in populations], ranked_rows)
-    rows_p, rows_e = np.repeat(np.arange(k), k), np.tile(np.arange(k), k)          # pair (i, j) at i * k + j
-    game = BatchedGame(game_config, k * k, mode, physics)
+    n_starts = config.validation_starts
+    # every (pursuer i, evader j, start s) game in one batch: game (i * k + j) * n_starts + s
+    rows_p = np.repeat(np.arange(k), k * n_starts)
+    rows_e = np.tile(np.repeat(np.arange(k), n_starts), k)
+    game = BatchedGame(game_config, k * k * n_starts, mode, physics)
     try:
-        starts = validation_starts(game, config.validation_starts)
+        starts = np.tile(validation_starts(game, n_starts), (k * k, 1))
         pursuer = FuzzyPolicy(PURSUER, populations[PURSUER][:k][rows_p], game_config)
         evader = FuzzyPolicy(EVADER, populations[EVADER][:k][rows_e], game_config)
-        scores = np.zeros((2, k, k))
-        for start in starts:
-            result = fitness(play_games(game, pursuer, evader, start, config.plays))
-            for role in (PURSUER, EVADER):
-                scores[role] += np.asarray(result[role], dtype=float).reshape(k, k)
+        result = fitness(play_games(game, pursuer, evader, starts, config.plays))
+        scores = np.stack([np.asarray(result[role], dtype=float).reshape(k, k, n_starts).mean(axis=2)
+                           for role in (PURSUER, EVADER)])                        # (2, k, k): over the starts
     finally:
         game.close()
-    scores /= len(starts)
     mean = np.stack([scores[PURSUER].mean(axis=1), scores[EVADER].mean(axis=0)])   # over opponents (and starts)
     chosen = np.array([int(np.argmin(mean[r]) if minimize[r] else np.argmax(mean[r])) for r in (PURSUER, EVADER)],
                       dtype=np.int64)

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import flc_on_points, parameter_bounds
+from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame
 from ..core.progress import progress_bar
 from .coevolution import CoevolutionResult, capture_time_fitness, coevolve, select_controllers, with_selection
@@ -53,7 +53,8 @@ def stage1(lookup_tables: list[dict], game: GameConfig, config: GAConfig, rng: n
         limit = game.steer_limits[role]
         low, high = parameter_bounds(limit)
         population = initial_population(rng, low, high, config.population)                        # step 2
-        for iteration in progress_bar(range(config.iterations), desc=f"stage 1 ({'pursuer' if role == PURSUER else 'evader'})", quiet=quiet):
+        desc = f"stage 1 ({'pursuer' if role == PURSUER else 'evader'})"
+        for iteration in progress_bar(range(config.iterations), desc=desc, quiet=quiet):
             mse = lookup_mse(population, states, targets, limit)                                   # step 3a
             history[iteration, role] = mse.min()
             population = next_generation(rng, population, mse, minimize=True, config=config, low=low, high=high)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.config import GAConfig, GameConfig, PhysicsConfig
 from ..control.fuzzy import parameter_bounds
+from ..core.config import GAConfig, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame
 from .coevolution import CoevolutionResult, coevolve, reward_fitness, with_selection
 from .ga import initial_population

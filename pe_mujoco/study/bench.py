@@ -9,14 +9,14 @@ import time
 
 import numpy as np
 
-from . import driver
-from ..core.config import EVADER, PURSUER, RunConfig, with_overrides
 from ..control.fuzzy import parameter_bounds
+from ..control.policies import FuzzyPolicy
+from ..control.rollout import play_games
+from ..core.config import EVADER, PURSUER, RunConfig, with_overrides
 from ..core.game import BatchedGame
 from ..learn import qlambda
-from ..control.policies import FuzzyPolicy
+from . import driver
 from .report import PAPER
-from ..control.rollout import play_games
 
 
 def _timed(function, *args, **kwargs):

@@ -12,9 +12,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..core.files import read_npz  # noqa: E402
 from . import techniques as tech  # noqa: E402
 from .figures import LABELS, save  # noqa: E402
-from ..core.files import read_npz  # noqa: E402
 
 
 def _techniques(results) -> tuple:
@@ -184,7 +184,8 @@ def report_markdown(results: dict) -> str:
             for eval_mode in modes:
                 entry = _entry(results, technique, train_mode, eval_mode)
                 gap = entry["gap_to_classical_s"]
-                lines.append(f"| {LABELS[technique]} | {train_mode or '–'} | {eval_mode} | {entry['rate']:.0%} ({entry['captured']}/{entry['games']}) "
+                rate = "–" if entry["rate"] is None else f"{entry['rate']:.0%}"
+                lines.append(f"| {LABELS[technique]} | {train_mode or '–'} | {eval_mode} | {rate} ({entry['captured']}/{entry['games']}) "
                              f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} | {entry.get('failed', 0)} |")
     if results["divergence"]:
         first, second = results["modes"][:2]
@@ -193,7 +194,8 @@ def report_markdown(results: dict) -> str:
         for key, entry in results["divergence"].items():
             technique, trained = tech.parse_controller_key(key)
             mean = entry["mean_m"]
-            lines.append(f"| {LABELS[technique]} | {trained or '–'} | {mean['mean']:.2f} ± {mean['half_width'] or 0:.2f} | {entry['max_m']:.2f} |")
+            lines.append(f"| {LABELS[technique]} | {trained or '–'} | {mean['mean']:.2f} ± {mean['half_width'] or 0:.2f} "
+                         f"| {entry['max_m']:.2f} |")
     for eval_mode in modes:
         lines += ["", f"## Cross-play, {eval_mode} mode (rows: pursuer, columns: evader; rate, capture time)", "",
                   "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in techniques) + " |", "|---" * (len(techniques) + 1) + "|"]

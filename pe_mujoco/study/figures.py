@@ -10,8 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..core.config import ROLES  # noqa: E402
 from ..control.fuzzy import membership_functions  # noqa: E402
+from ..core.config import ROLES  # noqa: E402
 from ..core.files import read_json, read_npz, save_figure  # noqa: E402
 from . import techniques as tech  # noqa: E402
 
@@ -73,25 +73,20 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
 
     history = read_npz(out / "history" / "phase1.npz")
     episodes = np.arange(1, len(history["q_norm"]) + 1)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r, role in enumerate(ROLES):
-        ax.plot(episodes, history["q_norm"][:, r], label=role)
-    ax.set_xlabel("episode")
-    ax.set_ylabel("‖Q‖₁ (eq. 25)")
-    ax.set_title("Fig. 9: convergence of Q(λ)-learning")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    save(fig, figures / "fig9_q_norm.png")
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r, role in enumerate(ROLES):
-        ax.plot(episodes, history["q_max"][:, r], label=f"{role} max")
-        ax.plot(episodes, history["q_min"][:, r], label=f"{role} min")
-    ax.set_xlabel("episode")
-    ax.set_ylabel("Q")
-    ax.set_title("Fig. 10: upper and lower bounds of the Q values")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    save(fig, figures / "fig10_q_range.png")
+    curves = {"fig9_q_norm.png": ("‖Q‖₁ (eq. 25)", "Fig. 9: convergence of Q(λ)-learning", [("q_norm", "")]),
+              "fig10_q_range.png": ("Q", "Fig. 10: upper and lower bounds of the Q values",
+                                    [("q_max", " max"), ("q_min", " min")])}
+    for name, (ylabel, title, series) in curves.items():
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for r, role in enumerate(ROLES):
+            for key, suffix in series:
+                ax.plot(episodes, history[key][:, r], label=role + suffix)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.legend()
+        ax.grid(alpha=0.3)
+        save(fig, figures / name)
     written += [figures / "fig9_q_norm.png", figures / "fig10_q_range.png"]
 
     x = np.linspace(-1, 1, 201)

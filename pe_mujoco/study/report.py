@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, RunConfig
 from ..control.fuzzy import decision_table
+from ..core.config import EVADER, PURSUER, RunConfig
 from . import techniques as tech
 
 # What the paper reports (section VII, Table I, Fig. 8-10).
@@ -25,7 +25,7 @@ def _seconds(value) -> str:
 
 def _table_rows(table: dict) -> list[str]:
     labels = table["labels"]
-    rows = ["| δ \\ δ̇ | " + " | ".join(f"{l} ({c:+.2f})" for l, c in zip(labels, table["delta_rate_centers"])) + " |",
+    rows = ["| δ \\ δ̇ | " + " | ".join(f"{label} ({c:+.2f})" for label, c in zip(labels, table["delta_rate_centers"])) + " |",
             "|---|---|---|---|"]
     for label, center, row in zip(labels, table["delta_centers"], table["K"]):
         rows.append(f"| {label} ({center:+.2f}) | " + " | ".join(f"{k:+.3f}" for k in row) + " |")
@@ -47,7 +47,8 @@ def tables_markdown(results: dict, config: RunConfig, controllers) -> str:
               f"| Mutation std (share of gene range) | {s1.mutation_scale} | {s2.mutation_scale} | {rg.mutation_scale} |",
               "| Fitness function | MSE (eq. 20) | capture time | reward (eq. 8) |",
               "| Objective | minimize | minimize (pursuer), maximize (evader) | maximize |",
-              f"| Learning time, paper (min) | {PAPER['learning_time_min']['stage1']} | {PAPER['learning_time_min']['stage2']} | {PAPER['learning_time_min']['reward_ga']} |",
+              "| Learning time, paper (min) | " + " | ".join(str(PAPER["learning_time_min"][stage])
+                                                           for stage in ("stage1", "stage2", "reward_ga")) + " |",
               f"| Learning time, this run (s) | {times['stage1']:.2f} | {times['stage2']:.2f} | {times['reward_ga']:.2f} |",
               "", f"Phase 1 (Q(λ)): paper {PAPER['learning_time_min']['phase1']} min, this run {times['phase1']:.2f} s.", ""]
     for number, role, r in (("II", "pursuer", PURSUER), ("III", "evader", EVADER)):
@@ -393,7 +394,8 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
     closest = min(gaps, key=gaps.get)
     lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", ""]
     lines += across_seeds_lead(results, config, across_seeds)
-    lines += [f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; horizon {results['eval_horizon_s']:.0f} s.", "",
+    lines += [f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; "
+              f"horizon {results['eval_horizon_s']:.0f} s.", "",
               "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
     for name in tech.NAMES:
         lines.append(f"| {tech.LABELS[name]} | {_seconds(capture[name])} |")

@@ -35,15 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import driver, figures, outdir, stats
-from . import jobs as job_runner
-from . import techniques as tech
 from ..control.policies import FuzzyPolicy
+from ..control.rollout import play_games
 from ..core import files as storage
 from ..core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
 from ..core.game import BatchedGame
-from ..control.rollout import play_games
 from ..learn.coevolution import capture_time_fitness, parents_kept, reward_fitness, select_controllers
+from . import driver, figures, outdir, stats
+from . import jobs as job_runner
+from . import techniques as tech
 
 HELDOUT_SEED = 2009_0611            # the held-out starts' own stream (training: seed / [seed, 1]; GA validation: its own)
 HELDOUT_STARTS = 200
@@ -376,32 +376,30 @@ def selection_markdown(summary: dict) -> list[str]:
                    "classical_vs_reward_ga": +1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
     better_if = {"qlbgfc_vs_classical": +1, "reward_ga_vs_classical": +1, "classical_vs_qlbgfc": -1,
                  "classical_vs_reward_ga": -1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
-    for key in SELECTION_KEYS:
-        pursuer, evader = tech.parse_matchup_key(key)
-        sign = better_if[key]
+
+    def judged(key: str, figure: str, sign: int) -> str:
+        """Seeds where validation is better / worse than last on `figure` (sign: +1 higher is better)."""
+        if not sign:
+            return "– (self-play)"
         wins = losses = 0
         for entry in summary["per_seed"]:
-            v = entry["selection"]["heldout"]["validation"][key]["capture_rate"]
-            last = entry["selection"]["heldout"]["last"][key]["capture_rate"]
-            if sign and v is not None and last is not None:
-                wins += (v - last) * sign > 1e-12
-                losses += (v - last) * sign < -1e-12
-        judged = f"{wins} / {losses}" if sign else "– (self-play)"
-        lines.append(f"| capture rate, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
-                     f"{_rate(sel['validation'][key]['capture_rate'])} | {_rate(sel['last'][key]['capture_rate'])} | {judged} |")
-        sign = better_time[key]
-        wins = losses = 0
-        for entry in summary["per_seed"]:
-            v = entry["selection"]["heldout"]["validation"][key]["capture_time_mean_s"]
-            last = entry["selection"]["heldout"]["last"][key]["capture_time_mean_s"]
-            if sign and v is not None and last is not None:
+            v = entry["selection"]["heldout"]["validation"][key][figure]
+            last = entry["selection"]["heldout"]["last"][key][figure]
+            if v is not None and last is not None:
                 wins += (v - last) * sign > 1e-9
                 losses += (v - last) * sign < -1e-9
-        judged = f"{wins} / {losses}" if sign else "– (self-play)"
+        return f"{wins} / {losses}"
+
+    for key in SELECTION_KEYS:
+        pursuer, evader = tech.parse_matchup_key(key)
+        lines.append(f"| capture rate, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
+                     f"{_rate(sel['validation'][key]['capture_rate'])} | {_rate(sel['last'][key]['capture_rate'])} | "
+                     f"{judged(key, 'capture_rate', better_if[key])} |")
         fmt = lambda v: f"{v:.1f} s"   # noqa: E731
         lines.append(f"| mean capture time, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
                      f"{_ci(sel['validation'][key]['capture_time_mean_s'], fmt)} | "
-                     f"{_ci(sel['last'][key]['capture_time_mean_s'], fmt)} | {judged} |")
+                     f"{_ci(sel['last'][key]['capture_time_mean_s'], fmt)} | "
+                     f"{judged(key, 'capture_time_mean_s', better_time[key])} |")
     lines += ["", "A learned pursuer is better with a higher rate and a shorter time against the classical evader; a "
               "learned evader with a lower rate and a longer time against the classical pursuer."]
     return lines
