@@ -360,9 +360,9 @@ def test_human_mode_without_a_display_fails_in_one_line(monkeypatch):
         env.reset(seed=0)
     assert "\n" not in str(error.value)
     env.close()
-    from pe_mujoco.envs.viewer import run_viewer
-    from pe_mujoco.control.policies import ClassicalPolicy
     from pe_mujoco import GameConfig
+    from pe_mujoco.control.policies import ClassicalPolicy
+    from pe_mujoco.envs.viewer import run_viewer
     with pytest.raises(RuntimeError, match="DISPLAY"):
         run_viewer(ClassicalPolicy(0, GameConfig()), ClassicalPolicy(1, GameConfig()))
 
@@ -470,6 +470,7 @@ def test_sb3_exported_policy_acts_as_the_model(tmp_path):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
     from pe_mujoco import GameConfig
     from pe_mujoco.control.sb3_policy import load_sb3_policy, save_sb3_policy
     make = lambda: pe_mujoco.gym.ChaseEnv(learner="evader", normalize_actions=True, observation="relative",   # noqa: E731
