@@ -377,6 +377,8 @@ def _regimes_arguments(parser) -> None:
 def cmd_regimes(args) -> int:
     from .study import jobs as job_runner
     from .study.regimes import point_reading, run
+    if "mode" in _given(args):
+        raise ValueError("regimes plays every grid point in both modes (and trains in kinematic mode): drop --mode")
     submit = job_runner.submitter(args.backend, args.address, quiet=args.quiet)
     try:
         study = run(Path(args.out), grid=dict(args.grid) or None, policies=args.policies, preset=args.preset,

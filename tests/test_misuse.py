@@ -120,6 +120,7 @@ def probes(tmp: Path):
          "--scale paper (the run has quick)"),
         (["compare", "--out", out, "--seed", "3"], "has no --seed"),
         (["compare", "--out", out, "--mode", "physics"], "has no --mode"),
+        (["regimes", "--out", out, "--mode", "physics"], "plays every grid point in both modes"),
         (["sweep", "--out", out, "--seed", "1"], "has no --seed"),
         (["compare", "--out", out, "--seeds", "100000000"], "--seeds must be an integer in [1, 1000]"),
         (["compare", "--out", out, "--jobs", "0"], "--jobs must be an integer in [1, "),
