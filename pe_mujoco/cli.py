@@ -267,10 +267,14 @@ def _play_live(args, config) -> int:
     result = run_viewer(load_policy(args.pursuer, PURSUER, config.game), load_policy(args.evader, EVADER, config.game),
                         mode=config.mode, evader_start=(start[0], start[1], config.game.evader_heading),
                         max_plays=args.max_plays, game=config.game)
-    outcome = (f"captured at {result['time']:.2f} s" if result["captured"]
-               else f"no capture within {result['time']:.2f} s" + (" (window closed)" if result["closed"] else ""))
+    if result["failed"]:
+        outcome = f"FAILED after {result['time']:.2f} s: {result['failure_reason']} (not a result)"
+    elif result["captured"]:
+        outcome = f"captured at {result['time']:.2f} s"
+    else:
+        outcome = f"no capture within {result['time']:.2f} s" + (" (window closed)" if result["closed"] else "")
     print(f"{args.pursuer} vs {args.evader} ({config.mode}, viewer): {outcome}")
-    return 0
+    return 1 if result["failed"] else 0
 
 
 # --- compare / sweep ------------------------------------------------------------------------------

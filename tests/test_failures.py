@@ -22,9 +22,10 @@ class NaNAfter:
 
     fused_kernels = False
 
-    def __init__(self, batch_size, periods):
+    def __init__(self, batch_size, periods, rows=None):
         from pe_mujoco.core.kinematic import KinematicSimulator
         self.inner, self.periods, self.count = KinematicSimulator(GameConfig(), batch_size), periods, 0
+        self.rows = np.ones(batch_size, dtype=bool) if rows is None else np.asarray(rows)
         self.poses = self.inner.poses
 
     def set_poses(self, poses):
@@ -35,7 +36,7 @@ class NaNAfter:
         poses, fraction = self.inner.advance(steering, active)
         self.count += 1
         if self.count >= self.periods:
-            poses[active] = np.nan
+            poses[active & self.rows] = np.nan
         return poses, fraction
 
     def close(self):
@@ -121,3 +122,13 @@ def test_the_dm_control_task_ends_a_failed_episode_as_a_failure():
         assert env.task.failed and not env.task.game.captured[0]
     finally:
         env.close()
+
+
+def test_one_failed_game_does_not_stop_the_others():
+    """Game 0's world fails; its NaN observation gives NaN steering, which a frozen game ignores,
+    and game 1 plays on to its own capture."""
+    config = GameConfig()
+    game = BatchedGame(config, 2, simulator=NaNAfter(2, periods=3, rows=[True, False]))
+    rollout = play_games(game, *_classical(config), np.array([[6.0, 7.0], [6.0, 7.0]]), 400)
+    assert rollout.outcomes() == ["failed", "captured"]
+    assert rollout.plays[0] == 3 and rollout.capture_time[1] == pytest.approx(18.36, abs=0.05)

@@ -52,8 +52,9 @@ def make_simulator(mode: str, config: GameConfig, batch_size: int, physics: Phys
     raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
 
 
-def check_steering(name: str, value, batch_size: int) -> np.ndarray:
-    """A (B,) float array of finite steering angles, or a ValueError naming the parameter."""
+def check_steering(name: str, value, batch_size: int, ignore: np.ndarray | None = None) -> np.ndarray:
+    """A (B,) float array of finite steering angles, or a ValueError naming the parameter.
+    Rows where `ignore` (B,) is True are not checked and become 0."""
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -63,6 +64,8 @@ def check_steering(name: str, value, batch_size: int) -> np.ndarray:
             array = array.reshape(batch_size)
         else:
             raise ValueError(f"{name} must have shape ({batch_size},), got {array.shape}")
+    if ignore is not None and ignore.any():
+        array = np.where(ignore, 0.0, array)
     if not np.isfinite(array).all():
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     return array
@@ -152,8 +155,9 @@ class BatchedGame:
             raise RuntimeError("call reset() before step()")
         b = self.batch_size
         steering = self._steering
-        steering[:, 0] = check_steering("pursuer_steering", pursuer_steering, b)
-        steering[:, 1] = check_steering("evader_steering", evader_steering, b)
+        # finished games are frozen: their steering is ignored (a failed game's NaN observation may give NaN)
+        steering[:, 0] = check_steering("pursuer_steering", pursuer_steering, b, ignore=self.done)
+        steering[:, 1] = check_steering("evader_steering", evader_steering, b, ignore=self.done)
         np.clip(steering, -self.steer_limits, self.steer_limits, out=steering)
         active = ~self.done
         poses, fraction = self.simulator.advance(steering, active)
@@ -177,15 +181,14 @@ class BatchedGame:
         invalid (physics: non-finite state, a MuJoCo warning such as mjWARN_BADQACC, a reset by
         MuJoCo), or the poses are not finite (either mode). Records them in failed / failure_reason."""
         simulator_failed = getattr(self.simulator, "failed", None)
-        failed_now = active & ~np.isfinite(poses).all(axis=(1, 2))
-        reasons = np.where(failed_now, "the car poses are not finite", "")
-        if simulator_failed is not None:
-            diverged = active & np.asarray(simulator_failed, dtype=bool) & ~failed_now
-            reasons = np.where(diverged, f"the {self.mode} world diverged (MuJoCo warning or non-finite state)", reasons)
-            failed_now |= diverged
-        failed_now &= ~self.failed
-        self.failed |= failed_now
-        self.failure_reason[failed_now] = reasons[failed_now]
+        non_finite = active & ~np.isfinite(poses).all(axis=(1, 2)) & ~self.failed
+        diverged = np.zeros_like(non_finite) if simulator_failed is None else (
+            active & np.asarray(simulator_failed, dtype=bool) & ~self.failed & ~non_finite)
+        failed_now = non_finite | diverged
+        if failed_now.any():
+            self.failed |= failed_now
+            self.failure_reason[non_finite] = "the car poses are not finite"
+            self.failure_reason[diverged] = f"the {self.mode} world diverged (MuJoCo warning or non-finite state)"
         return failed_now
 
     def record_outcome(self, poses, plays, delta, delta_rate, distance, captured, capture_time) -> None:

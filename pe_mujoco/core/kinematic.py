@@ -101,7 +101,7 @@ class KinematicSimulator:
         advance_batch(self.poses, steering, active, self.params, self._fraction)
         return self.poses, self._fraction
 
-    # advance_game is a numba kernel: the compiled fast paths (pe_mujoco.fused, Q(lambda)'s fused
+    # advance_game is a numba kernel: the compiled fast paths (pe_mujoco.control.fused, Q(lambda)'s fused
     # loop) may run this simulator's periods without returning to Python.
     fused_kernels = True
 

@@ -137,6 +137,8 @@ def run_viewer(pursuer, evader, *, mode: str = "kinematic", evader_start=(6.0, 7
                 if max_plays is not None and plays >= max_plays:
                     break
         captured = bool(step.last() and step.discount == 0.0)
-        return {"captured": captured, "time": float(env.physics.data.time), "plays": plays, "closed": closed}
+        failed = bool(env.task.failed)                     # a diverged world: neither capture nor escape
+        return {"captured": captured, "time": float(env.physics.data.time), "plays": plays, "closed": closed,
+                "failed": failed, "failure_reason": str(env.task.game.failure_reason[0]) if failed else ""}
     finally:
         env.close()

@@ -154,19 +154,31 @@ class QLambdaResult:
     episode_plays: np.ndarray           # (episodes,)
     episode_captured: np.ndarray        # (episodes,) bool
     config: QLambdaConfig
+    episode_failed: np.ndarray | None = None   # (episodes,) bool: the world failed (physics); ended there
+
+    def __post_init__(self) -> None:
+        if self.episode_failed is None:
+            self.episode_failed = np.zeros(len(self.episode_captured), dtype=bool)
+
+    @property
+    def capture_rate(self) -> float:
+        """Share of the episodes played to an outcome that ended in capture (failed episodes apart)."""
+        played = ~self.episode_failed
+        return float(self.episode_captured[played].mean()) if played.any() else float("nan")
 
     def arrays(self) -> dict:
         return {"q_pursuer": self.q_tables[PURSUER], "q_evader": self.q_tables[EVADER],
                 "visits_pursuer": self.visits[PURSUER], "visits_evader": self.visits[EVADER],
                 "q_norm": self.q_norm, "q_min": self.q_min, "q_max": self.q_max,
-                "episode_plays": self.episode_plays, "episode_captured": self.episode_captured}
+                "episode_plays": self.episode_plays, "episode_captured": self.episode_captured,
+                "episode_failed": self.episode_failed}
 
     @classmethod
     def from_arrays(cls, arrays: dict, config: QLambdaConfig, game: GameConfig) -> QLambdaResult:
         actions = [action_values(limit, config.action_step) for limit in game.steer_limits]
         return cls([arrays["q_pursuer"], arrays["q_evader"]], actions, [arrays["visits_pursuer"], arrays["visits_evader"]],
                     arrays["q_norm"], arrays["q_min"], arrays["q_max"], arrays["episode_plays"],
-                    arrays["episode_captured"], config)
+                    arrays["episode_captured"], config, arrays.get("episode_failed"))
 
     def lookup_table(self, role: int) -> dict:
         """Algorithm 1 steps 7-8: each state's greedy action, and whether the state was visited."""
@@ -242,6 +254,7 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
     history = {key: np.zeros((config.episodes, 2)) for key in ("q_norm", "q_min", "q_max")}
     plays = np.zeros(config.episodes, dtype=np.int64)
     captured = np.zeros(config.episodes, dtype=bool)
+    failed = np.zeros(config.episodes, dtype=bool)          # episodes whose world failed (physics), ended there
     per_play = config.alpha_schedule == "play"
     total_plays = 0                                        # plays of the earlier episodes (alpha_schedule "play")
     try:
@@ -283,6 +296,9 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                     rate = float(play_alpha(total_plays + play + 1)) if per_play else alpha
                     result = game.step([pursuer.actions[actions[PURSUER]]], [evader.actions[actions[EVADER]]])
                     caught = bool(result.captured[0])
+                    if result.failed[0]:              # a diverged world is no transition to learn from
+                        failed[episode] = True
+                        break
                     for r, agent in enumerate(agents):
                         # ii) observe s_{t+1}; iii) select a_{t+1} (eq. 9); iv-v) traces and Q (eq. 13-15)
                         next_state = state_index(result.observation.delta[0, r], result.observation.delta_rate[0, r],
@@ -303,4 +319,4 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
         game.close()
     # steps 6-8 (Q* and its greedy lookup table): QLambdaResult.lookup_table
     return QLambdaResult([a.q_table for a in agents], [a.actions for a in agents], [a.visits for a in agents],
-                         history["q_norm"], history["q_min"], history["q_max"], plays, captured, config)
+                         history["q_norm"], history["q_min"], history["q_max"], plays, captured, config, failed)

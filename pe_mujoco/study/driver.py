@@ -188,7 +188,8 @@ def train(trainer: str, config: RunConfig, checkpoint: Path | None = None, *, qu
             times["phase1"] = time.perf_counter() - start
             save("phase1", result.phase1.arrays(), seconds=times["phase1"])
         log(f"phase 1 (Q(lambda)) done in {times['phase1']:.1f} s: "
-            f"{result.phase1.episode_captured.mean():.0%} of episodes ended in capture")
+            f"{result.phase1.capture_rate:.0%} of episodes ended in capture"
+            + (f", {int(result.phase1.episode_failed.sum())} failed" if result.phase1.episode_failed.any() else ""))
     if trainer == "qlbgfc":                                                   # Algorithm 2, stage 1
         saved = restore("stage1")
         if saved is not None:

@@ -196,6 +196,9 @@ def submitter(backend: str, address: str | None = None, *, quiet: bool = True):
 def shutdown(backend: str, address: str | None = None) -> None:
     """Stop the local Ray a `ray` backend without address started."""
     if backend == "ray" and address is None:
-        import ray
+        try:
+            import ray
+        except ImportError:                 # never started: the submitter already said Ray is missing
+            return
         if ray.is_initialized():
             ray.shutdown()

@@ -265,8 +265,9 @@ def _play(game_config: GameConfig, physics: PhysicsConfig, mode: str, pair, star
             obs = game.step(pursuer(obs), evader(obs)).observation
             played += active
             frames.append(obs.poses)
-            if mode == "physics":
-                slip = np.maximum(slip, np.abs(game.simulator.lateral_slip()[active]).max(axis=0, initial=0.0))
+            if mode == "physics":                  # a world that failed this period has no slip to report
+                sane = active & ~game.failed
+                slip = np.maximum(slip, np.abs(game.simulator.lateral_slip()[sane]).max(axis=0, initial=0.0))
         return {"capture_time": game.capture_time.copy(), "paths": np.stack(frames), "plays": played,
                 "peak_slip": slip, "failed": game.failed.copy()}
     finally:
@@ -287,9 +288,11 @@ def path_gap(a: dict, b: dict) -> np.ndarray:
     return gap
 
 
-def _summary(times: np.ndarray) -> dict:
-    return {"capture_rate": stats.capture_rate(times), "capture_time_s": stats.mean_ci(times),
-            "capture_times_s": [None if not np.isfinite(t) else float(t) for t in times]}
+def _summary(times: np.ndarray, failed: np.ndarray) -> dict:
+    """Capture rate (failed games apart, never escapes) and time of one pair in one mode."""
+    return {"capture_rate": stats.capture_rate(times, failed), "capture_time_s": stats.mean_ci(times[~failed]),
+            "capture_times_s": [None if not np.isfinite(t) else float(t) for t in times],
+            "outcomes": ["failed" if f else "captured" if np.isfinite(t) else "escaped" for t, f in zip(times, failed)]}
 
 
 def point_job(folder: Path, *, values: dict, policies: str | None, starts: list, plays: int,
@@ -307,15 +310,18 @@ def point_job(folder: Path, *, values: dict, policies: str | None, starts: list,
     paths = {}
     for name, pair in players.items():
         played = {mode: _play(game, physics, mode, pair, starts, plays) for mode in MODES}
-        entry = {mode: _summary(played[mode]["capture_time"]) for mode in MODES}
+        entry = {mode: _summary(played[mode]["capture_time"], played[mode]["failed"]) for mode in MODES}
         entry["physics"]["peak_slip_m_s"] = dict(zip(ROLES, map(float, played["physics"]["peak_slip"])))
         entry["physics"]["failed"] = int(played["physics"]["failed"].sum())
-        gap = path_gap(played["kinematic"], played["physics"])
+        played_out = ~played["kinematic"]["failed"] & ~played["physics"]["failed"]      # failed games compare nothing
+        gap = np.where(played_out, path_gap(played["kinematic"], played["physics"]), np.nan)
         tk, tp = played["kinematic"]["capture_time"], played["physics"]["capture_time"]
-        both = np.isfinite(tk) & np.isfinite(tp)
-        entry["gap"] = {"path_gap_m": stats.mean_ci(gap), "path_gap_max_m": float(np.nanmax(gap)) if np.isfinite(gap).any() else None,
+        both = np.isfinite(tk) & np.isfinite(tp) & played_out
+        same = (np.isfinite(tk) == np.isfinite(tp))[played_out]
+        entry["gap"] = {"path_gap_m": stats.mean_ci(gap[played_out]),
+                        "path_gap_max_m": float(np.nanmax(gap)) if np.isfinite(gap).any() else None,
                         "capture_time_gap_s": stats.mean_ci(np.abs(tk - tp)[both]),
-                        "same_outcome": float(np.mean(np.isfinite(tk) == np.isfinite(tp)))}
+                        "same_outcome": float(np.mean(same)) if same.size else None}
         result["pairs"][name] = entry
         for mode in MODES:
             paths[f"{name}_{mode}"] = played[mode]["paths"][:, 0].astype(np.float32)     # from (6, 7)
@@ -665,7 +671,8 @@ def report_markdown(study: dict, figures: list[str] | None = None) -> str:
             slip = ph["peak_slip_m_s"]
             lines.append(f"| {values} | {name} | {_fmt(k['capture_rate']['rate'], '.0%')} / {_fmt(ph['capture_rate']['rate'], '.0%')} | "
                          f"{_ci(k['capture_time_s'])} | {_ci(ph['capture_time_s'])} | {_fmt(gap['path_gap_m']['mean'])} "
-                         f"({_fmt(gap['path_gap_max_m'])}) | {gap['same_outcome']:.0%} | {slip['pursuer']:.3f} / {slip['evader']:.3f} |")
+                         f"({_fmt(gap['path_gap_max_m'])}) | {_fmt(gap['same_outcome'], '.0%')} "
+                         f"| {slip['pursuer']:.3f} / {slip['evader']:.3f} |")
     if figures:
         lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({f})" for f in figures]
     return "\n".join(lines) + "\n"

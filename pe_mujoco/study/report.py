@@ -19,7 +19,9 @@ PAPER = {
 }
 
 
-def _seconds(value) -> str:
+def _seconds(value, outcome: str | None = None) -> str:
+    if outcome == "failed":
+        return "FAILED (diverged physics: not a result)"
     return "escape (no capture)" if value is None else f"{value:.2f} s"
 
 
@@ -398,7 +400,7 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
               f"horizon {results['eval_horizon_s']:.0f} s.", "",
               "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
     for name in tech.NAMES:
-        lines.append(f"| {tech.LABELS[name]} | {_seconds(capture[name])} |")
+        lines.append(f"| {tech.LABELS[name]} | {_seconds(capture[name], results.get('outcome', {}).get(name))} |")
     lines += [f"| classical pursuer vs sharp-turn evader | {_seconds(results['baselines']['classical_vs_sharp_turn_s'])} |", "",
               "## Paper vs this run", "", "| quantity | paper | this run |", "|---|---|---|"]
     for role in ("pursuer", "evader"):
@@ -446,7 +448,10 @@ def differences(results: dict, qlbgfc_total: float, discount: float) -> list[str
         notes.append(f"- QLBGFC's path is not the closest to the classical one in this run ({min(gaps, key=gaps.get)} is).")
     capture = results["capture_time_s"]
     for name in tech.LEARNED:
-        if capture[name] is None:
+        if results.get("outcome", {}).get(name) == "failed":
+            notes.append(f"- With {name} the game from the evaluation start failed ({results['failures'][name]}): "
+                         "neither a capture nor an escape.")
+        elif capture[name] is None:
             notes.append(f"- With {name} the evader escapes from the evaluation start within the horizon.")
     if results["learning_time_s"]["reward_ga"] < qlbgfc_total:
         notes.append("- The reward-based GA learns faster than QLBGFC here (the paper: QLBGFC takes 54% of its time); "

@@ -121,7 +121,8 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
                             for r in (PURSUER, EVADER)},
         "q_range_after_episode1": {ROLES[r]: ([float(phase1.q_min[1:, r].min()), float(phase1.q_max[1:, r].max())]
                                               if len(phase1.q_min) > 1 else None) for r in (PURSUER, EVADER)},
-        "phase1_capture_rate": float(phase1.episode_captured.mean()),
+        "phase1_capture_rate": phase1.capture_rate,             # failed episodes (physics) apart
+        "phase1_failed_episodes": int(phase1.episode_failed.sum()),
         "stage1_mse_final": {ROLES[r]: float(stage1.best_mse[-1, r]) for r in (PURSUER, EVADER)},
         "path_gap_to_classical_m": {name: figures.path_gap(paths[name], paths["classical"]) for name in tech.LEARNED},
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},

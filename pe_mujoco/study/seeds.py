@@ -72,13 +72,12 @@ def outcome(capture_time, failed=None) -> dict:
     neither a capture nor an escape."""
     times = np.asarray(capture_time, dtype=float)
     failed = np.zeros(times.shape, dtype=bool) if failed is None else np.asarray(failed, dtype=bool)
-    played = times[~failed]
-    captured = np.isfinite(played)
-    games = int(played.size)
-    return {"capture_rate": (int(captured.sum()) / games) if games else None,
-            "capture_time_mean_s": float(played[captured].mean()) if captured.any() else None,
-            "captured": int(captured.sum()), "escaped": int(games - captured.sum()), "failed": int(failed.sum()),
-            "games": int(times.size)}
+    counts = stats.capture_rate(times, failed)
+    captured = np.isfinite(times) & ~failed
+    return {"capture_rate": counts["rate"],
+            "capture_time_mean_s": float(times[captured].mean()) if captured.any() else None,
+            "captured": counts["captured"], "escaped": counts["escaped"], "failed": counts["failed"],
+            "failed_games": np.flatnonzero(failed).tolist(), "games": counts["games"]}
 
 
 class HeldoutGames:
@@ -129,10 +128,6 @@ def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tu
         games.close()
     order = [tech.matchup_key(p, e) for p in players for e in players]
     return {k: heldout[k] for k in order}, {k: times[k] for k in order}, gaps
-
-
-def other_select(option: str) -> str:
-    return "last" if option == "validation" else "validation"
 
 
 def selected_controllers(result, stage: str, config: RunConfig, option: str) -> list[np.ndarray]:
@@ -201,8 +196,10 @@ def seed_job(folder: Path, *, config: dict, out: str, resume: bool = False, vide
               "reward_ga": trained["reward_ga"].reward_ga.chosen}
     storage.write_json(out / "heldout.json", {"seed": config.seed, "mode": config.mode, "starts": starts.tolist(),
                                               "horizon_s": config.eval_plays * config.game.control_period,
-                                              "capture_time_s": times})
-    return {"seed": config.seed, "capture_time_s": results["capture_time_s"], "heldout": heldout,
+                                              "capture_time_s": times,      # null: an escape, or a failed game
+                                              "failed_games": {k: v["failed_games"] for k, v in heldout.items()}})
+    return {"seed": config.seed, "capture_time_s": results["capture_time_s"], "outcome": results.get("outcome", {}),
+            "heldout": heldout,
             "path_gap_to_classical_m": {"eval_start": results["path_gap_to_classical_m"], "heldout": gaps},
             "selection": {"select": {s: getattr(config, s).select for s in ("stage1", "stage2", "reward_ga")},
                           "chosen": {k: (None if v is None else [int(i) for i in v]) for k, v in chosen.items()},
@@ -227,7 +224,9 @@ def aggregate(per_seed: list[dict]) -> dict:
     capture = {}
     for name in names:
         values = [entry["capture_time_s"][name] for entry in per_seed]
-        capture[name] = {**_over_seeds(values), "escapes": sum(v is None for v in values)}
+        outcomes = [entry.get("outcome", {}).get(name, "escaped" if v is None else "captured")
+                    for entry, v in zip(per_seed, values)]
+        capture[name] = {**_over_seeds(values), "escapes": outcomes.count("escaped"), "failed": outcomes.count("failed")}
     heldout = {}
     for key in per_seed[0]["heldout"]:
         heldout[key] = {field: _over_seeds([entry["heldout"][key][field] for entry in per_seed])
@@ -258,7 +257,9 @@ def _pct(value) -> str:
     return "–" if value is None else f"{100 * value:.0f}%"
 
 
-def _s(value) -> str:
+def _s(value, outcome: str | None = None) -> str:
+    if outcome == "failed":
+        return "FAILED"
     return "escape" if value is None else f"{value:.2f} s"
 
 
@@ -342,7 +343,8 @@ def summary_markdown(summary: dict, game_config) -> str:
               "|---|" + "---|" * (len(names) + 5)]
     for entry in summary["per_seed"]:
         h = entry["heldout"]
-        lines.append(f"| {entry['seed']} | " + " | ".join(_s(entry["capture_time_s"][m]) for m in names) + " | "
+        outcomes = entry.get("outcome", {})
+        lines.append(f"| {entry['seed']} | " + " | ".join(_s(entry["capture_time_s"][m], outcomes.get(m)) for m in names) + " | "
                      + " | ".join(_pct(h[key]["capture_rate"]) for key in ("qlbgfc_vs_classical", "classical_vs_qlbgfc",
                                                                             "reward_ga_vs_classical", "classical_vs_reward_ga"))
                      + f" | {entry['path_gap_to_classical_m']['heldout'].get('qlbgfc', float('nan')):.2f} |")
