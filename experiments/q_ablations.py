@@ -46,8 +46,8 @@ def one_run(alpha_schedule: str, reward: str, seed: int, scale: str, mode: str) 
     try:
         heldout = {}
         for pursuer, evader in MATCHUPS:
-            rollout, failed = games.play(players[pursuer][0], players[evader][1])
-            heldout[tech.matchup_key(pursuer, evader)] = outcome(rollout.capture_time, failed)
+            rollout = games.play(players[pursuer][0], players[evader][1])
+            heldout[tech.matchup_key(pursuer, evader)] = outcome(rollout.capture_time, rollout.failed)
     finally:
         games.close()
     return {"seed": seed, "q": report.q_statistics(phase1.q_norm, phase1.q_min, phase1.q_max),

@@ -132,3 +132,10 @@ def test_one_failed_game_does_not_stop_the_others():
     rollout = play_games(game, *_classical(config), np.array([[6.0, 7.0], [6.0, 7.0]]), 400)
     assert rollout.outcomes() == ["failed", "captured"]
     assert rollout.plays[0] == 3 and rollout.capture_time[1] == pytest.approx(18.36, abs=0.05)
+
+
+def test_a_study_entry_whose_every_game_failed_is_shown_without_a_rate():
+    from pe_mujoco.study import compare_plots
+    entry = {**stats.capture_rate([math.nan, math.nan], failed=[True, True]), "capture_time_s": stats.mean_ci([])}
+    assert entry["rate"] is None and entry["failed"] == 2
+    assert compare_plots._fmt_rate(entry) == "–" and math.isnan(compare_plots._rate(entry))

@@ -34,6 +34,15 @@ def _matchup(results, eval_mode, pursuer, evader):
     return results["cross_play"][eval_mode][tech.matchup_key(pursuer, evader)]
 
 
+def _rate(entry) -> float:
+    """The capture rate, NaN when no game was played to an outcome (every one failed)."""
+    return np.nan if entry["rate"] is None else entry["rate"]
+
+
+def _fmt_rate(entry) -> str:
+    return "–" if entry["rate"] is None else f"{entry['rate']:.0%}"
+
+
 def _fmt_time(entry) -> str:
     ct = entry["capture_time_s"]
     if ct["mean"] is None:
@@ -91,13 +100,13 @@ def draw_all(out: Path, results: dict) -> list[Path]:
 
     fig, axes = plt.subplots(1, len(modes), figsize=(6 * len(modes), 5), squeeze=False)
     for ax, eval_mode in zip(axes[0], modes):
-        rates = np.array([[_matchup(results, eval_mode, p, e)["rate"] for e in techniques] for p in techniques])
+        rates = np.array([[_rate(_matchup(results, eval_mode, p, e)) for e in techniques] for p in techniques])
         image = ax.imshow(rates, vmin=0, vmax=1, cmap="viridis")
         for i, p in enumerate(techniques):
             for j, e in enumerate(techniques):
                 entry = _matchup(results, eval_mode, p, e)
-                ax.text(j, i, f"{entry['rate']:.0%}\n{_fmt_time(entry)} s", ha="center", va="center", fontsize=7,
-                        color="w" if entry["rate"] < 0.6 else "k")
+                ax.text(j, i, f"{_fmt_rate(entry)}\n{_fmt_time(entry)} s", ha="center", va="center", fontsize=7,
+                        color="k" if rates[i, j] >= 0.6 else "w")
         ax.set_xticks(range(len(techniques)), [LABELS[t] for t in techniques], rotation=20, fontsize=7)
         ax.set_yticks(range(len(techniques)), [LABELS[t] for t in techniques], fontsize=7)
         ax.set_xlabel("evader")
@@ -143,14 +152,14 @@ def reading(results: dict) -> list[str]:
                                                    _entry(results, t, eval_mode, eval_mode)["capture_time_s"]["mean"] or np.inf))
         best = _entry(results, ranked[0], eval_mode, eval_mode)
         lines.append(f"- In {eval_mode} mode (trained there), {LABELS[ranked[0]]} captures most often "
-                     f"({best['rate']:.0%}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
+                     f"({_fmt_rate(best)}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
     if len(modes) == 2:
         source, target = modes
         for technique in techniques[1:]:
-            native = _entry(results, technique, target, target)["rate"]
-            transferred = _entry(results, technique, source, target)["rate"]
-            lines.append(f"- {LABELS[technique]} trained in {source} mode captures in {transferred:.0%} of {target} games, "
-                         f"against {native:.0%} when trained in {target}.")
+            native = _fmt_rate(_entry(results, technique, target, target))
+            transferred = _fmt_rate(_entry(results, technique, source, target))
+            lines.append(f"- {LABELS[technique]} trained in {source} mode captures in {transferred} of {target} games, "
+                         f"against {native} when trained in {target}.")
     if results["divergence"]:
         worst = max(results["divergence"], key=lambda k: results["divergence"][k]["mean_m"]["mean"] or 0)
         technique, trained = tech.parse_controller_key(worst)
@@ -159,8 +168,10 @@ def reading(results: dict) -> list[str]:
                      f"{LABELS[technique]}" + (f" trained in {trained}" if trained else "")
                      + f" ({results['divergence'][worst]['mean_m']['mean']:.2f} m on average).")
     for eval_mode in modes:
-        pursuer = max(techniques, key=lambda p: np.mean([_matchup(results, eval_mode, p, e)["rate"] for e in techniques]))
-        evader = min(techniques, key=lambda e: np.mean([_matchup(results, eval_mode, p, e)["rate"] for p in techniques]))
+        pursuer = max(techniques, key=lambda p: np.nan_to_num(np.nanmean([_rate(_matchup(results, eval_mode, p, e))
+                                                                           for e in techniques]), nan=-1.0))
+        evader = min(techniques, key=lambda e: np.nan_to_num(np.nanmean([_rate(_matchup(results, eval_mode, p, e))
+                                                                          for p in techniques]), nan=2.0))
         lines.append(f"- Cross-play in {eval_mode} mode: the strongest pursuer is {LABELS[pursuer]}, the hardest evader "
                      f"to catch {LABELS[evader]}.")
     return lines
@@ -184,7 +195,7 @@ def report_markdown(results: dict) -> str:
             for eval_mode in modes:
                 entry = _entry(results, technique, train_mode, eval_mode)
                 gap = entry["gap_to_classical_s"]
-                rate = "–" if entry["rate"] is None else f"{entry['rate']:.0%}"
+                rate = _fmt_rate(entry)
                 lines.append(f"| {LABELS[technique]} | {train_mode or '–'} | {eval_mode} | {rate} ({entry['captured']}/{entry['games']}) "
                              f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} | {entry.get('failed', 0)} |")
     if results["divergence"]:
@@ -201,7 +212,7 @@ def report_markdown(results: dict) -> str:
                   "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in techniques) + " |", "|---" * (len(techniques) + 1) + "|"]
         for p in techniques:
             cells = [_matchup(results, eval_mode, p, e) for e in techniques]
-            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{c['rate']:.0%}, {_fmt_time(c)} s" for c in cells) + " |")
+            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{_fmt_rate(c)}, {_fmt_time(c)} s" for c in cells) + " |")
     lines += ["", "## Learning time per job (s, mean ± 95% CI over seeds)", "", "| training | mode | stage | time |",
               "|---|---|---|---|"]
     for key, stages in results["learning_time_s"].items():

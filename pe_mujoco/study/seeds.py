@@ -88,9 +88,8 @@ class HeldoutGames:
         self.game = BatchedGame(config.game, len(self.starts), config.mode, config.physics)
 
     def play(self, pursuer, evader, *, record: bool = False):
-        """(rollout, failed (B,))."""
-        rollout = play_games(self.game, pursuer, evader, self.starts, self.config.eval_plays, record=record)
-        return rollout, rollout.failed.copy()
+        """The games' rollout (its `failed` (B,) marks the games that failed)."""
+        return play_games(self.game, pursuer, evader, self.starts, self.config.eval_plays, record=record)
 
     def close(self) -> None:
         self.game.close()
@@ -111,10 +110,10 @@ def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tu
     try:
         recorded = {}
         for name in players:                      # self-play recorded, for the path gaps
-            rollout, failed = games.play(*players[name], record=True)
+            rollout = games.play(*players[name], record=True)
             recorded[name] = rollout
             key = tech.matchup_key(name, name)
-            heldout[key], times[key] = outcome(rollout.capture_time, failed), rollout.capture_time.tolist()
+            heldout[key], times[key] = outcome(rollout.capture_time, rollout.failed), rollout.capture_time.tolist()
         if "classical" in recorded:
             gaps = {name: mean_path_gap(recorded[name], recorded["classical"]) for name in players if name != "classical"}
         recorded.clear()
@@ -122,8 +121,8 @@ def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tu
             for evader in players:
                 key = tech.matchup_key(pursuer, evader)
                 if key not in heldout:
-                    rollout, failed = games.play(players[pursuer][PURSUER], players[evader][EVADER])
-                    heldout[key], times[key] = outcome(rollout.capture_time, failed), rollout.capture_time.tolist()
+                    rollout = games.play(players[pursuer][PURSUER], players[evader][EVADER])
+                    heldout[key], times[key] = outcome(rollout.capture_time, rollout.failed), rollout.capture_time.tolist()
     finally:
         games.close()
     order = [tech.matchup_key(p, e) for p in players for e in players]
@@ -168,8 +167,8 @@ def evaluate_selection(config: RunConfig, trained: dict, starts: np.ndarray, hel
             entry = {}
             for key in SELECTION_KEYS:
                 pursuer, evader = tech.parse_matchup_key(key)
-                rollout, failed = games.play(pairs[pursuer][PURSUER], pairs[evader][EVADER])
-                entry[key] = outcome(rollout.capture_time, failed)
+                rollout = games.play(pairs[pursuer][PURSUER], pairs[evader][EVADER])
+                entry[key] = outcome(rollout.capture_time, rollout.failed)
             results[option] = entry
     finally:
         games.close()
