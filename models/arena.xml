@@ -4,7 +4,7 @@
      the tyre-floor coefficient is the wheels' own (physics.friction, per car editable). -->
 <mujoco model="pursuit_evasion">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.01" integrator="implicitfast" cone="elliptic" impratio="10"/>
+  <option timestep="0.02" integrator="implicitfast" cone="elliptic" impratio="1"/>
   <visual>
     <global offwidth="1920" offheight="1080"/>
     <quality shadowsize="2048"/>

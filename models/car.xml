@@ -70,8 +70,8 @@
     </fixed>
   </tendon>
   <actuator>
-    <position name="front_left_steer" joint="front_left_steer" kp="400" kv="20" ctrlrange="-1.45 1.45"/>
-    <position name="front_right_steer" joint="front_right_steer" kp="400" kv="20" ctrlrange="-1.45 1.45"/>
+    <position name="front_left_steer" joint="front_left_steer" kp="200" kv="12" ctrlrange="-1.45 1.45"/>
+    <position name="front_right_steer" joint="front_right_steer" kp="200" kv="12" ctrlrange="-1.45 1.45"/>
     <!-- gear = wheel radius: the actuator's velocity is the rear axle's ground speed in m/s -->
     <velocity name="drive" tendon="rear_differential" gear="0.2" kv="2000" ctrlrange="-3 3"/>
   </actuator>

@@ -160,7 +160,8 @@ def cmd_reproduce(args) -> int:
     capture = ", ".join(f"{k} {'FAILED (not a result)' if k in failures else 'escape' if v is None else f'{v:.2f} s'}"
                         for k, v in results["capture_time_s"].items())
     print(f"reproduce ({results['mode']}, {results['scale']}, seed {results['seed']}): QLBGFC learned in "
-          f"{times['phase1'] + times['stage1'] + times['stage2']:.1f} s, reward-based GA in {times['reward_ga']:.1f} s; "
+          f"{times['phase1'] + times['stage1'] + times.get('stage1_validation', 0.0) + times['stage2']:.1f} s, "
+          f"reward-based GA in {times['reward_ga']:.1f} s; "
           f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
     return 0
 
@@ -304,6 +305,9 @@ def _study_arguments(out_default: str):
         parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
         parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
         parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+        parser.add_argument("--dry-run", action="store_true",
+                            help="print the study's estimated time (rates measured here in a second or two) and exit: "
+                                 "nothing is run or written")
     return add
 
 
@@ -316,6 +320,18 @@ def cmd_compare(args) -> int:
     if args.mode is not None:
         raise ConfigError(f"{args.command} has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
     preset(args.scale)                                    # validates the scale before any work
+    if args.dry_run:
+        from .study.compare import dry_run
+        estimate = dry_run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
+                           backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
+                           overrides=dict(args.overrides), resume=args.resume)
+        lines = estimate.lines()
+        print(f"{args.command} --dry-run ({args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
+              f"{', '.join(args.modes)}): {lines[0]}")
+        for line in lines[1:]:
+            print("  " + line)
+        print("  nothing was run or written; drop --dry-run to run it")
+        return 0
     results = run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
                   backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
                   overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume)
@@ -327,6 +343,7 @@ def cmd_compare(args) -> int:
 
 subcommand("compare", "train every technique in each mode over seeds; evaluate in each; statistics (local or Ray)",
            "pe-mujoco compare --out runs/compare --seeds 3 --scale quick --jobs 2",
+           "pe-mujoco compare --out runs/compare_paper --seeds 3 --scale paper --dry-run",
            arguments=_study_arguments("runs/compare"))(cmd_compare)
 subcommand("sweep", "the same study as compare (another name, another default --out): technique x mode x seed jobs, "
            "locally or on a Ray cluster",
@@ -338,11 +355,16 @@ subcommand("sweep", "the same study as compare (another name, another default --
 def _bench_arguments(parser) -> None:
     _common(parser, out_default=None)
     parser.add_argument("--scale", default="paper", help="paper or quick")
+    parser.add_argument("--first-run", action="store_true",
+                        help="only time `pe-mujoco reproduce --out DIR` (at --scale) twice, the first time with an empty "
+                             "numba cache (kernels compiled), and print the ratio (target <= 2x)")
 
 
 @subcommand("bench", "time each learning stage against the paper's, and the fast paths as ratios",
-            "pe-mujoco bench --scale paper", arguments=_bench_arguments)
+            "pe-mujoco bench --scale paper", "pe-mujoco bench --first-run --scale quick", arguments=_bench_arguments)
 def cmd_bench(args) -> int:
+    if args.first_run:
+        return _bench_first_run(args)
     from .envs import gl
     try:
         gl.configure("auto")
@@ -350,6 +372,52 @@ def cmd_bench(args) -> int:
         pass                                # bench reports rendering as not measured
     from .study.bench import run_bench
     run_bench(_config(args, args.scale), quiet=args.quiet)
+    return 0
+
+
+def _bench_first_run(args) -> int:
+    """bench --first-run: the README's main command twice, the first time compiling numba's kernels."""
+    from .core.config import preset
+    from .study import first_run
+    extra = [flag for flag, name in (("--seed", "seed"), ("--mode", "mode"), ("--set", "overrides"), ("--out", "out"))
+             if name in _given(args)]
+    if extra:
+        raise ValueError(f"--first-run times the README's command `pe-mujoco reproduce --out DIR` as it is (--scale "
+                         f"aside): drop {', '.join(extra)}")
+    preset(args.scale)                                    # validates the scale before any work
+    print(first_run.summary_line(first_run.measure(args.scale, log=_log(args))))
+    return 0
+
+
+# --- models ---------------------------------------------------------------------------------------
+def _models_arguments(parser) -> None:
+    parser.add_argument("--out", default=None, help="also write results.json (every model's options, cost and bounds) "
+                                                    "and table.md into this folder")
+    parser.add_argument("--rounds", type=int, default=3, help="cost measurements per model, taken in turn (default 3)")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+@subcommand("models", "the physics model's cost against its fidelity: each MuJoCo choice changed alone from the "
+            "preset exact, with its throughput and the four fidelity bounds",
+            "pe-mujoco models", "pe-mujoco models --out runs/models --rounds 5", arguments=_models_arguments)
+def cmd_models(args) -> int:
+    import platform
+
+    from .core import files as storage
+    from .study import fidelity, outdir
+    if not isinstance(args.rounds, int) or not 1 <= args.rounds <= 100:
+        raise ValueError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
+    out = outdir.check_folder(args.out) if args.out else None
+    table = fidelity.model_table(rounds=args.rounds, log=_log(args))
+    text = fidelity.table_markdown(table)
+    print(text, end="")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        import mujoco
+        storage.write_json(out / "results.json", {**table, "mujoco": mujoco.__version__, "machine": platform.platform(),
+                                                  "cpu_count": os.cpu_count()})
+        storage.write_text(out / "table.md", text)
+        print(f"models: {out / 'results.json'}, {out / 'table.md'}")
     return 0
 
 

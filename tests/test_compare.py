@@ -90,7 +90,7 @@ def test_study_numbers_are_computed_from_the_job_files(kinematic_study):
         cross += json.loads((out / "jobs" / f"eval_kinematic_s{seed}" / "result.json").read_text())["cross_play"]["qlbgfc_vs_classical"]
     assert results["cross_play"]["kinematic"]["qlbgfc_vs_classical"]["captured"] == int(np.isfinite(np.array(cross, dtype=float)).sum())
     assert set(results["learning_time_s"]) == {"qlbgfc@kinematic", "reward_ga@kinematic"}
-    assert set(results["learning_time_s"]["qlbgfc@kinematic"]) == {"phase1", "stage1", "stage2"}
+    assert set(results["learning_time_s"]["qlbgfc@kinematic"]) == {"phase1", "stage1", "stage1_validation", "stage2"}
     assert len(results["learning_curves"]["qlbgfc@kinematic"]["q_norm"]) == 2          # one curve per seed
     assert (out / "report.md").read_text().startswith("# Ideal vs physics")
     assert (out / "figures" / "cross_play.png").is_file()

@@ -40,7 +40,7 @@ def test_qlbgfc_is_phase1_stage1_stage2_on_one_stream_seeded_by_the_seed():
         np.testing.assert_array_equal(result.phase1.q_tables[role], phase1.q_tables[role])
         np.testing.assert_array_equal(result.stage1.populations[role], s1.populations[role])
     assert_same_ga(result.stage2, s2)
-    assert set(result.learning_time_s) == {"phase1", "stage1", "stage2"}
+    assert set(result.learning_time_s) == {"phase1", "stage1", "stage1_validation", "stage2"}
     assert all(seconds > 0 for seconds in result.learning_time_s.values())
     assert result.techniques == ("qlambda", "qlbgfc")
 

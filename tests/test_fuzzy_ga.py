@@ -79,3 +79,39 @@ def test_ga_keeps_parents_best_first_and_respects_bounds(rng):
     new = next_generation(rng, population, fitness, minimize=False, config=config, low=low, high=high)
     np.testing.assert_array_equal(new[:3], population[np.argsort(-fitness)[:3]])
     assert new.shape == population.shape and np.all((new >= low) & (new <= high))
+
+
+def numpy_next_generation(rng, population, fitness, *, minimize, config, low, high):
+    """One generation by numpy's operators, as next_generation is documented (the reference for its
+    compiled children)."""
+    size, genes = population.shape
+    parents = population[np.argsort(fitness if minimize else -fitness, kind="stable")][:max(1, int(round(config.parent_fraction * size)))]
+    n_parents, n_children = len(parents), size - len(parents)
+    first = parents[rng.integers(n_parents, size=n_children)]
+    second = parents[rng.integers(n_parents, size=n_children)]
+    crosses = rng.random(n_children) < config.crossover_prob
+    cut = rng.integers(1, genes, size=n_children) if genes > 1 else np.zeros(n_children, dtype=int)
+    children = np.where(crosses[:, None] & (np.arange(genes)[None, :] >= cut[:, None]), second, first)
+    mutates = rng.random((n_children, genes)) < config.mutation_prob
+    noise = rng.standard_normal((n_children, genes)) * (config.mutation_scale * (high - low))
+    return np.concatenate([parents, np.clip(children + mutates * noise, low, high)])
+
+
+@pytest.mark.parametrize("config, genes", [(GAConfig(iterations=1, population=200), 21),
+                                           (GAConfig(iterations=1, population=9, parent_fraction=0.3, mutation_prob=1.0,
+                                                     crossover_prob=1.0, mutation_scale=5.0), 4),
+                                           (GAConfig(iterations=1, population=5), 1),
+                                           (GAConfig(iterations=1, population=4, parent_fraction=1.0), 3)])
+def test_next_generation_draws_and_breeds_as_numpys_operators(config, genes):
+    for seed in range(5):
+        setup = np.random.default_rng(seed)
+        low, high = -np.arange(1.0, genes + 1), np.arange(1.0, genes + 1)
+        population = setup.uniform(low, high, (config.population, genes))
+        fitness = setup.random(config.population)
+        fitness[::3] = fitness[0]                                  # ties: the stable sort keeps their order
+        for minimize in (True, False):
+            compiled, reference = np.random.default_rng(seed + 50), np.random.default_rng(seed + 50)
+            new = next_generation(compiled, population, fitness, minimize=minimize, config=config, low=low, high=high)
+            expected = numpy_next_generation(reference, population, fitness, minimize=minimize, config=config, low=low, high=high)
+            np.testing.assert_array_equal(new, expected)
+            assert compiled.bit_generator.state == reference.bit_generator.state

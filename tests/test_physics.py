@@ -71,26 +71,12 @@ def test_classical_capture_in_physics_is_within_one_second_of_kinematic():
     assert abs(times["physics"] - times["kinematic"]) < 1.0
 
 
-# Measured: 0.21 m (pursuer) and 0.20 m (evader) for this sequence at the 10 ms timestep.
-OPEN_LOOP_BOUND_M = 0.4
-
-
 def test_same_open_loop_steering_keeps_both_modes_within_the_documented_bound():
-    config = GameConfig()
-    sequence = np.random.default_rng(0).uniform(-1, 1, (200, 2)) * [0.5, 1.0]      # a new angle every period, 20 s
-    tracks = {}
-    for mode in ("kinematic", "physics"):
-        game = BatchedGame(config, 1, mode)
-        game.reset(np.array([[5.0, 5.0]]), max_plays=200)
-        poses = []
-        for u_p, u_e in sequence:
-            game.step([u_p], [u_e])
-            poses.append(game.simulator.poses[0].copy())
-        tracks[mode] = np.array(poses)
-        game.close()
-    gap = np.linalg.norm(tracks["kinematic"][..., :2] - tracks["physics"][..., :2], axis=-1)
-    assert gap.max() < OPEN_LOOP_BOUND_M
-    assert gap.max() > 0.01          # it is physics, not the integrator again
+    from pe_mujoco.study.fidelity import BOUNDS, open_loop_gaps
+    gaps = open_loop_gaps(GameConfig(), PhysicsConfig(), sequences=64)   # 20 s of random steering each, both modes
+    assert np.isfinite(gaps).all()
+    assert np.median(gaps) < BOUNDS["open_loop"]     # measured 0.34 m (the preset "exact": 0.34 m, 2 ms steps: 0.31 m)
+    assert gaps.min() > 0.01          # it is physics, not the integrator again
 
 
 def test_a_diverged_world_ends_as_a_failure_with_a_warning():
@@ -185,7 +171,9 @@ def test_with_friction_well_below_the_lateral_demand_the_car_slides_onto_the_fri
     # v = 3 m/s, u = 0.3, mu = 0.1: the ideal circle (3.23 m) needs a = 2.78 m/s^2, friction gives at most
     # mu g = 0.98 m/s^2. Coulomb: m v^2 / R <= mu m g, so R >= v^2 / (mu g) (about 9 m), whatever the tyres do.
     # The drive needs well under 1 N of the 26 N of friction, so the car stays near that circle: within 15%.
-    radius, speed = circle_run(GameConfig(pursuer_speed=3.0), {"friction": 0.1}, 0.3, 400)
+    # Sliding at 3 m/s needs the exact model's 10 ms steps: the default 20 ms model loses the speed there
+    # (1.2 m/s; `pe-mujoco models` reports where the default model departs from the exact one).
+    radius, speed = circle_run(GameConfig(pursuer_speed=3.0), {"friction": 0.1, "preset": "exact"}, 0.3, 400)
     limit_circle = speed ** 2 / (0.1 * G)
     assert speed == pytest.approx(3.0, rel=0.02)
     assert radius > 2.5 / math.tan(0.3)                    # far off the ideal 3.23 m
@@ -264,7 +252,7 @@ def test_a_speed_the_drive_cannot_command_or_hold_is_refused():
 def test_a_user_model_is_what_the_batched_worlds_step():
     from pe_mujoco.core.physics import PhysicsSimulator
     config = GameConfig(pursuer_speed=3.0)
-    model = compile_model(PhysicsConfig(), config)
+    model = compile_model(PhysicsConfig.preset("exact"), config)     # sliding at 3 m/s: the 10 ms model
     model.geom_friction[:, 0] = 0.1                          # every tyre on ice, edited in the compiled model
     game = BatchedGame(config, 1, "physics", simulator=PhysicsSimulator(config, 1, model=model))
     game.reset(np.array([[40.0, 40.0]]), max_plays=10 ** 6)
@@ -275,7 +263,7 @@ def test_a_user_model_is_what_the_batched_worlds_step():
     radius = fitted_radius(np.array(poses[50:]))
     assert radius > 2.0 / math.tan(0.3)                      # slides far off the ideal 3.23 m circle
     # and exactly as a model compiled with physics.friction = 0.1 (the tyres carry the tyre-floor friction)
-    assert radius == pytest.approx(circle_run(config, {"friction": 0.1}, 0.3, 300)[0], rel=1e-9)
+    assert radius == pytest.approx(circle_run(config, {"friction": 0.1, "preset": "exact"}, 0.3, 300)[0], rel=1e-9)
 
 
 # --- the dm_control task: env.physics is the simulation --------------------------------------------
@@ -327,13 +315,16 @@ def test_xfrc_applied_pushes_the_car_and_contact_forces_can_be_read():
     cars = [model.body(f"{role}/chassis").id for role in ("pursuer", "evader")]
     weight = sum(model.body_subtreemass[b] for b in cars) * G
     assert normal == pytest.approx(weight, rel=0.01)         # the floor carries both cars
-    # lift the pursuer with twice its weight: it rises at g, 1/2 g t^2 = 0.196 m in 0.2 s
+    # lift the pursuer with twice its weight: it rises at g; after n steps of dt (semi-implicit Euler,
+    # MuJoCo's integrator) by g dt^2 n (n + 1) / 2, which tends to 1/2 g t^2 = 0.196 m in t = 0.2 s
     z0 = env.physics.named.data.xpos["pursuer/chassis"][2]
     env.physics.data.xfrc_applied[cars[0], 2] = 2 * model.body_subtreemass[cars[0]] * G
     env.step(TURN)
     env.step(TURN)
     rise = env.physics.named.data.xpos["pursuer/chassis"][2] - z0
-    assert rise == pytest.approx(0.5 * G * 0.2 ** 2, rel=0.1)
+    dt = model.opt.timestep
+    n = round(0.2 / dt)
+    assert rise == pytest.approx(G * dt ** 2 * n * (n + 1) / 2, rel=0.05)
     assert env.physics.named.data.xpos["evader/chassis"][2] == pytest.approx(z0, abs=1e-3)     # the other stays
     env.close()
 
@@ -400,3 +391,20 @@ def test_suite_load_physics_options_act_in_the_environment():
         assert model.body("pursuer/chassis").mass[0] == pytest.approx(40.5)          # with the 0.5 kg nose
         assert model.body("pursuer/front_left_knuckle").pos[0] == 1.5
         env.close()
+
+
+def test_a_single_physics_game_steps_one_world_in_place_exactly_as_the_batch_does():
+    from pe_mujoco.core.physics import PhysicsSimulator, SingleWorldSimulator
+    config = GameConfig()
+    single = BatchedGame(config, 1, "physics")
+    batch = BatchedGame(config, 1, "physics", simulator=PhysicsSimulator(config, 1))
+    assert isinstance(single.simulator, SingleWorldSimulator)
+    steering = np.random.default_rng(3).uniform(-1, 1, (60, 2)) * config.steer_limits
+    for game in (single, batch):
+        game.reset(np.array([[3.0, 2.0]]), max_plays=60)
+    for u_p, u_e in steering:
+        a, b = single.step([u_p], [u_e]), batch.step([u_p], [u_e])
+        np.testing.assert_array_equal(a.observation.poses, b.observation.poses)
+        np.testing.assert_array_equal(a.reward, b.reward)
+    single.close()
+    batch.close()

@@ -2,7 +2,9 @@
 option reaches the compiled MuJoCo model."""
 import json
 import math
+import re
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -16,16 +18,51 @@ from pe_mujoco.core.config import (
 from pe_mujoco.core.scene import compile_model, drive_range
 
 
-def test_the_defaults_are_todays_paper_faithful_model():
+def test_the_defaults_are_the_measured_cheap_model_and_exact_is_the_earlier_one():
     physics = PhysicsConfig()
-    assert (physics.timestep, physics.friction, physics.chassis_mass) == (0.01, 1.2, 20.0)
+    assert (physics.timestep, physics.friction, physics.chassis_mass, physics.impratio) == (0.02, 1.2, 20.0, 1.0)
     assert physics.steer_rate_limit is None and physics.drive_force_limit is None and physics.collide_cars is False
     model = compile_model()
     drive = model.actuator("pursuer/drive")
     assert not model.actuator_forcelimited[drive.id]                      # an unlimited drive, as before
     assert model.geom("pursuer/rear_left_contact").friction[0] == 1.2
     assert model.body("pursuer/front_left_knuckle").pos[0] == 1.0
-    assert model.actuator("pursuer/front_left_steer").gainprm[0] == 400.0
+    assert model.actuator("pursuer/front_left_steer").gainprm[0] == 200.0
+    assert (model.opt.timestep, model.opt.impratio) == (0.02, 1.0)
+    exact = compile_model(PhysicsConfig.preset("exact"))
+    assert (exact.opt.timestep, exact.opt.impratio, exact.actuator("pursuer/front_left_steer").gainprm[0]) == (0.01, 10.0, 400.0)
+    assert exact.actuator("pursuer/front_left_steer").biasprm[2] == -20.0            # kv of the exact servo
+
+
+def test_a_preset_is_a_starting_point_for_other_options_and_unknown_presets_are_refused():
+    from pe_mujoco.core.config import RunConfig, with_overrides
+    physics = PhysicsConfig.coerce({"friction": 0.3, "preset": "exact"})
+    assert (physics.timestep, physics.friction, physics.steer_kp) == (0.01, 0.3, 400.0)
+    config = with_overrides(RunConfig(), {"physics.friction": 0.5, "physics.preset": "exact"})   # order does not matter
+    assert (config.physics.timestep, config.physics.friction) == (0.01, 0.5)
+    with pytest.raises(ConfigError, match=r"physics.preset must be one of \['default', 'exact'\]"):
+        PhysicsConfig.preset("precise")
+    with pytest.raises(ConfigError, match="physics.preset"):
+        with_overrides(RunConfig(), {"physics.preset": "precise"})
+
+
+@pytest.mark.parametrize("name, value, allowed", [("cone", "round", "elliptic"), ("wheel_geometry", "box", "sphere"),
+                                                  ("rear_axle", "split", "differential"), ("impratio", 0.5, ">= 1"),
+                                                  ("solver_iterations", 0, ">= 1"), ("solver_tolerance", -1.0, "[0, 1)")])
+def test_model_options_refuse_bad_values_naming_the_parameter(name, value, allowed):
+    with pytest.raises(ConfigError, match=rf"physics\.{name}.*{re.escape(allowed)}"):
+        PhysicsConfig(**{name: value})
+
+
+def test_model_options_reach_the_compiled_model():
+    model = compile_model(PhysicsConfig(cone="pyramidal", impratio=3.0, solver_iterations=7, solver_tolerance=1e-5))
+    assert (model.opt.cone, model.opt.impratio, model.opt.iterations, model.opt.tolerance) == (
+        mujoco.mjtCone.mjCONE_PYRAMIDAL, 3.0, 7, 1e-5)
+    cylinder = compile_model(PhysicsConfig(wheel_geometry="cylinder"))
+    assert cylinder.geom("evader/front_right_contact").type == mujoco.mjtGeom.mjGEOM_CYLINDER
+    default, rigid = compile_model(), compile_model(PhysicsConfig(rear_axle="rigid"))
+    assert (default.nbody - rigid.nbody, default.nv - rigid.nv, rigid.ntendon) == (2, 2, 0)   # one body and joint fewer per car
+    assert rigid.geom("pursuer/rear_left_contact").bodyid == rigid.geom("pursuer/rear_right_contact").bodyid
 
 
 @pytest.mark.parametrize("name, value", [

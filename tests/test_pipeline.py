@@ -101,9 +101,9 @@ def assert_report_shows_this_run(out):
         low, high = saved["q_range"][role]
         shown(f"[{low:.2f}, {high:.2f}]")
     times = saved["learning_time_s"]
-    for key in ("phase1", "stage1", "stage2", "reward_ga"):
+    for key in ("phase1", "stage1", "stage1_validation", "stage2", "reward_ga"):
         shown(f"{times[key]:.2f} s")
-    shown(f"{times['phase1'] + times['stage1'] + times['stage2']:.2f} s")
+    shown(f"{times['phase1'] + times['stage1'] + times['stage1_validation'] + times['stage2']:.2f} s")
     for name in ("classical", "qlambda", "reward_ga", "qlbgfc"):
         shown(seconds(saved["capture_time_s"][name]))
     gaps = saved["path_gap_to_classical_m"]
@@ -120,7 +120,7 @@ def test_reproduce_writes_every_output_and_the_documented_results(tmp_path):
     assert saved["mode"] == "kinematic" and saved["scale"] == "quick" and saved["seed"] == 0
     assert set(saved["capture_time_s"]) == {"classical", "qlambda", "reward_ga", "qlbgfc"}
     assert saved["capture_time_s"]["classical"] == pytest.approx(18.36, abs=0.05)
-    assert set(saved["learning_time_s"]) == {"phase1", "stage1", "stage2", "reward_ga"}
+    assert set(saved["learning_time_s"]) == {"phase1", "stage1", "stage1_validation", "stage2", "reward_ga"}
     assert set(saved["q_norm_final"]) == {"pursuer", "evader"} and set(saved["q_range"]) == {"pursuer", "evader"}
     for name in ["config.json", "report.md", "tables.md", "trajectories.npz", "history/phase1.npz",
                  "figures/fig5_pursuer_mfs.png", "figures/fig6_evader_mfs.png", "figures/fig7_paths_qlambda.png",

@@ -20,6 +20,9 @@ def test_speed_scale_multiplies_both_speeds_and_physics_keys_reach_the_physics()
     game, physics = regimes.point_configs({"speed_scale": 4, "physics.friction": 0.4, "game.pursuer_wheelbase": 2.0})
     assert (game.pursuer_speed, game.evader_speed) == (4.0, 2.0)           # the ratio 0.5 is kept
     assert physics.friction == 0.4 and game.pursuer_wheelbase == 2.0
+    assert (physics.timestep, physics.steer_kp) == (0.01, 400.0)            # regimes run on the preset "exact"
+    _, default = regimes.point_configs({"physics.preset": "default", "physics.friction": 0.4})
+    assert (default.timestep, default.friction) == (0.02, 0.4)
     with pytest.raises(ConfigError, match="physics.friction"):
         regimes.point_configs({"physics.friction": -1})
     with pytest.raises(ConfigError, match="unknown grid parameter 'physics.grip'"):
@@ -70,6 +73,9 @@ def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path,
         assert (tmp_path / "figures" / name).stat().st_size > 1000
     report = (tmp_path / "report.md").read_text()
     assert "prediction holds" in report and "prediction fails" in report and "μg" in report
+    # the fidelity bounds at each point: at mu = 0.1 and 3x the speeds the cars slide, off the ideal circle
+    assert grippy["bounds"]["this model"]["holds"]["radius"] and not icy["bounds"]["this model"]["holds"]["radius"]
+    assert "## Fidelity bounds at each grid point" in report
     job_file = next((tmp_path / "jobs").glob("*/result.json"))
     stamp = job_file.stat().st_mtime_ns
     again = regimes.run(tmp_path, grid=grid, policies="none", starts=2, horizon_s=6.0, workers=1, log=lambda *a: None)

@@ -52,3 +52,11 @@ def test_bad_sweep_options_are_one_line_errors(tmp_path):
                            (["--modes", "ideal"], "--modes must be"), (["--address", "x:1"], "--address goes with")):
         result = sweep(tmp_path / "bad", *extra)
         assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_sweep_dry_run_is_compare_dry_run_and_writes_nothing(tmp_path):
+    result = sweep(tmp_path / "never", "--dry-run")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("sweep --dry-run (2 seeds, quick, qlbgfc, reward_ga in kinematic): estimated ")
+    assert "6 jobs (4 training, 2 evaluation)" in result.stdout and "nothing was run or written" in result.stdout
+    assert not (tmp_path / "never").exists()

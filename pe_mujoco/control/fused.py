@@ -8,6 +8,9 @@ batched game bit for bit. Other simulators (physics) take the plain path. (The k
 imported, not passed as an argument: numba's on-disk cache of functions that take other compiled
 functions as arguments breaks when several processes share it.)
 
+Every game index passed to the scalar kernels is an int64 (not a literal, not prange's unsigned
+index), so that each is compiled once, for the plain batched game and the fused paths alike.
+
 ``sim_params`` is the simulator's parameter array (it moves the cars), ``rules`` the game's
 (:func:`pe_mujoco.core.period.game_rules`: T, capture radius, Delta D_max, reward kind). Each game
 carries its previous eq. (8) value (0 at a start) for the period's rules, as the batched game does.
@@ -38,7 +41,8 @@ def fuzzy_rollout(sim_params, rules, poses, params_p, params_e, limit_p, limit_e
     """B games of fuzzy controller params_p[b] against params_e[b] (each (B, 21)), from poses (B, 2, 3)
     (advanced in place), each to its end. Fills the end state -- delta, delta_rate (B, 2), distance,
     captured, capture_time (B,) (NaN = escape) -- and reward_sum (B,) (pursuer's) and plays (B,)."""
-    for b in prange(poses.shape[0]):
+    for game in prange(poses.shape[0]):
+        b = np.int64(game)                        # prange's index is unsigned: one kernel type (int64) for every caller
         dp, de, dist, caught = start_rules(poses, b, rules)
         rate_p = 0.0
         rate_e = 0.0

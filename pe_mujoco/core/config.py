@@ -192,25 +192,50 @@ class GAConfig:
 @dataclass(frozen=True)
 class PhysicsConfig:
     """MuJoCo options of physics mode (kinematic mode ignores them); saved in every config.json
-    and set by ``--set physics.NAME=VALUE``.
+    and set by ``--set physics.NAME=VALUE`` (``--set physics.preset=exact`` starts from a preset).
 
-    The defaults are the paper-faithful model: the cars follow eq. (1) to within 0.01%. The car
-    geometry (wheelbase) and speed come from GameConfig; these are the physical properties that
-    the ideal model leaves out. A limit of None means none (stiff servos, an unlimited drive).
+    The defaults are the cheapest model measured to keep every fidelity bound of
+    :mod:`pe_mujoco.study.fidelity` at the paper's speeds (`pe-mujoco models` measures the table):
+    a 20 ms step (5 per control period), impratio 1 and softer steering servos. The model of
+    earlier releases (10 ms, impratio 10, stiffer servos), as exact at twice the cost, is the
+    preset "exact" (:data:`PHYSICS_PRESETS`). The car geometry (wheelbase) and speed come from
+    GameConfig; these are the physical properties that the ideal model leaves out. A limit of
+    None means none (an unlimited steering rate or drive force).
     """
 
-    timestep: float = 0.01              # s; control_period / timestep must be a whole number
+    timestep: float = 0.02              # s; control_period / timestep must be a whole number
     collide_cars: bool = False          # chassis-chassis contact (which then also counts as capture)
     threads: int = 0                    # mujoco.batch thread pool; 0 = all cores (results do not depend on it)
     friction: float = 1.2               # tyre-floor sliding (Coulomb) coefficient mu
     chassis_mass: float = 20.0          # kg (the whole car: this + 6.9 kg of wheels, knuckles and nose)
     steer_rate_limit: float | None = None    # rad/s: the steering angle u cannot change faster (None: no limit)
     drive_force_limit: float | None = None   # N at the rear axle (None: no limit; acceleration <= F / mass)
-    steer_kp: float = 400.0             # front-wheel position servos: stiffness [N m / rad]
-    steer_kv: float = 20.0              # and damping [N m s / rad]
+    steer_kp: float = 200.0             # front-wheel position servos: stiffness [N m / rad]
+    steer_kv: float = 12.0              # and damping [N m s / rad]
     drive_kv: float = 2000.0            # rear-axle velocity servo gain [N / (m/s)]
+    # the model's cost against its fidelity (`pe-mujoco models` measures both for each choice)
+    cone: str = "elliptic"              # friction cone of the tyre contacts: elliptic or pyramidal
+    impratio: float = 1.0               # frictional-to-normal constraint impedance ratio (>= 1)
+    solver_iterations: int = 100        # MuJoCo's Newton solver: iterations at most
+    solver_tolerance: float = 1e-8      # and its tolerance (0: always run every iteration)
+    wheel_geometry: str = "sphere"      # collision wheels: sphere (one point contact) or cylinder
+    rear_axle: str = "differential"     # two rear wheels on a differential, or one rigid axle (a body and joint fewer)
+
+    CONES = ("elliptic", "pyramidal")            # not fields: the options of cone, wheel_geometry, rear_axle
+    WHEEL_GEOMETRIES = ("sphere", "cylinder")
+    REAR_AXLES = ("differential", "rigid")
 
     def __post_init__(self) -> None:
+        for name, allowed in (("cone", self.CONES), ("wheel_geometry", self.WHEEL_GEOMETRIES),
+                              ("rear_axle", self.REAR_AXLES)):
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"physics.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
+        _check_count("physics.solver_iterations", self.solver_iterations)
+        if not isinstance(self.impratio, (int, float)) or isinstance(self.impratio, bool) or not 1.0 <= self.impratio < math.inf:
+            raise ConfigError(f"physics.impratio must be a finite number >= 1, got {self.impratio!r}")
+        if (not isinstance(self.solver_tolerance, (int, float)) or isinstance(self.solver_tolerance, bool)
+                or not 0.0 <= self.solver_tolerance < 1.0):
+            raise ConfigError(f"physics.solver_tolerance must be a number in [0, 1), got {self.solver_tolerance!r}")
         _check_positive("physics.timestep", self.timestep)
         if not isinstance(self.collide_cars, bool):
             raise ConfigError(f"physics.collide_cars must be true or false, got {self.collide_cars!r}")
@@ -234,19 +259,36 @@ class PhysicsConfig:
         return int(round(ratio))
 
     @classmethod
+    def preset(cls, name: str, **changes) -> PhysicsConfig:
+        """The named preset of :data:`PHYSICS_PRESETS` ("default" or "exact") with `changes` on top."""
+        if name not in PHYSICS_PRESETS:
+            raise ConfigError(f"physics.preset must be one of {list(PHYSICS_PRESETS)}, got {name!r}")
+        return cls(**{**PHYSICS_PRESETS[name], **changes})
+
+    @classmethod
     def coerce(cls, value: PhysicsConfig | dict | None) -> PhysicsConfig:
-        """A PhysicsConfig from itself, a dict of its fields (unknown names refused) or None (defaults)."""
+        """A PhysicsConfig from itself, a dict of its fields (unknown names refused; "preset": a
+        named starting point for the others) or None (defaults)."""
         if value is None:
             return cls()
         if isinstance(value, cls):
             return value
         if isinstance(value, dict):
             known = {f.name for f in dataclasses.fields(cls)}
-            unknown = sorted(set(value) - known)
+            unknown = sorted(set(value) - known - {"preset"})
             if unknown:
-                raise ConfigError(f"unknown physics parameter(s) {unknown}; allowed: {sorted(known)}")
-            return cls(**value)
+                raise ConfigError(f"unknown physics parameter(s) {unknown}; allowed: {sorted(known | {'preset'})}")
+            fields = {k: v for k, v in value.items() if k != "preset"}
+            return cls.preset(value["preset"], **fields) if "preset" in value else cls(**fields)
         raise ConfigError(f"physics must be a PhysicsConfig, a dict of its fields or None, got {type(value).__name__}")
+
+
+# Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, the most
+# faithful measured (10 ms steps, impratio 10, stiff steering servos) at twice the cost.
+PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
+}
 
 
 @dataclass(frozen=True)
@@ -305,7 +347,12 @@ def preset(scale: str = "paper", *, seed: int = 0, mode: str = "kinematic") -> R
 
 
 def with_overrides(config: RunConfig, overrides: dict[str, Any]) -> RunConfig:
-    """Apply dotted overrides such as {"game.pursuer_speed": 2.0, "stage2.iterations": 10}."""
+    """Apply dotted overrides such as {"game.pursuer_speed": 2.0, "stage2.iterations": 10}.
+    "physics.preset" (a name of PHYSICS_PRESETS) replaces the physics options first, whatever its
+    place among the overrides; the other physics.* overrides apply on top of it."""
+    overrides = dict(overrides)
+    if "physics.preset" in overrides:
+        config = dataclasses.replace(config, physics=PhysicsConfig.preset(overrides.pop("physics.preset")))
     for key, value in overrides.items():
         section, _, name = key.partition(".")
         if name:

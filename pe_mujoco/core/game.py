@@ -14,9 +14,11 @@ Shapes (batch axis first):
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .config import MODES, ConfigError, GameConfig, PhysicsConfig
 from .period import game_rules, period_batch, start_batch
@@ -47,7 +49,9 @@ def make_simulator(mode: str, config: GameConfig, batch_size: int, physics: Phys
         from .kinematic import KinematicSimulator
         return KinematicSimulator(config, batch_size)
     if mode == "physics":
-        from .physics import PhysicsSimulator
+        from .physics import PhysicsSimulator, SingleWorldSimulator
+        if batch_size == 1:          # one game (Q(lambda), a played game): one MjData stepped in place, no thread pool
+            return SingleWorldSimulator(config, physics)
         return PhysicsSimulator(config, batch_size, physics)
     raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
 
@@ -71,8 +75,34 @@ def check_steering(name: str, value, batch_size: int, ignore: np.ndarray | None 
     return array
 
 
+@njit(cache=True)
+def _close_period(poses, fraction, active, plays, rules, delta, delta_rate, distance, previous_reward, reward,
+                  captured_now, capture_time, simulator_failed, failed, captured, done):
+    """:func:`~pe_mujoco.core.period.period_batch` for the period the simulator just played, then,
+    unless an active game may have failed in it (its simulator says so, or its poses are not
+    finite), the period's captures into `captured` and `done`. Returns True when a game may have
+    failed: then captured and done are left for the caller's full bookkeeping."""
+    period_batch(poses, fraction, active, plays, rules, delta, delta_rate, distance, previous_reward, reward,
+                 captured_now, capture_time)
+    for b in range(poses.shape[0]):
+        if active[b] and not failed[b]:
+            if simulator_failed[b]:
+                return True
+            for r in range(2):
+                for k in range(3):
+                    if not math.isfinite(poses[b, r, k]):
+                        return True
+    for b in range(poses.shape[0]):
+        if captured_now[b]:
+            captured[b] = True
+            done[b] = True
+    return False
+
+
 class BatchedGame:
     """B independent games of one mode. Steering beyond a robot's limit is clipped."""
+
+    _checked_failures = None                 # the simulator's `failed` array, once it is known to be one
 
     def __init__(self, config: GameConfig, batch_size: int, mode: str = "kinematic",
                  physics: PhysicsConfig | dict | None = None, *, simulator=None):
@@ -101,6 +131,7 @@ class BatchedGame:
         self._steering = np.zeros((b, 2))
         self._reward = np.zeros((b, 2))
         self._captured_now = np.zeros(b, dtype=bool)
+        self._never_failed = np.zeros(b, dtype=bool)       # the failures of a simulator that has none
 
     # -- starts ---------------------------------------------------------------------------
     def start_poses(self, evader_positions: np.ndarray, pursuer_poses: np.ndarray | None = None) -> np.ndarray:
@@ -159,36 +190,70 @@ class BatchedGame:
         steering[:, 0] = check_steering("pursuer_steering", pursuer_steering, b, ignore=self.done)
         steering[:, 1] = check_steering("evader_steering", evader_steering, b, ignore=self.done)
         np.clip(steering, -self.steer_limits, self.steer_limits, out=steering)
+        failed_now = self.advance_checked(steering)
+        return StepResult(self.observation(), self._reward.copy(), self._captured_now.copy(), self.done.copy(),
+                          np.zeros(b, dtype=bool) if failed_now is None else failed_now)
+
+    def advance_checked(self, steering: np.ndarray) -> np.ndarray | None:
+        """:meth:`step` without its checks and copies, for a caller that has validated the
+        steering itself (the dm_control task): `steering` (B, 2) finite and within the limits
+        (a finished game's row is ignored). The game's arrays (delta, distance, ...) and
+        `last_reward` / `captured_now` hold the period's outcome afterwards; returns the games
+        that failed in it (B,) bool, or None when none did."""
+        if self.max_plays == 0:
+            raise RuntimeError("call reset() before step()")
         active = ~self.done
         poses, fraction = self.simulator.advance(steering, active)
         reward, captured_now = self._reward, self._captured_now
-        period_batch(poses, fraction, active, self.plays, self.rules, self.delta, self.delta_rate,
-                     self.distance, self.previous_reward, reward, captured_now, self.capture_time)
-        failed_now = self._failures(poses, active)
-        if failed_now.any():                 # a failure is an outcome of its own: no capture, no reward
-            captured_now[failed_now] = False
-            self.capture_time[failed_now] = np.nan
-            reward[failed_now] = 0.0
+        simulator_failed = getattr(self.simulator, "failed", None)
+        if simulator_failed is None:
+            simulator_failed = self._never_failed
+        elif simulator_failed is not self._checked_failures:   # a simulator's own (B,) bool array, checked once
+            if isinstance(simulator_failed, np.ndarray) and simulator_failed.dtype == np.bool_:
+                self._checked_failures = simulator_failed
+            else:
+                simulator_failed = np.asarray(simulator_failed, dtype=bool)
+        failed_now = None
+        if _close_period(poses, fraction, active, self.plays, self.rules, self.delta, self.delta_rate, self.distance,
+                         self.previous_reward, reward, captured_now, self.capture_time, simulator_failed, self.failed,
+                         self.captured, self.done):
+            failed_now = self._failures(poses, active)
+            if failed_now is not None:       # a failure is an outcome of its own: no capture, no reward
+                captured_now[failed_now] = False
+                self.capture_time[failed_now] = np.nan
+                reward[failed_now] = 0.0
+            self.captured |= captured_now
+            self.done |= captured_now | self.failed
         self.plays += 1
-        self.captured |= captured_now
-        self.done |= captured_now | self.failed
         if self.plays >= self.max_plays:
             self.done[:] = True
-        return StepResult(self.observation(), reward.copy(), captured_now.copy(), self.done.copy(), failed_now)
+        return failed_now
 
-    def _failures(self, poses: np.ndarray, active: np.ndarray) -> np.ndarray:
-        """(B,) games that failed in this period: the simulator says its world diverged or is
-        invalid (physics: non-finite state, a MuJoCo warning such as mjWARN_BADQACC, a reset by
-        MuJoCo), or the poses are not finite (either mode). Records them in failed / failure_reason."""
+    @property
+    def last_reward(self) -> np.ndarray:
+        """(B, 2) the rewards of the last period (a live array: copy it to keep it)."""
+        return self._reward
+
+    @property
+    def captured_now(self) -> np.ndarray:
+        """(B,) the games captured in the last period (a live array: copy it to keep it)."""
+        return self._captured_now
+
+    def _failures(self, poses: np.ndarray, active: np.ndarray) -> np.ndarray | None:
+        """(B,) games that failed in this period, or None when none did: the simulator says its
+        world diverged or is invalid (physics: non-finite state, a MuJoCo warning such as
+        mjWARN_BADQACC, a reset by MuJoCo), or the poses are not finite (either mode). Records
+        them in failed / failure_reason."""
         simulator_failed = getattr(self.simulator, "failed", None)
         non_finite = active & ~np.isfinite(poses).all(axis=(1, 2)) & ~self.failed
         diverged = np.zeros_like(non_finite) if simulator_failed is None else (
             active & np.asarray(simulator_failed, dtype=bool) & ~self.failed & ~non_finite)
         failed_now = non_finite | diverged
-        if failed_now.any():
-            self.failed |= failed_now
-            self.failure_reason[non_finite] = "the car poses are not finite"
-            self.failure_reason[diverged] = f"the {self.mode} world diverged (MuJoCo warning or non-finite state)"
+        if not failed_now.any():
+            return None
+        self.failed |= failed_now
+        self.failure_reason[non_finite] = "the car poses are not finite"
+        self.failure_reason[diverged] = f"the {self.mode} world diverged (MuJoCo warning or non-finite state)"
         return failed_now
 
     def record_outcome(self, poses, plays, delta, delta_rate, distance, captured, capture_time) -> None:

@@ -11,7 +11,8 @@ Two simulators share that logic:
 * :class:`PhysicsSimulator`: B worlds of one ``mujoco.batch.Batch`` on its thread pool (the
   learners' populations);
 * :class:`SingleWorldSimulator`: one world stepping a given ``MjModel``/``MjData`` in place (the
-  dm_control task's ``env.physics``, so what a user edits there acts on the next step).
+  dm_control task's ``env.physics``, so what a user edits there acts on the next step), bit for
+  bit as a batch world, with as little Python as can be between its substeps.
 
 Both take the model compiled by :func:`pe_mujoco.core.scene.compile_model` from the game and
 physics options, or a user's own ``MjModel`` of the same scene. Both pickle and deep-copy: a
@@ -22,14 +23,16 @@ copy rebuilds its MuJoCo worlds from the saved model and state and steps exactly
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import warnings
 
 import numpy as np
+from numba import njit
 
 from .config import ConfigError, GameConfig, PhysicsConfig
 from .geometry import first_hit_along
-from .scene import CHASSIS_HEIGHT, CarIndex, compile_model, mujoco
+from .scene import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco
 
 BATCH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION      # what a mujoco.batch row holds
 ROLES = ("pursuer", "evader")
@@ -243,14 +246,124 @@ class PhysicsSimulator(_CarWorlds):
         self.worlds = None
 
 
+@njit(cache=True)
+def _scalar_functions(u, v, out):
+    """tan(u), atan(v) and atan2(u, v) element by element in a kernel's scalar arithmetic, into out (3, n)."""
+    for i in range(u.shape[0]):
+        out[0, i] = math.tan(u[i])
+        out[1, i] = math.atan(v[i])
+        out[2, i] = math.atan2(u[i], v[i])
+
+
+def _libm_is_numpy() -> bool:
+    """Whether numpy's float64 tan, arctan and arctan2 return what the compiled kernels' scalar
+    math does here (checked on a sample; numpy builds with SIMD versions of them, such as
+    AVX-512's, differ in the last bit). Where they do, one world's servo targets and headings
+    are computed in a kernel, bit for bit the batch's numpy; elsewhere through numpy."""
+    rng = np.random.default_rng(20240614)
+    u, v = rng.uniform(-1.6, 1.6, 512), rng.uniform(-3.0, 3.0, 512)
+    out = np.empty((3, u.size))
+    _scalar_functions(u, v, out)
+    return bool(np.array_equal(out[0], np.tan(u)) and np.array_equal(out[1], np.arctan(v))
+                and np.array_equal(out[2], np.arctan2(u, v)))
+
+
+LIBM_IS_NUMPY = _libm_is_numpy()
+
+
+@njit(cache=True)
+def _start_period(steering, steer_now, geometry, speeds, columns, ctrl, qpos, track):
+    """Hold steering (1, 2) (into steer_now (1, 2)) for a period: its servo targets into
+    ctrl[columns], the wheel angles of :func:`~pe_mujoco.core.scene.ackermann_angles`,
+    operation for operation (geometry (2, 2): each car's wheelbase and track), and the drive
+    speeds; and qpos into track row 0."""
+    for r in range(2):
+        steer_now[0, r] = steering[0, r]
+        wheelbase, track_width = geometry[r, 0], geometry[r, 1]
+        tan_u = math.tan(steering[0, r])
+        half = 0.5 * track_width * tan_u
+        left = math.atan2(wheelbase * tan_u, wheelbase - half)
+        right = math.atan2(wheelbase * tan_u, wheelbase + half)
+        ctrl[columns[r]] = math.atan(math.tan(left))
+        ctrl[columns[2 + r]] = math.atan(math.tan(right))
+        ctrl[columns[4 + r]] = speeds[r]
+    for i in range(qpos.shape[0]):
+        track[0, i] = qpos[i]
+
+
+@njit(cache=True)
+def _single_period(track, roots, radius, touch_track, touch, poses, scratch, headings):
+    """Capture fraction of one world's period from its qpos track (substeps + 1, nq), row 0 the
+    state at the period's start: -1.0 when not captured, -2.0 when a pose is not finite (the world
+    diverged; poses are left as they are). Otherwise poses (2, 3) become the reference points'
+    poses after the period: x and y, and the heading when `headings` (else the caller takes it
+    through numpy from scratch[:4], each robot's atan2 numerator and denominator). `touch` >= 0:
+    the sensordata column of the cars' contact sensor in touch_track (substeps, nsensordata),
+    which captures too. scratch: (2 (substeps + 1) + 7,) floats of workspace.
+
+    The arithmetic is :meth:`_CarWorlds._poses_from_qpos` and :meth:`_CarWorlds._finish` for one
+    world, term by term (so the poses are bit for bit the batch's), and the capture check is
+    :func:`~pe_mujoco.core.geometry.first_hit_along` itself."""
+    substeps = track.shape[0] - 1
+    quarter = scratch[0:4]
+    xy = scratch[4:8]
+    fraction = scratch[8:9]
+    relative = scratch[9:9 + 2 * (substeps + 1)].reshape((1, substeps + 1, 2))
+    finite = True
+    for k in range(substeps + 1):
+        for r in range(2):
+            c = roots[r]
+            w, x, y, z = track[k, c + 3], track[k, c + 4], track[k, c + 5], track[k, c + 6]
+            px = track[k, c] + CHASSIS_HEIGHT * 2 * (x * z + w * y)
+            py = track[k, c + 1] + CHASSIS_HEIGHT * 2 * (y * z - w * x)
+            numerator = 2 * (x * y + w * z)
+            denominator = 1 - 2 * (y * y + z * z)
+            # the heading atan2(numerator, denominator) is finite unless one of them is NaN
+            if k > 0 and not (math.isfinite(px) and math.isfinite(py) and not math.isnan(numerator)
+                              and not math.isnan(denominator)):
+                finite = False
+            xy[2 * r], xy[2 * r + 1] = px, py
+            quarter[2 * r], quarter[2 * r + 1] = numerator, denominator
+        relative[0, k, 0] = xy[2] - xy[0]
+        relative[0, k, 1] = xy[3] - xy[1]
+    if not finite:
+        return -2.0
+    first_hit_along(relative, radius, _ONE_ACTIVE, fraction)
+    hit = fraction[0]
+    if touch >= 0:                                       # car-car contact also captures
+        for k in range(substeps):                        # row k: k substeps into the period
+            if touch_track[k, touch] > 0:
+                first_touch = k / substeps
+                hit = min(hit, first_touch) if hit >= 0 else first_touch
+                break
+    for r in range(2):
+        poses[r, 0], poses[r, 1] = xy[2 * r], xy[2 * r + 1]
+        if headings:
+            poses[r, 2] = math.atan2(quarter[2 * r], quarter[2 * r + 1])      # the body x axis
+    return hit
+
+
+_ONE_ACTIVE = np.ones(1, dtype=np.bool_)        # first_hit_along's `active` for one world (read only)
+
+
 class SingleWorldSimulator(_CarWorlds):
     """One game stepping `data` of `model` in place: whatever is changed in them (geom_friction,
-    body_mass, actuator gains, data.xfrc_applied, the state itself) acts on the next step, and
-    contacts and forces can be read after it (data is left mj_forward-consistent).
+    body_mass, actuator gains, data.xfrc_applied, the state itself) acts from the first substep
+    of the next period (each substep is a whole ``mj_step``). After a period the data is left as
+    dm_control's ``Physics.step`` leaves it (``mj_step1`` on the new state): positions,
+    velocities, contacts and the position and velocity sensors are the new state's, forces and
+    accelerations those of the period's last substep (``mj_forward`` gives the state's own). Any
+    MuJoCo warning in a period (a blow-up, after which MuJoCo resets the data and the period runs
+    on from there, or any other) makes the world diverged: the game ends as a failure.
 
     `model`/`data` default to a fresh compile of the scene and a new MjData; :meth:`bind` moves the
     simulator onto another model and data of the same scene (the dm_control task binds it to
     its `Physics`).
+
+    A period is the batch's, step for step (``mj_step`` per substep, the same servo targets, the
+    same poses and capture check, bit for bit), with the per-period Python held to a minimum: the
+    views of `data` and the substep track are held, and the poses and capture fraction come from
+    one compiled kernel (:func:`_single_period`).
     """
 
     def __init__(self, config: GameConfig, physics: PhysicsConfig | dict | None = None, *,
@@ -258,20 +371,45 @@ class SingleWorldSimulator(_CarWorlds):
         self._setup(config, 1, physics, model)
         self.data = data if data is not None else mujoco.MjData(self.model)
         self.threads = 1
-        self._hold_warnings()
+        self._hold_data()
 
-    def _hold_warnings(self) -> None:
-        warning = self.data.warning        # held once: reading a held mjWarningStat is cheap, indexing is not
-        self._warnings = [warning[i] for i in range(mujoco.mjtWarning.mjNWARNING.value)]
-        self._blowups = [warning[int(w)] for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                                                   mujoco.mjtWarning.mjWARN_BADQACC)]
+    # -- what is held: the model's layout and the data's views ---------------------------------------
+    _HELD = ("_warning_numbers", "_qpos", "_ctrl", "_sensordata", "_opt")
+
+    def _index_model(self) -> None:
+        super()._index_model()
+        model = self.model
+        self._opt = model.opt                              # held: model.opt builds a new wrapper each time
+        self._roots = np.array([car.qpos_root for car in self.cars], dtype=np.intp)
+        # ctrl columns in the order of wheel_targets: left (pursuer, evader), right (pursuer, evader), drive
+        cars = self.cars
+        self._ctrl_columns = np.array([cars[0].actuator_steer[0], cars[1].actuator_steer[0],
+                                       cars[0].actuator_steer[1], cars[1].actuator_steer[1],
+                                       cars[0].actuator_drive, cars[1].actuator_drive], dtype=np.intp)
+        self._ctrl_values = np.empty(6)
+        self._ctrl_values[4:] = self.speeds
+        self._geometry = np.array([[car.wheelbase, car.track] for car in cars])
+        self._speeds = np.array(self.speeds, dtype=float)
+        self._wheelbases = np.array([car.wheelbase for car in cars])
+        self._tracks = np.array([car.track for car in cars])
+        self._held_steering = None                         # the steering whose servo targets _ctrl_values hold
+        self._unlimited_steering = self.physics.steer_rate_limit is None
+        self._track = np.empty((self.substeps + 1, model.nq))
+        self._touch_track = np.empty((self.substeps, model.nsensordata)) if self.touch_sensor is not None else np.empty((1, 1))
+        self._scratch = np.empty(2 * (self.substeps + 1) + 9)
+
+    def _hold_data(self) -> None:
+        data = self.data
+        self._warning_numbers = data.warning.number      # a live view of every mjWarningStat.number
+        self._qpos, self._ctrl, self._sensordata = data.qpos, data.ctrl, data.sensordata
+        self._opt = self.model.opt
 
     def __getstate__(self) -> dict:
-        return {k: v for k, v in self.__dict__.items() if k not in ("_warnings", "_blowups")}
+        return {k: v for k, v in self.__dict__.items() if k not in self._HELD}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._hold_warnings()
+        self._hold_data()
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
         """Step `data` of `model` from now on (the same scene: both cars named as this one's)."""
@@ -279,15 +417,23 @@ class SingleWorldSimulator(_CarWorlds):
             self.model = model
             self._index_model()
         self.data = data
-        self._hold_warnings()
+        self._hold_data()
 
     def lateral_slip(self) -> np.ndarray:
         """(1, 2) each car's sideways speed at its reference point now (0 in the ideal model)."""
         return self._lateral_slip(self.data.qpos[None], self.data.qvel[None])
 
     def _retime_if_edited(self) -> None:
-        if self.model.opt.timestep != self.timestep:      # the user changed model.opt.timestep
+        if self._opt.timestep != self.timestep:      # the user changed model.opt.timestep
             self._index_model()
+
+    def _servo_targets(self, steering: np.ndarray) -> np.ndarray:
+        """(..., 6) ctrl values of the columns _ctrl_columns for steering (..., 2): the wheel
+        angles of :meth:`CarIndex.wheel_angles`, element for element, and the drive speeds."""
+        out = np.empty(steering.shape[:-1] + (6,))
+        left, right = ackermann_angles(steering, self._wheelbases, self._tracks)
+        out[..., 0:2], out[..., 2:4], out[..., 4:6] = left, right, self.speeds
+        return out
 
     def set_poses(self, poses: np.ndarray) -> None:
         model, data = self.model, self.data
@@ -303,41 +449,69 @@ class SingleWorldSimulator(_CarWorlds):
 
     def advance(self, steering: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """steering (1, 2) held for one period; returns poses (1, 2, 3) and capture fraction (1,), -1 = none."""
-        self._fraction[:] = -1.0
+        fraction = self._fraction
         if not active[0]:
-            return self.poses, self._fraction
+            fraction[0] = -1.0
+            return self.poses, fraction
         model, data = self.model, self.data
-        self._retime_if_edited()
-        rows = np.zeros(1, dtype=np.intp)
-        ramp = self._steering_ramp(steering, rows)
-        if ramp is None:
-            self._write_controls(data.ctrl, steering[0])
+        if self._opt.timestep != self.timestep:            # the user changed model.opt.timestep
+            self._index_model()
+        ctrl, columns = self._ctrl, self._ctrl_columns
+        track, qpos = self._track, self._qpos
+        targets = None
+        if self._unlimited_steering:
+            if LIBM_IS_NUMPY:                              # the servo targets in scalar arithmetic, bit for bit numpy's
+                _start_period(steering, self.steer_now, self._geometry, self._speeds, columns, ctrl, qpos, track)
+            else:
+                now = self.steer_now[0]
+                now[:] = steering[0]
+                key = now.tobytes()                        # exact, signed zeros included
+                if key != self._held_steering:
+                    self._ctrl_values[:] = self._servo_targets(now)
+                    self._held_steering = key
+                ctrl[columns] = self._ctrl_values
+                track[0] = qpos
+        else:                                              # a new servo target on every substep
+            ramp = self._steering_ramp(steering, np.zeros(1, dtype=np.intp))
+            targets = self._servo_targets(ramp[0].T)         # (substeps, 6)
+            track[0] = qpos
         n = self.substeps
-        qpos = np.empty((1, n + 1, model.nq))          # row 0: the state as it is now (a user may have moved it)
-        qpos[0, 0] = data.qpos
-        sensordata = np.empty((1, n, model.nsensordata)) if self.touch_sensor is not None else None
-        blowups = self._blowups
-        before = sum(w.number for w in self._warnings)
-        blown = sum(w.number for w in blowups)
-        diverged = False
-        for k in range(1, n + 1):
-            if ramp is not None:
-                self._write_controls(data.ctrl, ramp[0, :, k - 1])
-            mujoco.mj_step(model, data)
-            if blowups[0].number + blowups[1].number + blowups[2].number > blown:   # MuJoCo reset the data
-                diverged = True
-                qpos[0, k:] = np.nan
-                break
-            qpos[0, k] = data.qpos
-            if sensordata is not None:
-                sensordata[0, k - 1] = data.sensordata
-        if not diverged and sum(w.number for w in self._warnings) > before:     # any other warning, as the batch
-            diverged = True
-            qpos[0, -1] = np.nan
-        if not diverged:
-            mujoco.mj_forward(model, data)       # positions, contacts and forces of the state now (one per period)
-        track = self._poses_from_qpos(qpos)
-        return self._finish(rows, track[:, 0], track[:, 1:], np.array([diverged]), sensordata)
+        touch_track = self._touch_track if self.touch_sensor is not None else None
+        numbers = self._warning_numbers
+        before = numbers.tolist()
+        step = mujoco.mj_step
+        if targets is None and touch_track is None:        # the plain period: as little as can be between the steps
+            for k in range(1, n + 1):
+                step(model, data)
+                track[k] = qpos
+        else:
+            sensordata = self._sensordata
+            for k in range(1, n + 1):
+                if targets is not None:
+                    ctrl[columns] = targets[k - 1]
+                step(model, data)
+                track[k] = qpos
+                if touch_track is not None:
+                    touch_track[k - 1] = sensordata
+        # positions, velocities, contacts and the position and velocity sensors of the state now
+        # (dm_control's convention: forces and accelerations stay those of the last substep)
+        mujoco.mj_step1(model, data)
+        # any MuJoCo warning (a blow-up, after which MuJoCo resets the data, or any other) is a divergence
+        diverged = numbers.tolist() != before
+        if diverged:
+            track[-1] = np.nan
+        poses, scratch = self.poses, self._scratch
+        hit = _single_period(track, self._roots, self.config.capture_radius, self._touch_track,
+                             -1 if touch_track is None else self.touch_sensor, poses[0], scratch, LIBM_IS_NUMPY)
+        if diverged or hit == -2.0:
+            warnings.warn("physics diverged in 1 game(s); they end as failures", RuntimeWarning, stacklevel=2)
+            self.failed[0] = True
+            fraction[0] = -1.0
+            return poses, fraction
+        if not LIBM_IS_NUMPY:                              # the body x axis, as the batch's numpy
+            poses[0, :, 2] = np.arctan2(scratch[[0, 2]], scratch[[1, 3]])
+        fraction[0] = hit
+        return poses, fraction
 
     def write_scene(self, model, data, b: int, steering) -> None:
         """Copy this world's state into another MjData of the same scene (for rendering)."""

@@ -65,9 +65,13 @@ def _car_mjcf(role: str, wheelbase: float, speed: float, physics: PhysicsConfig)
         knuckle.pos = [wheelbase, knuckle.pos[1], knuckle.pos[2]]
         servo = car.find("actuator", f"front_{side}_steer")
         servo.kp, servo.kv = physics.steer_kp, physics.steer_kv
+    if physics.rear_axle == "rigid":
+        _rigid_rear_axle(car)
     for wheel in ("rear_left", "rear_right", "front_left", "front_right"):
         geom = car.find("geom", f"{wheel}_contact")
         geom.friction = [physics.friction, 0.005, 0.0001]
+        if physics.wheel_geometry == "cylinder":         # the visual tyre as the collision shape too
+            geom.type, geom.size, geom.euler = "cylinder", [WHEEL_RADIUS, 0.06], [math.pi / 2, 0.0, 0.0]
     drive = car.find("actuator", "drive")
     drive.kv = physics.drive_kv
     limit = drive_range(speed)
@@ -78,6 +82,22 @@ def _car_mjcf(role: str, wheelbase: float, speed: float, physics: PhysicsConfig)
         own, other = (4, 8) if role == "pursuer" else (8, 4)
         body.contype, body.conaffinity = own, other
     return car
+
+
+def _rigid_rear_axle(car: mjcf.RootElement) -> None:
+    """Both rear wheels on one body spinning on one joint (no differential: they cannot turn at
+    different speeds, so they scrub in a turn), driven directly: a body, a joint and a tendon fewer."""
+    chassis = car.find("body", "chassis")
+    axle = chassis.add("body", name="rear_axle", pos=[0.0, 0.0, 0.0])
+    spin = axle.add("joint", name="rear_axle_spin", dclass=car.find("default", "spin"))
+    for side, y in (("left", TRACK / 2), ("right", -TRACK / 2)):
+        car.find("body", f"rear_{side}_wheel").remove()
+        axle.add("geom", name=f"rear_{side}_contact", dclass=car.find("default", "wheel_collision"), pos=[0.0, y, 0.0])
+        axle.add("geom", name=f"rear_{side}_visual", dclass=car.find("default", "wheel_visual"), pos=[0.0, y, 0.0])
+    car.find("tendon", "rear_differential").remove()
+    drive = car.find("actuator", "drive")
+    drive.tendon = None
+    drive.joint = spin
 
 
 def arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None,
@@ -92,6 +112,8 @@ def arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | N
     game = game or GameConfig()
     arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
     arena.option.timestep = physics.timestep
+    arena.option.cone, arena.option.impratio = physics.cone, physics.impratio
+    arena.option.iterations, arena.option.tolerance = physics.solver_iterations, physics.solver_tolerance
     for role, wheelbase, speed in zip(ROLE_COLORS, game.wheelbases, game.speeds):
         frame = arena.attach(_car_mjcf(role, wheelbase, speed, physics))
         frame.add("freejoint", name="root")
@@ -131,7 +153,8 @@ class CarIndex:
             self.qpos_root = int(model.jnt_qposadr[root])
             self.qvel_root = int(model.jnt_dofadr[root])
             self.qpos_steer = [int(joint(f"front_{s}_steer").qposadr[0]) for s in ("left", "right")]
-            self.qvel_spin = [int(joint(f"{w}_spin").dofadr[0]) for w in ("rear_left", "rear_right", "front_left", "front_right")]
+            self.qvel_spin = [int(model.jnt_dofadr[j]) for j in range(model.njnt)      # every wheel's spin joint
+                              if model.joint(j).name.startswith(f"{role}/") and model.joint(j).name.endswith("_spin")]
             self.actuator_steer = [int(model.actuator(f"{role}/front_{s}_steer").id) for s in ("left", "right")]
             self.actuator_drive = int(model.actuator(f"{role}/drive").id)
             self.sensor_position = int(model.sensor_adr[model.sensor(f"{role}/reference_pos").id])

@@ -12,8 +12,8 @@ import os
 
 import numpy as np
 
-from ..core.config import EVADER, PURSUER, ROLES, GameConfig
-from .chase import OBSERVATION_KEYS
+from ..core.config import ROLES, GameConfig
+from .chase import OBSERVATION_KEYS, observation_values
 from .chase import load as load_chase
 
 OBSERVATION_SIZE = 8          # delta, delta_rate, distance, x, y, theta, opponent x, opponent y
@@ -90,6 +90,16 @@ def check_action(name: str, value) -> np.ndarray:
     return array
 
 
+def action_value(name: str, value) -> float:
+    """:func:`check_action` as one float: the common case (a float array of shape (1,)) without
+    numpy's conversions, anything else (and every refusal) through check_action."""
+    if type(value) is np.ndarray and value.shape == (1,) and value.dtype.kind == "f":
+        number = float(value[0])
+        if math.isfinite(number):
+            return number
+    return float(check_action(name, value)[0])
+
+
 def resolve_opponent(opponent, role: int, game):
     """A policy object for `role` from a name, a saved policy file or a policy object."""
     if isinstance(opponent, (str, os.PathLike)):
@@ -104,7 +114,11 @@ def resolve_opponent(opponent, role: int, game):
 class ChaseAdapter:
     """The dm_control chase task (self.env) seen by a Gymnasium or PettingZoo adapter.
 
-    Subclasses call `_setup` from their constructor; every public method checks `_check_open`."""
+    Subclasses call `_setup` from their constructor; every public method checks `_check_open`.
+    A step is kept thin: the actions are checked once (:func:`action_value`), the period is the
+    dm env's own (`env.advance`: its time limit, termination and failures), and the observation
+    vectors are made straight from the game's arrays (:meth:`_observations`, the values
+    :func:`flatten` and :func:`relative` make of the dm observation dicts)."""
 
     render_mode: str | None = None
     env = None
@@ -135,6 +149,9 @@ class ChaseAdapter:
         self.mode, self.render_mode = mode, render_mode
         self.observation_kind, self.normalize_actions, self.dtype = observation, bool(normalize_actions), dtype
         self.limits = dict(zip(ROLES, self.env.task.game_config.steer_limits))
+        # what a step reads, held once: the action scale of each robot and the game's clock
+        self._scales = {role: (limit if self.normalize_actions else None) for role, limit in self.limits.items()}
+        self._period = self.env.task.game_config.control_period
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.env.control_timestep()}
         self._render_size = (render_width, render_height)
         self._closed = False
@@ -159,21 +176,39 @@ class ChaseAdapter:
 
     # -- conversions ---------------------------------------------------------------------------
     def _observe(self, observations, role_index: int) -> np.ndarray:
+        """One agent's observation vector from the dm observation dicts (as :meth:`_observations`)."""
         if self.observation_kind == "relative":
             return relative(observations[role_index], observations[1 - role_index], self.dtype)
         return flatten(observations[role_index], self.dtype)
+
+    def _observations(self) -> tuple[np.ndarray, np.ndarray]:
+        """Both agents' observation vectors, [pursuer, evader], straight from the game's arrays:
+        the values :meth:`_observe` makes of the dm observation dicts."""
+        values = observation_values(self.env.task.game)
+        dtype = self.dtype
+        if self.observation_kind == "relative":
+            return (np.array([values[0], values[1], values[2], wrap_angle(values[13] - values[5])], dtype=dtype),
+                    np.array([values[8], values[9], values[10], wrap_angle(values[5] - values[13])], dtype=dtype))
+        return np.array(values[0:8], dtype=dtype), np.array(values[8:16], dtype=dtype)
 
     def _steering(self, role: str, action) -> np.ndarray:
         """An agent's action -> steering in rad (normalised actions scaled by the robot's limit)."""
         array = check_action(role, action)
         return array * self.limits[role] if self.normalize_actions else array
 
+    def _steering_value(self, role: str, action) -> float:
+        """:meth:`_steering` as one float."""
+        value = action_value(role, action)
+        scale = self._scales[role]
+        return value if scale is None else value * scale
+
+    def _time(self) -> float:
+        """The game's clock, plays * T: the physics' data.time, which the task sets after each step."""
+        return float(self.env.task.game.plays * self._period)
+
     def _state(self) -> np.ndarray:
-        game = self.env.task.game
-        poses = game.simulator.poses[0]
-        return np.concatenate([poses[PURSUER], poses[EVADER],
-                               [game.delta[0, PURSUER], game.delta_rate[0, PURSUER],
-                                game.delta[0, EVADER], game.delta_rate[0, EVADER], game.distance[0]]]).astype(self.dtype)
+        values = observation_values(self.env.task.game)
+        return np.array(values[3:6] + values[11:14] + [values[0], values[1], values[8], values[9], values[2]], dtype=self.dtype)
 
     # -- episodes ------------------------------------------------------------------------------
     def _reset_task(self, seed, options):

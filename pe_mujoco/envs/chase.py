@@ -6,13 +6,29 @@ control period T. Both modes run the very same batched game as the learners (B =
 
 Physics mode: the environment's `Physics` IS the simulation. The game's simulator
 (:class:`~pe_mujoco.core.physics.SingleWorldSimulator`) steps ``env.physics.model`` /
-``env.physics.data`` in place, so whatever a user changes there (``model.geom_friction``,
-``model.body_mass``, actuator gains, ``data.xfrc_applied``, the state) acts on the next step, and
-contacts and forces can be read after it. The scene is compiled by the same path as the
-learners' batched worlds (:func:`pe_mujoco.core.scene.compile_model`), from the game's wheelbases
-and speeds and the physics options. Kinematic mode writes the exact integrator's poses (front
-wheels at the commanded angles) into the scene after each step, so observations, rendering and
-tools are identical in both modes.
+``env.physics.data`` in place with ``mj_step``, so whatever a user changes there
+(``model.geom_friction``, ``model.body_mass``, actuator gains, ``data.xfrc_applied``, the state)
+acts from the very first substep of the next step, and the trajectory is bit for bit the learners'
+batched worlds' (:class:`~pe_mujoco.core.physics.PhysicsSimulator`). After a step the data is left
+as dm_control's own ``Physics.step`` leaves it (``mj_step1`` on the new state): positions,
+velocities, contacts, constraint Jacobians and the position and velocity sensors are those of the
+new state, consistent with ``qpos``; forces and accelerations (``qacc``, ``efc_force``,
+``actuator_force``, ``cfrc_*``, acceleration sensors) are those MuJoCo computed on the period's last
+substep: call ``env.physics.forward()`` for the forces of the state itself. Any MuJoCo warning
+during a step (a blow-up, after which MuJoCo resets the data and runs on from there, or any other)
+ends the episode as a failure. The scene is compiled by the same path as the learners' batched
+worlds (:func:`pe_mujoco.core.scene.compile_model`), from the game's wheelbases and speeds and the
+physics options.
+
+Kinematic mode writes the exact integrator's poses (front wheels at the commanded angles) into
+the scene after each step, and the positions that follow from them (bodies, geoms, sites,
+cameras, lights, position sensors: ``mj_kinematics``, ``mj_comPos``, ``mj_camlight``,
+``mj_sensorPos``), so observations, rendering and the `Physics` accessors are identical in both
+modes; contacts and forces are not computed (the scene is never simulated).
+
+A step is one control period T of the game (``env.control_timestep()``), whatever the scene's
+MuJoCo timestep (physics mode needs it to divide T). ``env.advance(action)`` plays a step without
+building the observation dicts (the Gymnasium and PettingZoo views read the game's arrays).
 """
 from __future__ import annotations
 
@@ -20,7 +36,9 @@ import collections
 import math
 import warnings
 
+import dm_env
 import numpy as np
+from numba import njit
 
 from ..core import scene as car_model  # sets MUJOCO_GL before dm_control is imported
 from dm_control import mujoco  # noqa: E402
@@ -34,6 +52,7 @@ from ..core.physics import SingleWorldSimulator  # noqa: E402
 
 DEFAULT_TIME_LIMIT = 60.0        # s: the GA stages' 600-play games at T = 0.1 s
 OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_position")
+OBSERVATION_SIZE = 8             # one agent's observation flattened: delta, delta_rate, distance, pose (3), opponent (2)
 
 
 def get_model_and_assets(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None):
@@ -45,15 +64,8 @@ def get_model_and_assets(physics: PhysicsConfig | dict | None = None, game: Game
 
 class Physics(mujoco.Physics):
     """The chase scene, with named accessors. Within `env.step` the task advances it (the game's
-    simulator steps this very model and data, checking capture on every substep), so dm_control's
-    own substep loop does nothing then; called directly, `step` integrates as usual."""
-
-    _task_steps = False          # set by ChaseEnvironment.step while the task has advanced the scene
-
-    def step(self, nstep: int = 1) -> None:
-        """Advance `nstep` MuJoCo steps (nothing within env.step: the task has advanced the scene)."""
-        if not self._task_steps:
-            super().step(nstep)
+    simulator steps this very model and data, checking capture on every substep), and dm_control's
+    own substep loop is not run; called directly, `step` integrates as usual."""
 
     def car_pose(self, role: str) -> np.ndarray:
         """(x, y, theta) of a car's reference point (centre of the rear axle)."""
@@ -68,6 +80,80 @@ class Physics(mujoco.Physics):
     def steering_angles(self, role: str) -> np.ndarray:
         """The two front wheels' steering angles (left, right) in rad."""
         return np.array([self.named.data.qpos[f"{role}/front_{side}_steer"][0] for side in ("left", "right")])
+
+
+def observation_values(game: BatchedGame) -> list[float]:
+    """Both agents' observations of game 0 as 16 floats, each agent's 8 laid out as its
+    observation dict flattened: delta, delta_rate, distance, pose (3), opponent_position (2);
+    the pursuer's first."""
+    (delta_p, delta_e), (rate_p, rate_e) = game.delta[0].tolist(), game.delta_rate[0].tolist()
+    distance = float(game.distance[0])
+    (xp, yp, hp), (xe, ye, he) = game.simulator.poses[0].tolist()
+    return [delta_p, rate_p, distance, xp, yp, hp, xe, ye, delta_e, rate_e, distance, xe, ye, he, xp, yp]
+
+
+def _steering_value(name: str, value) -> float:
+    """A steering action of shape (1,) (or a number) as a finite float, or check_steering's ValueError."""
+    if type(value) is float:                 # the adapters' (checked already)
+        if math.isfinite(value):
+            return value
+    elif type(value) is np.ndarray and value.shape == (1,) and value.dtype == np.float64:
+        number = float(value[0])             # the common case, without check_steering's conversions
+        if math.isfinite(number):
+            return number
+    return float(check_steering(name, value, 1)[0])
+
+
+@njit(cache=True)
+def _pose_cars(qpos, qvel, poses, steering, roots, velocities, steers, spins, geometry, speeds):
+    """Write both cars' kinematic poses (2, 3) into qpos / qvel: each free joint at its pose
+    (CarIndex.write_pose's values), rolling at its speed, the front wheels at the Ackermann angles
+    of steering (2,) (:func:`~pe_mujoco.core.scene.ackermann_angles`' operations).
+    geometry (2, 3): wheelbase, track and wheel radius of each car."""
+    for r in range(2):
+        x, y, heading = poses[r, 0], poses[r, 1], poses[r, 2]
+        q, v, speed = roots[r], velocities[r], speeds[r]
+        qpos[q], qpos[q + 1], qpos[q + 2] = x, y, 0.0
+        qpos[q + 3], qpos[q + 4], qpos[q + 5], qpos[q + 6] = math.cos(heading / 2), 0.0, 0.0, math.sin(heading / 2)
+        qvel[v], qvel[v + 1] = speed * math.cos(heading), speed * math.sin(heading)
+        for k in range(2, 6):
+            qvel[v + k] = 0.0
+        for k in range(spins.shape[1]):          # every wheel's spin joint (3 with a rigid rear axle)
+            qvel[spins[r, k]] = speed / geometry[r, 2]
+        wheelbase, track = geometry[r, 0], geometry[r, 1]
+        tan_u = math.tan(steering[r])
+        half = 0.5 * track * tan_u
+        left = math.atan2(wheelbase * tan_u, wheelbase - half)
+        right = math.atan2(wheelbase * tan_u, wheelbase + half)
+        qpos[steers[r, 0]] = math.atan(math.tan(left))
+        qpos[steers[r, 1]] = math.atan(math.tan(right))
+
+
+class _KinematicScene:
+    """Writes kinematic poses into a Physics' model and data: each car's free joint at its pose,
+    rolling at its speed, the front wheels at the Ackermann angles of the commanded steering;
+    then the positions that follow (mj_kinematics, mj_comPos, mj_camlight, mj_sensorPos), which
+    is what rendering, the viewer and the Physics accessors read."""
+
+    def __init__(self, model, game: GameConfig):
+        self.model = model
+        cars = [car_model.CarIndex(model, role) for role in ROLES]
+        self.roots = np.array([car.qpos_root for car in cars], dtype=np.intp)
+        self.velocities = np.array([car.qvel_root for car in cars], dtype=np.intp)
+        self.steers = np.array([car.qpos_steer for car in cars], dtype=np.intp)
+        self.spins = np.array([car.qvel_spin for car in cars], dtype=np.intp)
+        self.geometry = np.array([[car.wheelbase, car.track, car.wheel_radius] for car in cars])
+        self.speeds = np.array(game.speeds, dtype=float)
+
+    def write(self, data, poses: np.ndarray, steering: np.ndarray) -> None:
+        model = self.model
+        _pose_cars(data.qpos, data.qvel, poses, steering, self.roots, self.velocities, self.steers, self.spins,
+                   self.geometry, self.speeds)
+        mj = car_model.mujoco
+        mj.mj_kinematics(model, data)
+        mj.mj_comPos(model, data)
+        mj.mj_camlight(model, data)
+        mj.mj_sensorPos(model, data)
 
 
 class Chase(base.Task):
@@ -87,8 +173,9 @@ class Chase(base.Task):
         self.game = BatchedGame(self.game_config, 1, mode, self.physics_config, simulator=simulator)
         self.pursuer_start = self._check_start("pursuer_start", pursuer_start)
         self.evader_start = None if evader_start is None else self._check_start("evader_start", evader_start)
-        self._last_reward = np.zeros(2)
         self._steering = np.zeros(2)
+        self._limits = tuple(float(limit) for limit in self.game_config.steer_limits)
+        self._scene = None                 # kinematic mode: the _KinematicScene of the Physics' model
         self.failed = False
 
     @staticmethod
@@ -108,9 +195,10 @@ class Chase(base.Task):
         else:
             evader = self.evader_start
         max_plays = 2 ** 62          # the environment's time limit ends the episode
-        self._bind(physics)
+        if self.mode == "physics":
+            self._bind(physics)
         self.game.reset(evader[None, :], max_plays=max_plays, pursuer_starts=self.pursuer_start[None, :])
-        self._last_reward[:] = 0.0
+        self.game.last_reward[:] = 0.0
         self._steering[:] = 0.0
         self.failed = False
         self._write_scene(physics)
@@ -118,34 +206,60 @@ class Chase(base.Task):
     def before_step(self, action, physics: Physics) -> None:
         if not isinstance(action, (list, tuple)) or len(action) != 2:
             raise ValueError("action must be a list of two arrays of shape (1,): [pursuer steering, evader steering]")
-        pursuer = check_steering("pursuer action", action[PURSUER], 1)
-        evader = check_steering("evader action", action[EVADER], 1)
-        self._steering[:] = np.clip([pursuer[0], evader[0]], -np.array(self.game_config.steer_limits),
-                                    np.array(self.game_config.steer_limits))
-        self._bind(physics)
-        result = self.game.step(pursuer, evader)
-        self._last_reward[:] = result.reward[0]
-        if self.game.failed[0] and not self.failed:           # a diverged or invalid world: a failure, not a result
+        pursuer = _steering_value("pursuer action", action[PURSUER])       # checked once, here
+        evader = _steering_value("evader action", action[EVADER])
+        low, high = self._limits
+        pursuer, evader = min(max(pursuer, -low), low), min(max(evader, -high), high)
+        steering = self._steering
+        steering[0], steering[1] = pursuer, evader
+        game = self.game
+        if self.mode == "physics" and physics.data is not self._bound:
+            self._bind(physics)
+        rows = game._steering                 # (1, 2), clipped (a finished game's is ignored)
+        if game.done[0]:
+            rows[0] = 0.0
+        else:
+            rows[0, 0], rows[0, 1] = pursuer, evader
+        game.advance_checked(rows)
+        if game.failed[0] and not self.failed:           # a diverged or invalid world: a failure, not a result
             self.failed = True
-            warnings.warn(f"{self.game.failure_reason[0]}; the episode ends as a failure (not a result)", RuntimeWarning,
+            warnings.warn(f"{game.failure_reason[0]}; the episode ends as a failure (not a result)", RuntimeWarning,
                           stacklevel=2)
         self._write_scene(physics)
+
+    _bound = None            # physics mode: the Physics data wrapper the simulator was last bound to
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_bound", None)            # a copy binds afresh to its own Physics
+        state["_scene"] = None               # and indexes its own model
+        return state
 
     def _bind(self, physics: Physics) -> None:
         """Physics mode: the simulator steps this Physics' own model and data (after a copy or
         a reload they are new objects)."""
         simulator = self.game.simulator
-        if self.mode == "physics" and (simulator.data is not physics.data.ptr or simulator.model is not physics.model.ptr):
-            simulator.bind(physics.model.ptr, physics.data.ptr)
+        model, data = physics.model.ptr, physics.data.ptr
+        if self.mode == "physics" and (simulator.data is not data or simulator.model is not model):
+            simulator.bind(model, data)
+        self._bound = physics.data
 
     def _write_scene(self, physics: Physics) -> None:
         """Bring the scene to the game's state. Physics: it is the game's state already (the
-        simulator left it mj_forward-consistent); only the clock is set to plays * T exactly.
-        Kinematic: the car poses from the integrator and the wheels at the commanded steering."""
-        if self.mode != "physics":
-            self.game.simulator.write_scene(physics.model.ptr, physics.data.ptr, 0, self._steering)
-            car_model.mujoco.mj_forward(physics.model.ptr, physics.data.ptr)    # one per step (was three)
-        physics.data.time = self.game.plays * self.game_config.control_period
+        simulator left its positions consistent); only the clock is set to plays * T exactly.
+        Kinematic: the car poses from the integrator and the wheels at the commanded steering,
+        and the positions of everything (bodies, geoms, sites, cameras, lights, position
+        sensors) that follow from them."""
+        game = self.game
+        if self.mode == "physics":
+            game.simulator.data.time = game.plays * self.game_config.control_period
+            return
+        data, model = physics.data.ptr, physics.model.ptr
+        scene = self._scene
+        if scene is None or scene.model is not model:
+            scene = self._scene = _KinematicScene(model, self.game_config)
+        scene.write(data, game.simulator.poses[0], self._steering)
+        data.time = game.plays * self.game_config.control_period
 
     # -- specs -----------------------------------------------------------------------------------
     def action_spec(self, physics: Physics):
@@ -167,17 +281,15 @@ class Chase(base.Task):
 
     # -- per step --------------------------------------------------------------------------------
     def get_observation(self, physics: Physics):
-        game = self.game
-        poses = game.simulator.poses[0]
-        observations = []
-        for r in (PURSUER, EVADER):
-            observations.append(collections.OrderedDict(
-                delta=np.array([game.delta[0, r]]), delta_rate=np.array([game.delta_rate[0, r]]),
-                distance=np.array([game.distance[0]]), pose=poses[r].copy(), opponent_position=poses[1 - r, :2].copy()))
-        return observations
+        """Each agent's OrderedDict of fresh arrays: non-overlapping views of one new buffer per
+        step, laid out as :func:`observation_values`."""
+        values = np.array(observation_values(self.game))
+        return [collections.OrderedDict(zip(OBSERVATION_KEYS, (values[o:o + 1], values[o + 1:o + 2], values[o + 2:o + 3],
+                                                               values[o + 3:o + 6], values[o + 6:o + 8])))
+                for o in (0, OBSERVATION_SIZE)]
 
     def get_reward(self, physics: Physics):
-        return [float(self._last_reward[PURSUER]), float(self._last_reward[EVADER])]
+        return self.game.last_reward[0].tolist()          # [pursuer, evader] of the last period
 
     def get_termination(self, physics: Physics):
         if self.game.captured[0]:
@@ -188,18 +300,53 @@ class Chase(base.Task):
 
 
 class ChaseEnvironment(control.Environment):
-    """control.Environment with the two agents' reward spec, and a close that frees the simulator."""
+    """control.Environment with the two agents' reward spec, and a close that frees the simulator.
+    A step is one control period of the task's game (`control_timestep()`), whatever the scene's
+    MuJoCo timestep: dm_control's own substep loop is not run (physics mode checks that the
+    timestep divides the period; kinematic mode never integrates the scene)."""
+
+    def __init__(self, physics, task, *, time_limit: float = float("inf"), control_timestep: float):
+        super().__init__(physics, task, time_limit=time_limit, n_sub_steps=1)
+        self._control_timestep = float(control_timestep)
+        self._step_limit = float("inf") if time_limit == float("inf") else time_limit / self._control_timestep
+
+    def control_timestep(self):
+        """The interval between agent actions in seconds: the game's control period T."""
+        return self._control_timestep
 
     def reward_spec(self):
         return self.task.reward_spec()
 
     def step(self, action):
-        """One control period: the task advances the scene (dm_control's substep loop is idle)."""
-        self._physics._task_steps = True
-        try:
-            return super().step(action)
-        finally:
-            self._physics._task_steps = False
+        """One control period (control.Environment.step's order; the task advances the scene, so
+        dm_control's substep loop is not run)."""
+        if self._reset_next_step:
+            return self.reset()
+        reward, discount = self.advance(action)
+        observation = self._task.get_observation(self._physics)
+        if self._flat_observation:
+            observation = control.flatten_observation(observation)
+        if discount is not None:
+            return dm_env.TimeStep(dm_env.StepType.LAST, reward, discount, observation)
+        return dm_env.TimeStep(dm_env.StepType.MID, reward, 1.0, observation)
+
+    def advance(self, action) -> tuple[list, float | None]:
+        """:meth:`step` without building the observation: the period is played (the time limit,
+        termination and automatic reset after the last step are the step's), and returns
+        (reward [pursuer, evader], discount), discount None while the episode goes on. For
+        adapters that read the game's state themselves (the Gymnasium and PettingZoo views);
+        refused where step would start a new episode."""
+        if self._reset_next_step:
+            raise RuntimeError("advance() after the last step or before reset(): call reset() first")
+        task, physics = self._task, self._physics
+        task.before_step(action, physics)
+        task.after_step(physics)
+        reward = task.get_reward(physics)
+        self._step_count += 1
+        discount = 1.0 if self._step_count >= self._step_limit else task.get_termination(physics)
+        if discount is not None:
+            self._reset_next_step = True
+        return reward, discount
 
     def close(self) -> None:
         self.task.game.close()

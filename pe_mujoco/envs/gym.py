@@ -47,28 +47,29 @@ class ChaseEnv(ChaseAdapter, gymnasium.Env):
         """`options`: {"evader_start": (x, y, theta), "pursuer_start": (x, y, theta)} for this episode."""
         self._check_open("reset")
         super().reset(seed=seed)
-        step = self._reset_task(seed, options)
+        self._reset_task(seed, options)
         self._over = False
         if self.render_mode == "human":
             self._show()
-        return self._observe(step.observation, self.role), {}
+        return self._observations()[self.role], {}
 
     def step(self, action):
-        self._check_open("step")
+        if self._closed:
+            self._check_open("step")
         if self._over:
             raise RuntimeError("step() after the episode ended (terminated or truncated) or before the first "
                                "reset(): call reset() first")
-        own = self._steering(self.learner, action)
-        other = np.asarray(self.opponent(self.env.task.game.observation()), dtype=np.float64).reshape(1)
-        actions = [own, other] if self.role == PURSUER else [other, own]
-        step = self.env.step(actions)
-        captured = bool(step.last() and step.discount == 0.0)
-        truncated = bool(step.last() and not captured)
+        own = self._steering_value(self.learner, action)
+        env = self.env
+        other = np.asarray(self.opponent(env.task.game.observation()), dtype=np.float64).reshape(1)
+        reward, discount = env.advance([own, other] if self.role == PURSUER else [other, own])
+        captured = discount == 0.0                         # None while the episode goes on
+        truncated = discount is not None and not captured
         self._over = captured or truncated
-        info = {"captured": captured, "time": float(self.env.physics.data.time), **self._failure_info()}
+        info = {"captured": captured, "time": self._time(), **self._failure_info()}
         if self.render_mode == "human":
             self._show()
-        return self._observe(step.observation, self.role), float(step.reward[self.role]), captured, truncated, info
+        return self._observations()[self.role], reward[self.role], captured, truncated, info
 
 
 def _register() -> None:

@@ -21,6 +21,9 @@ from pettingzoo.utils import conversions, wrappers
 from ..core.config import ROLES
 from .adapters import ChaseAdapter
 
+PURSUER_NAME, EVADER_NAME = ROLES
+_BOTH = frozenset(ROLES)
+
 ENV_KEYWORDS = ("mode", "render_mode", "max_cycles", "observation", "normalize_actions", "dtype",
                 "render_width", "render_height")
 
@@ -66,42 +69,88 @@ class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """`options`: {"evader_start": (x, y, theta), "pursuer_start": (x, y, theta)} for this episode."""
         self._check_open("reset")
-        step = self._reset_task(seed, options)
+        self._reset_task(seed, options)
         self.agents = list(self.possible_agents)
         self.cycles = 0
-        observations = {agent: self._observe(step.observation, i) for i, agent in enumerate(ROLES)}
+        pursuer, evader = self._observations()
         if self.render_mode == "human":
             self._show()
-        return observations, {agent: {} for agent in self.agents}
+        return {PURSUER_NAME: pursuer, EVADER_NAME: evader}, {agent: {} for agent in self.agents}
 
     def step(self, actions: dict):
-        self._check_open("step")
+        if self._closed:
+            self._check_open("step")
         if not self.agents:
             raise RuntimeError("step() after the episode ended: call reset() first")
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict {{agent: action}} for agents {self.agents}, got {type(actions).__name__}")
-        unknown = [agent for agent in actions if agent not in self.possible_agents]
-        if unknown:
-            raise ValueError(f"actions name unknown agent(s) {unknown}; the agents are {self.possible_agents}")
-        missing = [agent for agent in self.agents if agent not in actions]
-        if missing:
-            raise ValueError(f"actions must name every live agent {self.agents}, missing {missing}")
-        step = self.env.step([self._steering(agent, actions[agent]) for agent in ROLES])
+        if actions.keys() != _BOTH:                     # name what is wrong
+            unknown = [agent for agent in actions if agent not in self.possible_agents]
+            if unknown:
+                raise ValueError(f"actions name unknown agent(s) {unknown}; the agents are {self.possible_agents}")
+            missing = [agent for agent in self.agents if agent not in actions]
+            if missing:
+                raise ValueError(f"actions must name every live agent {self.agents}, missing {missing}")
+        pursuer = self._steering_value(PURSUER_NAME, actions[PURSUER_NAME])
+        evader = self._steering_value(EVADER_NAME, actions[EVADER_NAME])
+        reward, discount = self.env.advance([pursuer, evader])
         self.cycles += 1
-        observations = {agent: self._observe(step.observation, i) for i, agent in enumerate(ROLES)}
-        rewards = dict(zip(ROLES, (float(r) for r in step.reward)))
-        over = step.last()
-        captured = bool(over and step.discount == 0.0)
-        truncated = (over and not captured) or (self.max_cycles is not None and self.cycles >= self.max_cycles)
-        terminations = {agent: captured for agent in ROLES}
-        truncations = {agent: bool(truncated and not captured) for agent in ROLES}
-        infos = {agent: {"captured": captured, "time": float(self.env.physics.data.time), **self._failure_info()}
-                 for agent in ROLES}
+        observation_p, observation_e = self._observations()
+        captured = discount == 0.0                         # None while the episode goes on
+        truncated = (discount is not None and not captured) or (self.max_cycles is not None and self.cycles >= self.max_cycles)
+        cut = truncated and not captured
+        info = {"captured": captured, "time": self._time(), **self._failure_info()}
         if captured or truncated:
             self.agents = []
         if self.render_mode == "human":
             self._show()
-        return observations, rewards, terminations, truncations, infos
+        return ({PURSUER_NAME: observation_p, EVADER_NAME: observation_e},
+                {PURSUER_NAME: reward[0], EVADER_NAME: reward[1]},
+                {PURSUER_NAME: captured, EVADER_NAME: captured},
+                {PURSUER_NAME: cut, EVADER_NAME: cut},
+                {PURSUER_NAME: info, EVADER_NAME: dict(info)})
+
+
+class ChaseAECEnv(conversions.parallel_to_aec_wrapper):
+    """PettingZoo's parallel_to_aec_wrapper around the chase's ParallelEnv, with a step written
+    for its two agents that always finish together (pursuer acts, then evader, then the period
+    is played): the same agents, order, rewards, terminations, truncations, infos and dead steps
+    as the generic wrapper's, without its per-step copies and agent bookkeeping."""
+
+    def step(self, action):
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            super().step(action)                         # a dead step: the generic wrapper's
+            return
+        self._actions[agent] = action
+        if agent != EVADER_NAME:                          # the pursuer acts first: rewards clear, the evader is next
+            self._clear_rewards()
+            self.agent_selection = EVADER_NAME
+            return
+        observations, rewards, terminations, truncations, infos = self.env.step(self._actions)
+        self._observations, self.terminations, self.truncations, self.infos = observations, terminations, truncations, infos
+        self.rewards, self._cumulative_rewards = rewards, dict(rewards)
+        if self.env.agents:
+            self.agents = list(self.env.agents)
+            self.agent_selection = PURSUER_NAME
+        else:                                             # over: the generic wrapper lists the agents sorted by name
+            self.agents = sorted(observations, key=str)    # and leaves the selection at the evader, who played last
+            self._deads_step_first()
+
+
+class ChaseOrderEnforcingWrapper(wrappers.OrderEnforcingWrapper):
+    """PettingZoo's OrderEnforcingWrapper, its checks and messages, with a step that reads the
+    wrapped env's agents directly (not through the wrapper's attribute forwarding)."""
+
+    def step(self, action) -> None:
+        if self._has_reset and self.env.agents:
+            self._has_updated = True
+            self.env.step(action)
+        else:                                            # the generic wrapper's error or warning
+            super().step(action)
+
+    def __str__(self) -> str:
+        return str(self.env) if hasattr(self, "metadata") else repr(self)
 
 
 def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **options) -> ChaseParallelEnv:
@@ -111,9 +160,9 @@ def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **opti
 
 def raw_env(mode: str = "kinematic", render_mode: str | None = None, **options):
     """The chase as a PettingZoo AEC env (pursuer, then evader, each period), without wrappers."""
-    return conversions.parallel_to_aec_wrapper(parallel_env(mode=mode, render_mode=render_mode, **options))
+    return ChaseAECEnv(parallel_env(mode=mode, render_mode=render_mode, **options))
 
 
 def env(mode: str = "kinematic", render_mode: str | None = None, **options):
     """The chase as a PettingZoo AEC env, wrapped in PettingZoo's OrderEnforcingWrapper."""
-    return wrappers.OrderEnforcingWrapper(raw_env(mode=mode, render_mode=render_mode, **options))
+    return ChaseOrderEnforcingWrapper(raw_env(mode=mode, render_mode=render_mode, **options))

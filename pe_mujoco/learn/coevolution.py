@@ -139,6 +139,19 @@ def parents_kept(config: GAConfig) -> int:
     return max(1, int(round(config.parent_fraction * config.population)))
 
 
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the distinct rows in order of first appearance, each row's index among them); rows are
+    the same when equal bit for bit."""
+    slots: dict[bytes, int] = {}
+    firsts, copy = [], np.empty(len(rows), dtype=np.int64)
+    for r, row in enumerate(rows):
+        if row.tobytes() not in slots:
+            slots[row.tobytes()] = len(firsts)
+            firsts.append(r)
+        copy[r] = slots[row.tobytes()]
+    return rows[firsts], copy
+
+
 def select_controllers(populations: list[np.ndarray], game_config: GameConfig, config: GAConfig, fitness: Fitness,
                        minimize: tuple[bool, bool], *, mode: str = "kinematic", physics: PhysicsConfig | None = None,
                        ranked_rows: int | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -151,19 +164,25 @@ def select_controllers(populations: list[np.ndarray], game_config: GameConfig, c
         return np.zeros(2, dtype=np.int64), None
     k = candidate_count(config, [p.shape[0] for p in populations], ranked_rows)
     n_starts = config.validation_starts
-    # every (pursuer i, evader j, start s) game in one batch: game (i * k + j) * n_starts + s
-    rows_p = np.repeat(np.arange(k), k * n_starts)
-    rows_e = np.tile(np.repeat(np.arange(k), n_starts), k)
-    game = BatchedGame(game_config, k * k * n_starts, mode, physics)
+    # a game depends only on its two controllers and its start, and a GA's final population repeats
+    # its best rows: each distinct (pursuer, evader) pair plays once, for all the copies of the pair
+    (pursuers, copy_p), (evaders, copy_e) = _distinct_rows(populations[PURSUER][:k]), _distinct_rows(populations[EVADER][:k])
+    n_p, n_e = len(pursuers), len(evaders)
+    rows_p = np.repeat(np.arange(n_p), n_e * n_starts)         # distinct game (a * n_e + b) * n_starts + s
+    rows_e = np.tile(np.repeat(np.arange(n_e), n_starts), n_p)
+    game = BatchedGame(game_config, n_p * n_e * n_starts, mode, physics)
     try:
-        starts = np.tile(validation_starts(game, n_starts), (k * k, 1))
-        pursuer = FuzzyPolicy(PURSUER, populations[PURSUER][:k][rows_p], game_config)
-        evader = FuzzyPolicy(EVADER, populations[EVADER][:k][rows_e], game_config)
-        result = fitness(play_games(game, pursuer, evader, starts, config.plays))
-        scores = np.stack([np.asarray(result[role], dtype=float).reshape(k, k, n_starts).mean(axis=2)
-                           for role in (PURSUER, EVADER)])                        # (2, k, k): over the starts
+        starts = np.tile(validation_starts(game, n_starts), (n_p * n_e, 1))
+        played = play_games(game, FuzzyPolicy(PURSUER, pursuers[rows_p], game_config),
+                            FuzzyPolicy(EVADER, evaders[rows_e], game_config), starts, config.plays)
     finally:
         game.close()
+    # every (pursuer i, evader j, start s) game of the round robin: game (i * k + j) * n_starts + s
+    games = ((copy_p[:, None, None] * n_e + copy_e[None, :, None]) * n_starts + np.arange(n_starts)).ravel()
+    result = fitness(Rollout(played.capture_time[games], played.reward_sum[games], played.plays[games], None,
+                             played.failed[games], played.failure_reason[games]))
+    scores = np.stack([np.asarray(result[role], dtype=float).reshape(k, k, n_starts).mean(axis=2)
+                       for role in (PURSUER, EVADER)])                            # (2, k, k): over the starts
     mean = np.stack([scores[PURSUER].mean(axis=1), scores[EVADER].mean(axis=0)])   # over opponents (and starts)
     chosen = np.array([int(np.argmin(mean[r]) if minimize[r] else np.argmax(mean[r])) for r in (PURSUER, EVADER)],
                       dtype=np.int64)

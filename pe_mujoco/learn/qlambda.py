@@ -203,7 +203,8 @@ def fused_episode(sim_params, rules, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse,
     learn_step). The learning rate is `alpha`, or with alpha_per_play 1/t at the t-th play overall
     (plays_before: the plays of the earlier episodes).
     Returns (plays, captured)."""
-    delta_p, delta_e, distance, captured = start_rules(poses, 0, rules)                # step 4c
+    game = np.int64(0)                        # game 0, as an int64 (a literal 0 would compile the kernels anew)
+    delta_p, delta_e, distance, captured = start_rules(poses, game, rules)             # step 4c
     if captured:
         return 0, True
     eq8 = 0.0                                              # the previous eq. (8) value: 0 at a start
@@ -213,7 +214,7 @@ def fused_episode(sim_params, rules, poses, qp, tsp, tap, tvp, ncp, vp, qe, tse,
     for play in range(draws.shape[0]):                                                    # step 4e
         # take a_t for T; i) receive r_{t+1} (eq. 8) and the new (delta, delta_rate) by the period's rules
         delta_p, delta_e, rate_p, rate_e, distance, reward, eq8, captured, _ = game_period(
-            sim_params, rules, poses, 0, actions_p[ap], actions_e[ae], delta_p, delta_e, distance, eq8, play)
+            sim_params, rules, poses, game, actions_p[ap], actions_e[ae], delta_p, delta_e, distance, eq8, play)
         rate = play_alpha(plays_before + play + 1) if alpha_per_play else alpha
         # the pursuer: ii) observe s_{t+1}; iii) select a_{t+1} (eq. 9); iv-v) traces and Q (eq. 13-15)
         next_sp = state_index(delta_p, rate_p, state_limit, state_step, per_axis)

@@ -12,10 +12,11 @@ import numpy as np
 from ..control.fuzzy import parameter_bounds
 from ..control.policies import FuzzyPolicy
 from ..control.rollout import play_games
-from ..core.config import EVADER, PURSUER, RunConfig, with_overrides
+from ..core.config import EVADER, PURSUER, PhysicsConfig, RunConfig, with_overrides
 from ..core.game import BatchedGame
 from ..learn import qlambda
-from . import driver
+from . import driver, estimate
+from .bench_envs import env_rates, format_env_rates
 from .report import PAPER
 
 
@@ -54,21 +55,11 @@ def rollout_rates(config: RunConfig, population: int, plays: int, repeats: int =
 
 
 def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rounds: int = 5) -> dict:
-    """MuJoCo throughput: the dm_control env (one game), the closed-loop batched game of a fuzzy
-    population, and the same worlds stepped open-loop by mujoco.batch (no controller: the limit);
-    the two batched figures are medians of `rounds` alternating measurements."""
+    """MuJoCo throughput of a population: the closed-loop batched game of fuzzy controllers, and the
+    same worlds stepped open-loop by mujoco.batch (no controller: the limit); medians of `rounds`
+    alternating measurements."""
     from mujoco import batch as mujoco_batch
-
-    from ..envs.chase import load as load_chase
     rates = {}
-    for mode in ("kinematic", "physics"):
-        env = load_chase(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1e9, physics=config.physics)
-        step = env.reset()
-        start = time.perf_counter()
-        for _ in range(plays):
-            step = env.step([np.clip(step.observation[0]["delta"], -0.5, 0.5), np.clip(step.observation[1]["delta"], -1, 1)])
-        rates[f"env_{mode}_steps_per_s"] = plays / (time.perf_counter() - start)
-        env.close()
     rng = np.random.default_rng(1)
     game = BatchedGame(config.game, population, "physics", config.physics)
     substeps = game.simulator.substeps
@@ -123,11 +114,24 @@ def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> dict:
     return driver.train("qlbgfc", dataclasses.replace(config, mode="physics"), quiet=quiet).learning_time_s
 
 
+def physics_training_estimates(config: RunConfig) -> dict:
+    """Estimated seconds of each trainer in physics mode at the config's scale on every core (the
+    work of its configuration at the rates measured now, games ending as measured in whole studies)."""
+    import os
+    physics = dataclasses.replace(config, mode="physics")
+    threads = config.physics.threads or os.cpu_count() or 1
+    rates = estimate.calibrate(physics, ("physics",), threads=threads)
+    fractions = estimate.PLAY_FRACTION.get(config.scale)
+    return {"threads": threads, **{trainer: estimate.work_seconds(estimate.train_work(trainer, physics), rates, fractions)
+                                   for trainer in ("qlbgfc", "reward_ga")}}
+
+
 def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
     compile_s = warm_up(config)
     kinematic = dataclasses.replace(config, mode="kinematic")
     times = driver.train("qlbgfc", kinematic, quiet=quiet).learning_time_s
     t_phase1, t_stage1, t_stage2 = times["phase1"], times["stage1"], times["stage2"]
+    t_choice = times.get("stage1_validation", 0.0)     # not in the paper: the validation choice of stage 1's pair
     t_reward = driver.train("reward_ga", kinematic, quiet=quiet).learning_time_s["reward_ga"]
 
     # Q(lambda): plays per second, compiled loop against the plain loop over the batched game
@@ -139,21 +143,31 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
 
     rows = [("phase 1: Q(lambda)", t_phase1, PAPER["learning_time_min"]["phase1"]),
             ("phase 2 stage 1: GA on MSE", t_stage1, PAPER["learning_time_min"]["stage1"]),
+            ("  stage 1's validation choice", t_choice, None),
             ("phase 2 stage 2: closed-loop GA", t_stage2, PAPER["learning_time_min"]["stage2"]),
-            ("QLBGFC total", t_phase1 + t_stage1 + t_stage2, PAPER["qlbgfc_total_min"]),
+            ("QLBGFC total (wall time)", t_phase1 + t_stage1 + t_choice + t_stage2, PAPER["qlbgfc_total_min"]),
             ("reward-based GA", t_reward, PAPER["learning_time_min"]["reward_ga"])]
     print_fn(f"pe-mujoco bench: learning stages in kinematic mode, scale {config.scale}, seed {config.seed} "
              f"(numba compile/warm-up {compile_s:.1f} s, not counted)")
     print_fn(f"{'stage':34s} {'this machine':>13s} {'paper (MATLAB)':>15s} {'speed-up':>9s}")
     for name, seconds, paper_min in rows:
+        if paper_min is None:
+            print_fn(f"{name:34s} {seconds:11.2f} s {'(not in the paper)':>15s}")
+            continue
         print_fn(f"{name:34s} {seconds:11.2f} s {paper_min:11.2f} min {paper_min * 60 / seconds:8.0f}x")
     print_fn(f"Q(lambda) plays/s: compiled {q_rates['fused']:,.0f}, plain batched-game loop {q_rates['plain']:,.0f} "
              f"(ratio {q_rates['fused'] / q_rates['plain']:.0f}x)")
     print_fn(f"closed-loop GA game-plays/s, population {config.stage2.population}: compiled {ga_rates['fused']:,.0f}, "
              f"plain loop {ga_rates['plain']:,.0f} (ratio {ga_rates['fused'] / ga_rates['plain']:.1f}x)")
+    envs = {"default": env_rates(config.physics)}
+    print_fn("single environments (dm_control, Gymnasium, PettingZoo), medians of alternating rounds:")
+    print_fn(format_env_rates(envs["default"]))
+    exact = PhysicsConfig.preset("exact")
+    if exact != config.physics:                          # the exact model's 10 substeps a period
+        envs["exact"] = env_rates(exact, modes=("physics",))
+        print_fn("with physics.preset=exact (10 substeps a period):")
+        print_fn(format_env_rates(envs["exact"]))
     physics = physics_rates(config)
-    print_fn(f"dm_control env steps/s, one game: kinematic {physics['env_kinematic_steps_per_s']:,.0f}, "
-             f"physics {physics['env_physics_steps_per_s']:,.0f}")
     print_fn(f"physics, population {physics['population']} on {physics['threads']} threads: closed loop "
              f"{physics['batched_game_plays_per_s']:,.0f} game-plays/s = {physics['batched_mujoco_steps_per_s']:,.0f} "
              f"MuJoCo steps/s; open loop (mujoco.batch, no controller) {physics['open_loop_mujoco_steps_per_s']:,.0f} "
@@ -168,13 +182,21 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
     except RuntimeError as error:          # no GL back-end here: say so, keep the other figures
         render = {"error": str(error)}
         print_fn(f"rendering: not measured ({error})")
-    figures = {"compile_s": compile_s, "render": render, "phase1_s": t_phase1, "stage1_s": t_stage1, "stage2_s": t_stage2,
-               "reward_ga_s": t_reward, "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates,
-               "physics": physics}
+    figures = {"compile_s": compile_s, "render": render, "phase1_s": t_phase1, "stage1_s": t_stage1,
+               "stage1_validation_s": t_choice, "stage2_s": t_stage2, "reward_ga_s": t_reward,
+               "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates, "physics": physics, "envs": envs}
     if config.mode == "physics":
+        estimates = physics_training_estimates(config)
+        print_fn(f"physics training at scale {config.scale}, estimated from rates measured now on "
+                 f"{estimates['threads']} thread(s) (pe_mujoco.study.estimate): QLBGFC "
+                 f"{estimate.format_duration(estimates['qlbgfc'])} (target <= 8 min at the paper's scale), reward-based "
+                 f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min)")
+        figures["physics_training_estimate_s"] = estimates
         times = physics_pipeline_time(config, quiet=quiet)
-        total = times["phase1"] + times["stage1"] + times["stage2"]
+        choice = times.get("stage1_validation", 0.0)
+        total = times["phase1"] + times["stage1"] + choice + times["stage2"]
         print_fn(f"QLBGFC in physics mode, scale {config.scale}: phase 1 {times['phase1']:.1f} s, stage 1 "
-                 f"{times['stage1']:.1f} s, stage 2 {times['stage2']:.1f} s, total {total / 60:.1f} min")
+                 f"{times['stage1']:.1f} s (+ {choice:.1f} s validation choice), stage 2 {times['stage2']:.1f} s, "
+                 f"total {total / 60:.1f} min (target <= 8 min at the paper's scale)")
         figures["physics_pipeline_s"] = times
     return figures

@@ -26,10 +26,16 @@ continues only the study that study.json describes: other settings (--seeds, --s
 --modes, --techniques, --set) are refused naming the flags, and so is any finished job whose
 fingerprint differs. resume=False moves the earlier outputs aside into previous-<UTC time>/
 (nothing is deleted), after every argument has been validated.
+
+Before the first job, a run logs its estimated time (one line; :mod:`pe_mujoco.study.estimate`
+measures the rates here in a second or two), and :func:`dry_run` (`compare --dry-run`) prints that
+estimate with its workings after checking every argument as a run does, running, creating and
+writing nothing.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +46,7 @@ from ..control.rollout import play_games
 from ..core import files as storage
 from ..core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
 from ..core.game import BatchedGame
-from . import driver, outdir, stats, validation
+from . import driver, estimate, outdir, stats, validation
 from . import jobs as job_runner
 from . import techniques as tech
 
@@ -310,12 +316,31 @@ def _show(value) -> str:
     return str(value)
 
 
-def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
-        address: str | None = None, workers: int | None = None, horizon_s: float = 60.0, overrides: dict | None = None,
-        quiet: bool = True, resume: bool = True, log=print) -> dict:
-    """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
-    finished jobs in `out` are kept, if they were made under these settings; without, the earlier
-    outputs there are moved aside first. Every argument is checked before anything is touched."""
+@dataclass(frozen=True)
+class Plan:
+    """A study's validated settings and jobs, before anything is touched."""
+
+    out: Path
+    seeds: int
+    scale: str
+    techniques: list
+    modes: tuple
+    backend: str
+    address: str | None
+    workers: int
+    threads: int
+    horizon_s: float
+    overrides: dict
+    config: RunConfig
+    settings: dict
+    train: list
+    evaluate: list
+
+
+def plan(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
+         address: str | None = None, workers: int | None = None, horizon_s: float = 60.0,
+         overrides: dict | None = None) -> Plan:
+    """Check every argument of a study (as :func:`run` does, creating nothing) and list its jobs."""
     validation.check_seeds(seeds)
     job_runner.check_backend(backend, address)
     workers = validation.check_jobs(min(job_runner.default_workers(), validation.max_jobs()) if workers is None else workers)
@@ -334,12 +359,52 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, 
     settings = {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes), "techniques": techniques,
                 "overrides": overrides or {}}
     train, evaluate = study_jobs(out, seeds, scale, horizon_plays, overrides, threads, modes=modes, techniques=techniques)
+    return Plan(out, seeds, scale, techniques, modes, backend, address, workers, threads, horizon_s, overrides or {},
+                config, settings, train, evaluate)
+
+
+def plan_estimate(study: Plan, *, resume: bool = False, rates=None) -> estimate.Estimate:
+    """The study's estimated wall time (:mod:`pe_mujoco.study.estimate`, which measures its rates
+    here in a second or two); with resume, the finished jobs in the study's folder cost nothing."""
+    return estimate.study_estimate(study.train, study.evaluate, workers=study.workers, threads=study.threads,
+                                   backend=study.backend, address=study.address, out=study.out if resume else None,
+                                   rates=rates)
+
+
+def dry_run(out: Path, *, resume: bool = False, **arguments) -> estimate.Estimate:
+    """`compare --dry-run`: every argument checked as by a real run (and, with resume, the study in
+    `out` and its finished jobs, as a real resume checks them), then the estimate; nothing is run,
+    created or written, and no lock is taken."""
+    study = plan(out, **arguments)
+    if resume:
+        check_resumable(study.out, study.settings)
+        job_runner.check_results(study.train + study.evaluate, study.out)
+    return plan_estimate(study, resume=resume)
+
+
+def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
+        address: str | None = None, workers: int | None = None, horizon_s: float = 60.0, overrides: dict | None = None,
+        quiet: bool = True, resume: bool = True, log=print, estimate_first: bool | None = None) -> dict:
+    """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
+    finished jobs in `out` are kept, if they were made under these settings; without, the earlier
+    outputs there are moved aside first. Every argument is checked before anything is touched.
+    estimate_first (default: not quiet): log the estimated time (one line, see
+    :mod:`pe_mujoco.study.estimate`) before the first job."""
+    study = plan(out, seeds=seeds, scale=scale, techniques=techniques, modes=modes, backend=backend, address=address,
+                 workers=workers, horizon_s=horizon_s, overrides=overrides)
+    out, modes, techniques, workers = study.out, study.modes, study.techniques, study.workers
+    train, evaluate, settings, config = study.train, study.evaluate, study.settings, study.config
     with outdir.owned(out, "compare"):
         if resume:
             check_resumable(out, settings)
             job_runner.check_results(train + evaluate, out)
         else:
             outdir.move_aside(out, outdir.COMPARE_OUTPUTS, log)
+        if (not quiet) if estimate_first is None else estimate_first:
+            try:
+                log(plan_estimate(study, resume=resume).line())
+            except Exception as error:          # an estimate that cannot be made must not stop the study
+                log(f"no time estimate ({type(error).__name__}: {error})")
         storage.write_json(out / "study.json", {**settings, "backend": backend, "config": config.to_dict()})
         submit = job_runner.submitter(backend, address, quiet=quiet)
         try:
@@ -359,5 +424,6 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, 
     return results
 
 
-__all__ = ["BACKENDS", "LEARNED", "TECHNIQUES", "aggregate", "check_resumable", "divergence_between", "eval_job",
-           "evaluation_starts", "job_fingerprint", "run", "study_jobs", "train_job", "trajectory_divergence"]
+__all__ = ["BACKENDS", "LEARNED", "TECHNIQUES", "Plan", "aggregate", "check_resumable", "divergence_between", "dry_run",
+           "eval_job", "evaluation_starts", "job_fingerprint", "plan", "plan_estimate", "run", "study_jobs", "train_job",
+           "trajectory_divergence"]

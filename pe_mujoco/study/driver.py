@@ -2,7 +2,7 @@
 resumable and timed stage by stage. `reproduce`, `compare`/`sweep` jobs and `bench` all call it.
 
     result = train("qlbgfc", config, out / "checkpoint", quiet=True, log=print, resume=False)
-    result.learning_time_s          # {"phase1": s, "stage1": s, "stage2": s}
+    result.learning_time_s          # {"phase1": s, "stage1": s, "stage1_validation": s, "stage2": s}
     result.policies("qlambda", config)   # (pursuer, evader) policy objects; qlbgfc also yields qlambda
 
 Trainers (see :mod:`pe_mujoco.study.techniques`):
@@ -17,6 +17,11 @@ ran, and QLBGFC's phase 1 is bit for bit the Q(lambda) technique of the same see
 Reported controllers: stage 1, stage 2 and the reward-based GA each choose theirs by GAConfig.select
 (validation starts of their own stream; the choice never draws from the trainer's generator, so
 training is the same under either option); the choice is saved in the stage's checkpoint.
+
+Learning times (s): "stage1" is the GA fit alone (Algorithm 2 stage 1, what the paper timed) and
+"stage1_validation" the choice of stage 1's reported pair, which the paper does not have; the
+wall time of QLBGFC is phase1 + stage1 + stage1_validation + stage2 ("stage2" and "reward_ga"
+include their own choice).
 
 Checkpoints (`checkpoint` folder; None: none): phase1.npz after phase 1, stage1.npz after stage 1,
 stage2.npz / reward_ga.npz every 10 GA iterations and at the end, each with the Generator's state
@@ -197,18 +202,23 @@ def train(trainer: str, config: RunConfig, checkpoint: Path | None = None, *, qu
             result.stage1 = qlbgfc.Stage1Result([arrays["pursuer"], arrays["evader"]], arrays["best_mse"],
                                                 arrays.get("chosen"), arrays.get("validation_scores"))
             times["stage1"] = meta["seconds"]
+            times["stage1_validation"] = meta.get("validation_seconds", 0.0)   # older checkpoints: inside "seconds"
         else:
             start = time.perf_counter()
-            result.stage1 = qlbgfc.stage1(result.lookup_tables(), config.game, config.stage1, rng, **options)
-            times["stage1"] = time.perf_counter() - start
+            fitted = qlbgfc.fit_stage1(result.lookup_tables(), config.game, config.stage1, rng, quiet=quiet)
+            times["stage1"] = time.perf_counter() - start              # the GA fit, as the paper timed stage 1
+            start = time.perf_counter()
+            result.stage1 = qlbgfc.select_stage1(fitted, config.game, config.stage1, mode=config.mode, physics=config.physics)
+            times["stage1_validation"] = time.perf_counter() - start   # choosing the reported pair (not in the paper)
             selection = {} if result.stage1.chosen is None else {"chosen": result.stage1.chosen}
             if result.stage1.validation_scores is not None:
                 selection["validation_scores"] = result.stage1.validation_scores
             save("stage1", {"pursuer": result.stage1.populations[PURSUER], "evader": result.stage1.populations[EVADER],
-                            "best_mse": result.stage1.best_mse, **selection}, seconds=times["stage1"])
+                            "best_mse": result.stage1.best_mse, **selection}, seconds=times["stage1"],
+                 validation_seconds=times["stage1_validation"])
         result.stage2 = ga_stage("stage2", lambda resumed, on_checkpoint: qlbgfc.stage2(        # stage 2
             result.stage1, config.game, config.stage2, rng, resume=resumed, on_checkpoint=on_checkpoint, **options))
-        log(f"phase 2 (QLBGFC stages 1, 2) done in {times['stage1'] + times['stage2']:.1f} s")
+        log(f"phase 2 (QLBGFC stages 1, 2) done in {times['stage1'] + times['stage1_validation'] + times['stage2']:.1f} s")
     if trainer == "reward_ga":
         result.reward_ga = ga_stage("reward_ga", lambda resumed, on_checkpoint: reward_ga.train(
             config.game, config.reward_ga, rng, resume=resumed, on_checkpoint=on_checkpoint, **options))

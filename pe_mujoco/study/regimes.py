@@ -1,7 +1,10 @@
 """`pe-mujoco regimes`: where the ideal model fails.
 
 A grid over any parameters (``physics.NAME``, ``game.NAME`` or ``speed_scale``, which multiplies
-both speeds and so keeps their ratio, the game's geometry). At every grid point:
+both speeds and so keeps their ratio, the game's geometry), on the physics preset "exact" (10 ms
+steps: the default 20 ms model keeps its fidelity bounds at the paper's speeds only; ``--set
+physics.preset=default`` runs it instead, and every point reports the bounds of both). At every
+grid point:
 
 * a **probe**: each robot at full lock for 30 s in physics mode; its achieved turning radius
   against the ideal R / tan(u_max), its speed against the command, the peak sideways speed of its
@@ -46,8 +49,8 @@ from ..core.config import (
     preset,
     with_overrides,
 )
+from . import fidelity, stats
 from . import jobs as job_runner
-from . import stats
 from .checkpoint import fingerprint
 from .techniques import LABELS
 
@@ -83,11 +86,15 @@ def parse_grid_item(text: str) -> tuple[str, list]:
     return key, parsed
 
 
+PHYSICS_PRESET = "exact"             # beyond the paper's speeds the default 20 ms model's bounds do not hold
+
+
 def point_configs(values: dict, base: dict | None = None) -> tuple[GameConfig, PhysicsConfig]:
-    """The game and physics of one grid point: the paper's, with `base` (e.g. --set overrides) and
-    then the point's `values` applied."""
+    """The game and physics of one grid point: the paper's game and the physics preset "exact"
+    (``physics.preset`` in `base` or the grid picks another), with `base` (e.g. --set overrides)
+    and then the point's `values` applied."""
     values = {**(base or {}), **values}
-    game, physics, scale = {}, {}, 1.0
+    game, physics, scale = {}, {"preset": PHYSICS_PRESET}, 1.0
     game_fields = {f.name for f in dataclasses.fields(GameConfig)}
     physics_fields = {f.name for f in dataclasses.fields(PhysicsConfig)}
     for key, value in values.items():
@@ -96,7 +103,7 @@ def point_configs(values: dict, base: dict | None = None) -> tuple[GameConfig, P
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ConfigError(f"speed_scale must be a number > 0, got {value!r}")
             scale = float(value)
-        elif section == "physics" and name in physics_fields:
+        elif section == "physics" and (name in physics_fields or name == "preset"):
             physics[name] = value
         elif section in ("game", "") and name in game_fields:
             game[name] = tuple(value) if isinstance(value, list) else value
@@ -105,7 +112,7 @@ def point_configs(values: dict, base: dict | None = None) -> tuple[GameConfig, P
                               f"or game.NAME")
     base = GameConfig(**game)
     game_config = dataclasses.replace(base, pursuer_speed=base.pursuer_speed * scale, evader_speed=base.evader_speed * scale)
-    return game_config, PhysicsConfig(**physics)
+    return game_config, PhysicsConfig.coerce(physics)
 
 
 def evaluation_starts(count: int) -> np.ndarray:
@@ -306,7 +313,7 @@ def point_job(folder: Path, *, values: dict, policies: str | None, starts: list,
     if missing:
         raise RuntimeError(f"no policies for {', '.join(missing)} in {policies}")
     result = {"values": values, "game": dataclasses.asdict(game), "physics": dataclasses.asdict(physics),
-              "probe": probe(game, physics), "pairs": {}}
+              "probe": probe(game, physics), "bounds": fidelity.point_bounds(game, physics), "pairs": {}}
     paths = {}
     for name, pair in players.items():
         played = {mode: _play(game, physics, mode, pair, starts, plays) for mode in MODES}
@@ -660,6 +667,20 @@ def report_markdown(study: dict, figures: list[str] | None = None) -> str:
             q = p["probe"][role]
             lines.append(f"| {values} | {role} | {q['speed']:g} | {q['demand_over_friction']:.2f} | "
                          f"{_fmt(q['radius_ratio'], '.3f')} | {_fmt(q['speed_ratio'], '.3f')} | {_fmt(q['peak_slip_m_s'], '.3f')} |")
+    if points and "bounds" in points[0]:
+        lines += ["", "## Fidelity bounds at each grid point", "",
+                  "The four bounds of `pe-mujoco models` (radius within 1%, full lock within 2%, open-loop gap "
+                  "within 0.4 m over 20 s, classical capture within 1 s of the ideal model) measured at each point, "
+                  "for the model this study ran and for the other preset's step and servos (`exact`: 10 ms; "
+                  "`default`: 20 ms) at the same point: a bound that fails for both is the physics leaving the ideal "
+                  "model; one that fails for the 20 ms model only is its coarser step.", "",
+                  "| point | model | radius | full lock | open loop [m] | capture [s] |", "|---|---|---|---|---|---|"]
+        for p in points:
+            values = ", ".join(f"{k}={v}" for k, v in p["values"].items())
+            for model, b in p["bounds"].items():
+                lines.append(f"| {values} | {model} | " + " | ".join(
+                    f"{_fmt(b[name], '.1%' if name in ('radius', 'full_lock') else '.2f')} {'✓' if b['holds'][name] else '✗'}"
+                    for name in fidelity.BOUNDS) + " |")
     lines += ["", "## Games: capture and the kinematic-physics gap", "",
               "| point | pair | capture rate kin / phys | capture time kin [s] (95% CI) | capture time phys [s] (95% CI) | "
               "path gap [m] (max) | same outcome | peak slip phys (p / e) [m/s] |",

@@ -391,7 +391,8 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
     """report.md; `across_seeds` (a `--seeds K` summary) puts the figures over seeds first."""
     times = results["learning_time_s"]
     capture = results["capture_time_s"]
-    qlbgfc_total = times["phase1"] + times["stage1"] + times["stage2"]
+    # wall time: stage 1's validation choice (not in the paper, nor in its stage 1 time) counts too
+    qlbgfc_total = times["phase1"] + times["stage1"] + times.get("stage1_validation", 0.0) + times["stage2"]
     gaps = results["path_gap_to_classical_m"]
     closest = min(gaps, key=gaps.get)
     lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", ""]
@@ -411,6 +412,8 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
         lines.append(f"| Q range over training, {role} (Fig. 10) | [{low}, {high}] | [{qlow:.2f}, {qhigh:.2f}] |")
     for key, label in (("phase1", "phase 1"), ("stage1", "stage 1"), ("stage2", "stage 2"), ("reward_ga", "reward-based GA")):
         lines.append(f"| learning time, {label} | {PAPER['learning_time_min'][key]} min | {times[key]:.2f} s |")
+    if "stage1_validation" in times:
+        lines.append(f"| learning time, stage 1 validation choice | - | {times['stage1_validation']:.2f} s |")
     lines.append(f"| learning time, QLBGFC total | {PAPER['qlbgfc_total_min']} min | {qlbgfc_total:.2f} s |")
     lines.append(f"| path closest to the classical strategy's (Fig. 8) | QLBGFC | {closest} |")
     lines += ["", "Mean distance of each technique's path from the classical path (m): "

@@ -25,9 +25,9 @@ from ..control.fuzzy import decision_table
 from ..control.policies import ClassicalPolicy, SharpTurnEvader
 from ..core import files as storage
 from ..core.config import EVADER, PURSUER, ROLES, RunConfig
-from . import driver, figures, outdir, report, validation
+from . import driver, figures, outdir, play, report, validation
 from . import techniques as tech
-from .play import evaluate_pair
+from .play import evaluate_pair  # noqa: F401  (re-exported; called through `play` so a patched one is seen)
 
 TECHNIQUES = tech.NAMES
 __all__ = ["TECHNIQUES", "evaluate_pair", "resume_config", "run"]
@@ -92,11 +92,11 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
     eval_start = game.eval_evader_start
     capture_time, paths, failures = {}, {}, {}
     for name, (pursuer, evader) in players.items():
-        capture_time[name], paths[name], failure = evaluate_pair(config, pursuer, evader, eval_start)
+        capture_time[name], paths[name], failure = play.evaluate_pair(config, pursuer, evader, eval_start)
         if failure:
             failures[name] = failure
     sharp_key = tech.matchup_key("classical", "sharp_turn")
-    sharp_time, paths[sharp_key], failure = evaluate_pair(config, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game),
+    sharp_time, paths[sharp_key], failure = play.evaluate_pair(config, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game),
                                                           eval_start)
     if failure:
         failures[sharp_key] = failure

@@ -4,10 +4,11 @@ mode x seed jobs on this machine or on a Ray cluster, aggregated by the one stud
 
     pe-mujoco sweep --seeds 8 --techniques qlbgfc,reward_ga --modes kinematic,physics --out runs/sweep
     pe-mujoco sweep ... --backend ray --address ray://head:10001
+    pe-mujoco sweep ... --dry-run       # the estimated time (pe_mujoco.study.estimate); nothing is run or written
 """
 from __future__ import annotations
 
-from .compare import run
+from .compare import dry_run, run
 from .jobs import BACKENDS, ray_submitter
 
-__all__ = ["BACKENDS", "ray_submitter", "run"]
+__all__ = ["BACKENDS", "dry_run", "ray_submitter", "run"]

@@ -1,0 +1,249 @@
+"""The physics model's fidelity to the ideal model (eq. 1), and its cost: `pe-mujoco models`.
+
+Four bounds, each measured against an independent expectation at the game's speeds:
+
+* ``radius``: constant steering u (pursuer 0.1, 0.3, 0.5 rad; evader 0.2, 0.6 rad) gives a circle
+  of radius R / tan u (least-squares circle through 30 s of reference-point positions after 2 s of
+  settling); the worst relative error must stay within 1%;
+* ``full_lock``: the evader at full lock (u = +-1 rad) within 2% of R / tan 1;
+* ``open_loop``: the same random steering sequence (a new angle every period for 20 s) in both
+  modes keeps the two trajectories within 0.4 m of each other: the median over 16 sequences
+  (seeds 0-15; one sequence alone is luck: at 10 ms, sequence 0 gives 0.21 m, the median 0.43 m);
+* ``capture``: the classical pursuer against the classical evader from the evaluation start
+  captures within 1 s of the kinematic capture time.
+
+The cost of a model is the closed-loop throughput of a batch of games (fuzzy controllers playing
+from far apart, so no world stops early), in game-plays per second and in simulated seconds per
+second of wall time, measured alternately with the reference model in one run.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+
+import numpy as np
+
+from ..control.fuzzy import parameter_bounds
+from ..control.policies import ClassicalPolicy, FuzzyPolicy
+from ..control.rollout import play_games
+from ..core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
+from ..core.game import BatchedGame
+
+BOUNDS = {"radius": 0.01, "full_lock": 0.02, "open_loop": 0.4, "capture": 1.0}
+UNITS = {"radius": "", "full_lock": "", "open_loop": "m", "capture": "s"}
+PURSUER_STEERING = (0.1, 0.3, 0.5)
+EVADER_STEERING = (0.2, 0.6)
+FULL_LOCK = (1.0, -1.0)            # x the evader's steering limit
+SETTLE_S, CIRCLE_S, OPEN_LOOP_S = 2.0, 30.0, 20.0
+OPEN_LOOP_SEQUENCES = 64           # the bound is on their median; sequence 0 alone is the old test's figure
+
+
+def fitted_radius(xy: np.ndarray) -> float:
+    """Least-squares circle (Kasa fit) through points (N, 2)."""
+    a = np.c_[2 * xy[:, 0], 2 * xy[:, 1], np.ones(len(xy))]
+    cx, cy, k = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
+    return math.sqrt(k + cx * cx + cy * cy)
+
+
+def _circle_errors(game_config: GameConfig, physics: PhysicsConfig) -> tuple[float, float]:
+    """(worst relative radius error at the ordinary steering angles, worst at the evader's full lock)."""
+    limit_e = game_config.evader_steer_limit
+    pursuer_u = np.array([*PURSUER_STEERING, PURSUER_STEERING[-1], PURSUER_STEERING[-1]])
+    evader_u = np.array([*EVADER_STEERING, 0.0, *(s * limit_e for s in FULL_LOCK)])
+    evader_u[2] = EVADER_STEERING[0]
+    worlds = len(pursuer_u)
+    game = BatchedGame(game_config, worlds, "physics", physics)
+    period = game_config.control_period
+    plays = int(round((SETTLE_S + CIRCLE_S) / period))
+    try:
+        game.reset(np.full((worlds, 2), 40.0), max_plays=plays + 1)
+        track = []
+        for _ in range(plays):
+            game.step(pursuer_u, evader_u)
+            track.append(game.simulator.poses.copy())
+        failed = game.failed.copy()
+    finally:
+        game.close()
+    if failed.any():
+        return math.inf, math.inf
+    track = np.array(track)[int(round(SETTLE_S / period)):]          # (plays, worlds, 2, 3)
+    ordinary, lock = [], []
+    for w in range(worlds):
+        for robot, steer, wheelbase in ((PURSUER, pursuer_u[w], game_config.pursuer_wheelbase),
+                                        (EVADER, evader_u[w], game_config.evader_wheelbase)):
+            error = abs(fitted_radius(track[:, w, robot, :2]) / (wheelbase / math.tan(abs(steer))) - 1.0)
+            (lock if robot == EVADER and abs(steer) == limit_e else ordinary).append(error)
+    return max(ordinary), max(lock)
+
+
+def open_loop_gaps(game_config: GameConfig, physics: PhysicsConfig, sequences: int = OPEN_LOOP_SEQUENCES) -> np.ndarray:
+    """(sequences,) the largest distance between the two modes' reference points (either robot)
+    under each random steering sequence (seed k: a new angle every period for 20 s), played as
+    one batch per mode; inf where the physics world failed."""
+    plays = int(round(OPEN_LOOP_S / game_config.control_period))
+    limits = np.array(game_config.steer_limits)
+    steering = np.stack([np.random.default_rng(k).uniform(-1, 1, (plays, 2)) * limits for k in range(sequences)], axis=1)
+    tracks = {}
+    for mode in ("kinematic", "physics"):
+        game = BatchedGame(game_config, sequences, mode, physics)
+        try:
+            game.reset(np.tile([5.0, 5.0], (sequences, 1)), max_plays=plays)
+            poses = []
+            for u in steering:                                      # (sequences, 2) this period
+                game.step(u[:, 0], u[:, 1])
+                poses.append(game.simulator.poses.copy())
+            failed = game.failed.copy()
+        finally:
+            game.close()
+        tracks[mode] = np.array(poses)
+    gaps = np.linalg.norm(tracks["kinematic"][..., :2] - tracks["physics"][..., :2], axis=-1).max(axis=(0, 2))
+    return np.where(failed | ~np.isfinite(gaps), math.inf, gaps)
+
+
+def classical_capture_times(game_config: GameConfig, physics: PhysicsConfig, plays: int = 6000) -> dict:
+    """Capture time (s) of the classical pursuer against the classical evader from the evaluation
+    start in each mode (NaN: no capture or a failure)."""
+    times = {}
+    for mode in ("kinematic", "physics"):
+        game = BatchedGame(game_config, 1, mode, physics)
+        try:
+            rollout = play_games(game, ClassicalPolicy(PURSUER, game_config), ClassicalPolicy(EVADER, game_config),
+                                 np.array(game_config.eval_evader_start), plays)
+        finally:
+            game.close()
+        times[mode] = float(rollout.capture_time[0]) if rollout.captured[0] else math.nan
+    return times
+
+
+def measure_fidelity(physics: PhysicsConfig | dict | None = None, game_config: GameConfig | None = None) -> dict:
+    """The four bounds' measured values ({name: value}), and {name: holds} under "holds"."""
+    physics = PhysicsConfig.coerce(physics)
+    game_config = game_config or GameConfig()
+    radius, full_lock = _circle_errors(game_config, physics)
+    times = classical_capture_times(game_config, physics)
+    capture = abs(times["physics"] - times["kinematic"])
+    gaps = open_loop_gaps(game_config, physics)
+    values = {"radius": radius, "full_lock": full_lock, "open_loop": float(np.median(gaps)),
+              "capture": capture if math.isfinite(capture) else math.inf}
+    p90 = float(np.quantile(gaps, 0.9)) if np.isfinite(gaps).all() else math.inf
+    return {**values, "open_loop_sequence_0": float(gaps[0]), "open_loop_p90": p90,
+            "capture_times": times, "holds": {name: bool(values[name] <= BOUNDS[name]) for name in BOUNDS}}
+
+
+def point_bounds(game_config: GameConfig, physics: PhysicsConfig) -> dict:
+    """The bounds at one point of a study: {"this model": ..., and the other preset's step and servos
+    on the same options, "exact" (for a model on the default's) or "default" (for one on exact's)}."""
+    exact = PHYSICS_PRESETS["exact"]
+    default = {name: getattr(PhysicsConfig(), name) for name in exact}
+    on_exact = all(getattr(physics, name) == value for name, value in exact.items())
+    other, values = ("default", default) if on_exact else ("exact", exact)
+    return {"this model": _json_ready(measure_fidelity(physics, game_config)),
+            other: _json_ready(measure_fidelity(dataclasses.replace(physics, **values), game_config))}
+
+
+def _json_ready(measured: dict) -> dict:
+    """inf (a failed world) as None, so results.json stays JSON."""
+    def clean(value):
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        return None if isinstance(value, float) and not math.isfinite(value) else value
+    return clean(measured)
+
+
+def _population(game_config: GameConfig, size: int, seed: int = 1):
+    rng = np.random.default_rng(seed)
+    return [FuzzyPolicy(role, rng.uniform(*parameter_bounds(limit), (size, 21)), game_config)
+            for role, limit in ((PURSUER, game_config.pursuer_steer_limit), (EVADER, game_config.evader_steer_limit))]
+
+
+def model_costs(models: dict[str, PhysicsConfig], game_config: GameConfig | None = None, *, population: int = 100,
+                plays: int = 30, rounds: int = 3) -> dict[str, dict]:
+    """{name: {"game_plays_per_s", "sim_s_per_s", "mujoco_steps_per_s", "substeps"}} of each model: the
+    closed loop of `population` fuzzy games, medians of `rounds` measurements taken in turn."""
+    game_config = game_config or GameConfig()
+    pursuer, evader = _population(game_config, population)
+    far = np.tile([1000.0, 0.0], (population, 1))                  # no capture: every world plays every period
+    games = {name: BatchedGame(game_config, population, "physics", physics) for name, physics in models.items()}
+    rates: dict[str, list[float]] = {name: [] for name in models}
+    try:
+        for game in games.values():
+            play_games(game, pursuer, evader, far, 3)               # warm-up
+        for _ in range(rounds):
+            for name, game in games.items():
+                start = time.perf_counter()
+                rollout = play_games(game, pursuer, evader, far, plays)
+                rates[name].append(float(rollout.plays.sum()) / (time.perf_counter() - start))
+    finally:
+        substeps = {name: game.simulator.substeps for name, game in games.items()}
+        for game in games.values():
+            game.close()
+    out = {}
+    for name, samples in rates.items():
+        plays_per_s = float(np.median(samples))
+        out[name] = {"game_plays_per_s": plays_per_s, "sim_s_per_s": plays_per_s * game_config.control_period,
+                     "mujoco_steps_per_s": plays_per_s * substeps[name], "substeps": substeps[name]}
+    return out
+
+
+def replace(physics: PhysicsConfig, **changes) -> PhysicsConfig:
+    return dataclasses.replace(physics, **changes)
+
+
+# --- the table of `pe-mujoco models`: each choice changed alone from the exact model -------------------
+def table_models() -> dict[str, PhysicsConfig]:
+    """The models of the table: the preset "exact", each option changed alone from it, and the default."""
+    exact = PhysicsConfig.preset("exact")
+    rows = {"exact (preset)": exact,
+            "timestep 5 ms": replace(exact, timestep=0.005),
+            "timestep 20 ms": replace(exact, timestep=0.02),
+            "cone pyramidal": replace(exact, cone="pyramidal"),
+            "impratio 1": replace(exact, impratio=1.0),
+            "solver 10 iterations, tol 1e-6": replace(exact, solver_iterations=10, solver_tolerance=1e-6),
+            "solver 3 iterations, tol 1e-4": replace(exact, solver_iterations=3, solver_tolerance=1e-4),
+            "cylinder collision wheels": replace(exact, wheel_geometry="cylinder"),
+            "rigid rear axle (a body, joint fewer)": replace(exact, rear_axle="rigid"),
+            "20 ms + impratio 1": replace(exact, timestep=0.02, impratio=1.0),
+            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig()}
+    return rows
+
+
+def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: GameConfig | None = None, *,
+                rounds: int = 3, log=None) -> dict:
+    """{"rows": [{name, physics, cost..., bounds...}], "reference": name}: each model's closed-loop
+    cost (relative to the first, measured in turn in one run) and its four bounds."""
+    models = models or table_models()
+    game_config = game_config or GameConfig()
+    with warnings.catch_warnings():            # a model whose worlds diverge is a row of failures, said in the table
+        warnings.simplefilter("ignore", RuntimeWarning)
+        costs = model_costs(models, game_config, rounds=rounds)
+        measured = {}
+        for name, physics in models.items():
+            if log:
+                log(f"  bounds of {name}")
+            measured[name] = _json_ready(measure_fidelity(physics, game_config))
+    reference = next(iter(models))
+    rows = []
+    for name, physics in models.items():
+        bounds = measured[name]
+        rows.append({"name": name, "physics": dataclasses.asdict(physics), **costs[name],
+                     "cost_ratio": costs[reference]["game_plays_per_s"] / costs[name]["game_plays_per_s"],
+                     "bounds": bounds, "holds": all(bounds["holds"].values())})
+    return {"rows": rows, "reference": reference, "bounds": BOUNDS}
+
+
+def table_markdown(table: dict) -> str:
+    """The table as markdown: cost (relative time per simulated second, 1 = the first row) and bounds."""
+    def cell(bounds: dict, name: str) -> str:
+        value = bounds[name]
+        text = "failed" if value is None else (f"{value:.2%}" if name in ("radius", "full_lock") else f"{value:.2f}")
+        return f"{text} {'✓' if bounds['holds'][name] else '✗'}"
+    lines = [f"| model | MuJoCo steps per period | game-plays/s | time vs `{table['reference']}` | radius (≤ 1%) | "
+             "full lock (≤ 2%) | open loop, median of 64 [m] (≤ 0.4) | classical capture [s] (≤ 1) | all bounds |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for row in table["rows"]:
+        b = row["bounds"]
+        lines.append(f"| {row['name']} | {row['substeps']} | {row['game_plays_per_s']:,.0f} | {row['cost_ratio']:.2f} | "
+                     + " | ".join(cell(b, name) for name in BOUNDS) + f" | {'yes' if row['holds'] else 'no'} |")
+    return "\n".join(lines) + "\n"

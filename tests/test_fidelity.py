@@ -1,0 +1,76 @@
+"""The model's fidelity bounds (pe_mujoco.study.fidelity, `pe-mujoco models`): the default model keeps
+every bound at the paper's speeds, and the bounds can fail."""
+import math
+
+import numpy as np
+import pytest
+
+from pe_mujoco.core.config import PHYSICS_PRESETS, GameConfig, PhysicsConfig
+from pe_mujoco.study import fidelity
+
+
+def test_the_circle_fit_recovers_a_known_circle():
+    angle = np.linspace(0.0, 4.0, 50)
+    xy = np.c_[3.0 + 2.5 * np.cos(angle), -1.0 + 2.5 * np.sin(angle)]
+    assert fidelity.fitted_radius(xy) == pytest.approx(2.5, rel=1e-12)
+
+
+def test_the_default_model_keeps_every_bound_at_the_papers_speeds():
+    measured = fidelity.measure_fidelity(PhysicsConfig())
+    assert measured["holds"] == {"radius": True, "full_lock": True, "open_loop": True, "capture": True}
+    assert measured["radius"] < 0.01 and measured["full_lock"] < 0.02
+    # the classical capture from (6, 7): 18.36 s in the ideal model (measured), physics within 1 s of it
+    assert measured["capture_times"]["kinematic"] == pytest.approx(18.36, abs=0.01)
+
+
+def test_a_coarser_step_with_the_stiff_servos_breaks_the_open_loop_bound():
+    coarse = PhysicsConfig.preset("exact", timestep=0.02)      # measured 1.2 m: the bound can fail
+    gaps = fidelity.open_loop_gaps(GameConfig(), coarse, sequences=16)
+    assert np.median(gaps) > fidelity.BOUNDS["open_loop"]
+
+
+def test_the_bounds_are_measured_at_a_study_point_for_the_model_and_for_exact():
+    fast_game = GameConfig(pursuer_speed=3.0, evader_speed=1.5)
+    bounds = fidelity.point_bounds(fast_game, PhysicsConfig(friction=0.1))
+    assert set(bounds) == {"this model", "exact"}
+    for measured in bounds.values():          # mu g = 0.98 m/s^2 cannot hold the ideal circles at 3 m/s
+        assert measured["holds"]["radius"] is False
+    assert set(fidelity.point_bounds(GameConfig(), PhysicsConfig.preset("exact"))) == {"this model", "default"}
+
+
+def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
+    models = fidelity.table_models()
+    exact = PhysicsConfig.preset("exact")
+    assert models["exact (preset)"] == exact and list(models)[-1].startswith("default")
+    for name, physics in models.items():
+        changed = {f for f in PhysicsConfig.__dataclass_fields__ if getattr(physics, f) != getattr(exact, f)}
+        if not name.startswith(("default", "20 ms +", "solver")):
+            assert len(changed) <= 1, name
+    assert set(PHYSICS_PRESETS["exact"]) <= set(PhysicsConfig.__dataclass_fields__)
+
+
+def test_json_ready_turns_a_failed_measurement_into_null():
+    cleaned = fidelity._json_ready({"radius": math.inf, "capture_times": {"physics": math.nan}, "holds": {"radius": False}})
+    assert cleaned == {"radius": None, "capture_times": {"physics": None}, "holds": {"radius": False}}
+
+
+def test_the_models_command_prints_the_table_and_writes_it(tmp_path, monkeypatch, capsys):
+    import json
+
+    from pe_mujoco import cli
+    monkeypatch.setattr(fidelity, "table_models", lambda: {"exact (preset)": PhysicsConfig.preset("exact"),
+                                                           "default": PhysicsConfig()})
+    assert cli.main(["models", "--out", str(tmp_path / "models"), "--rounds", "1", "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "| exact (preset) | 10 |" in printed and "| default | 5 |" in printed
+    saved = json.loads((tmp_path / "models" / "results.json").read_text())
+    assert [row["name"] for row in saved["rows"]] == ["exact (preset)", "default"]
+    assert saved["rows"][1]["physics"]["timestep"] == 0.02 and saved["rows"][1]["holds"] is True
+    assert (tmp_path / "models" / "table.md").read_text() == printed.split("models: ")[0]
+
+
+def test_the_models_command_refuses_bad_rounds_in_one_line(capsys):
+    from pe_mujoco import cli
+    assert cli.main(["models", "--rounds", "0"]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--rounds" in error[0]
