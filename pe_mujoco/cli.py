@@ -413,8 +413,13 @@ def cmd_models(args) -> int:
     print(text, end="")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+        import dataclasses
+
         import mujoco
-        storage.write_json(out / "results.json", {**table, "mujoco": mujoco.__version__, "machine": platform.platform(),
+
+        from .core.config import GameConfig
+        storage.write_json(out / "results.json", {**table, "rounds": args.rounds, "game": dataclasses.asdict(GameConfig()),
+                                                  "mujoco": mujoco.__version__, "machine": platform.platform(),
                                                   "cpu_count": os.cpu_count()})
         storage.write_text(out / "table.md", text)
         print(f"models: {out / 'results.json'}, {out / 'table.md'}")

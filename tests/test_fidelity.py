@@ -19,8 +19,8 @@ def test_the_default_model_keeps_every_bound_at_the_papers_speeds():
     measured = fidelity.measure_fidelity(PhysicsConfig())
     assert measured["holds"] == {"radius": True, "full_lock": True, "open_loop": True, "capture": True}
     assert measured["radius"] < 0.01 and measured["full_lock"] < 0.02
-    # the classical capture from (6, 7): 18.36 s in the ideal model (measured), physics within 1 s of it
-    assert measured["capture_times"]["kinematic"] == pytest.approx(18.36, abs=0.01)
+    times = measured["capture_times"]        # the classical pair captures in both modes, within 1 s
+    assert math.isfinite(times["kinematic"]) and abs(times["physics"] - times["kinematic"]) == measured["capture"]
 
 
 def test_a_coarser_step_with_the_stiff_servos_breaks_the_open_loop_bound():

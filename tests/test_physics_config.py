@@ -147,3 +147,27 @@ def test_kinematic_mode_ignores_physics_options():
             game.step([0.5], [1.0])
         tracks.append(game.simulator.poses.copy())
     np.testing.assert_array_equal(tracks[0], tracks[1])
+
+
+def test_the_command_lines_set_takes_a_preset_and_resume_sees_no_conflict_with_the_same_flags():
+    from pe_mujoco.study import outdir
+    from pe_mujoco.study.validation import apply_overrides
+    given = {"physics.friction": 0.5, "physics.preset": "exact"}
+    config = apply_overrides(RunConfig(), given)                      # what every subcommand's --set goes through
+    assert (config.physics.timestep, config.physics.friction, config.physics.impratio) == (0.01, 0.5, 10.0)
+    with pytest.raises(ConfigError, match=r"--set physics.preset must be one of \['default', 'exact'\], got 'fast'"):
+        apply_overrides(RunConfig(), {"physics.preset": "fast"})
+    assert outdir.resume_conflicts(config, {"--set": given}) == []
+    conflicts = outdir.resume_conflicts(config, {"--set": {"physics.preset": "default", "physics.friction": 0.5}})
+    assert len(conflicts) == 1 and "physics.timestep" in conflicts[0] and "physics.preset=default" in conflicts[0]
+    assert outdir.resume_conflicts(config, {"--set": {"physics.friction": 0.7}}) == [
+        "--set physics.friction=0.7 (the run has 0.5)"]
+
+
+def test_a_config_json_from_before_the_model_options_loads_as_the_model_it_ran():
+    saved = RunConfig().to_dict()
+    saved["physics"] = {k: v for k, v in saved["physics"].items()
+                        if k not in ("cone", "impratio", "solver_iterations", "solver_tolerance", "wheel_geometry", "rear_axle")}
+    saved["physics"].update(timestep=0.01, steer_kp=400.0, steer_kv=20.0)       # that release's defaults, as it wrote them
+    assert RunConfig.from_dict(saved).physics == PhysicsConfig.preset("exact")
+    assert RunConfig.from_dict(RunConfig().to_dict()).physics == PhysicsConfig()   # a file of this release: as written

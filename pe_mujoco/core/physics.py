@@ -261,7 +261,9 @@ def _libm_is_numpy() -> bool:
     AVX-512's, differ in the last bit). Where they do, one world's servo targets and headings
     are computed in a kernel, bit for bit the batch's numpy; elsewhere through numpy."""
     rng = np.random.default_rng(20240614)
-    u, v = rng.uniform(-1.6, 1.6, 512), rng.uniform(-3.0, 3.0, 512)
+    u = rng.uniform(-1.6, 1.6, 512)
+    # arctan's inputs include tan of a wheel angle (unbounded): sample far beyond [-3, 3] too
+    v = np.concatenate([rng.uniform(-3.0, 3.0, 256), np.tan(rng.uniform(-1.5707, 1.5707, 256))])
     out = np.empty((3, u.size))
     _scalar_functions(u, v, out)
     return bool(np.array_equal(out[0], np.tan(u)) and np.array_equal(out[1], np.arctan(v))
@@ -299,7 +301,7 @@ def _single_period(track, roots, radius, touch_track, touch, poses, scratch, hea
     poses after the period: x and y, and the heading when `headings` (else the caller takes it
     through numpy from scratch[:4], each robot's atan2 numerator and denominator). `touch` >= 0:
     the sensordata column of the cars' contact sensor in touch_track (substeps, nsensordata),
-    which captures too. scratch: (2 (substeps + 1) + 7,) floats of workspace.
+    which captures too. scratch: (2 (substeps + 1) + 9,) floats of workspace (the caller allocates it so).
 
     The arithmetic is :meth:`_CarWorlds._poses_from_qpos` and :meth:`_CarWorlds._finish` for one
     world, term by term (so the poses are bit for bit the batch's), and the capture check is
@@ -418,6 +420,14 @@ class SingleWorldSimulator(_CarWorlds):
             self._index_model()
         self.data = data
         self._hold_data()
+
+    @property
+    def state(self) -> np.ndarray:
+        """(1, nstate) this world's mjSTATE_INTEGRATION row, as PhysicsSimulator.state has it (a copy:
+        the live state is `data` itself)."""
+        state = np.empty((1, mujoco.mj_stateSize(self.model, BATCH_STATE)))
+        mujoco.mj_getState(self.model, self.data, state[0], BATCH_STATE)
+        return state
 
     def lateral_slip(self) -> np.ndarray:
         """(1, 2) each car's sideways speed at its reference point now (0 in the ideal model)."""

@@ -208,8 +208,9 @@ class Chase(base.Task):
             raise ValueError("action must be a list of two arrays of shape (1,): [pursuer steering, evader steering]")
         pursuer = _steering_value("pursuer action", action[PURSUER])       # checked once, here
         evader = _steering_value("evader action", action[EVADER])
-        low, high = self._limits
-        pursuer, evader = min(max(pursuer, -low), low), min(max(evader, -high), high)
+        pursuer_limit, evader_limit = self._limits
+        pursuer = min(max(pursuer, -pursuer_limit), pursuer_limit)
+        evader = min(max(evader, -evader_limit), evader_limit)
         steering = self._steering
         steering[0], steering[1] = pursuer, evader
         game = self.game

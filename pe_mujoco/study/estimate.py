@@ -65,7 +65,7 @@ FUZZY_TECHNIQUES = ("reward_ga", "qlbgfc")       # their controllers are fuzzy: 
 # The share of the upper bound's plays a study plays (games end at capture), per stage, measured by
 # counting the plays of whole kinematic studies on this code (`compare --modes kinematic`, --horizon 60,
 # every technique; quick: 3 seeds; paper: 2 seeds): the rollouts' plays over B x max_plays. Physics is
-# taken to be the same game (eq. (1) to 0.01%). The stage 1 fit and the GA operators always run in full.
+# taken to be the same game (it keeps the fidelity bounds of study/fidelity.py). The stage 1 fit and the GA operators always run in full.
 PLAY_FRACTION = {
     "quick": {"phase1": 0.76, "stage1_select": 0.96, "stage2": 0.94, "stage2_select": 0.93, "reward_ga": 0.97,
               "reward_ga_select": 0.92, "eval": 0.68},

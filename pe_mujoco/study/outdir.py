@@ -255,14 +255,23 @@ def resume_conflicts(saved: RunConfig, given: dict) -> list[str]:
     for flag, attribute in (("--seed", "seed"), ("--mode", "mode"), ("--scale", "scale")):
         if flag in given and given[flag] != getattr(saved, attribute):
             conflicts.append(f"{flag} {given[flag]} (the run has {getattr(saved, attribute)})")
-    for key, value in (given.get("--set") or {}).items():
-        if key == "physics.threads":
-            continue
-        changed = with_overrides(saved, {key: value})
-        if config_differences(saved, changed):
-            section, _, name = key.partition(".")
-            old = getattr(getattr(saved, section), name) if name else getattr(saved, key)
-            conflicts.append(f"--set {key}={json.dumps(value) if not isinstance(value, str) else value} (the run has {old!r})")
+    overrides = {key: value for key, value in (given.get("--set") or {}).items() if key != "physics.threads"}
+    if not overrides:
+        return conflicts
+    # all at once: physics.preset resets the physics options the other --set values then change
+    differences = config_differences(saved, with_overrides(saved, overrides))
+
+    def shown(key, value):
+        return f"--set {key}={json.dumps(value) if not isinstance(value, str) else value}"
+    named = [key for key in overrides if key in differences]
+    for key in named:                                   # a parameter the run has another value of
+        section, _, name = key.partition(".")
+        old = getattr(getattr(saved, section), name) if name else getattr(saved, key)
+        conflicts.append(f"{shown(key, overrides[key])} (the run has {old!r})")
+    others = [d for d in differences if d not in named]  # changed through physics.preset
+    if others:
+        conflicts.append(f"{shown('physics.preset', overrides.get('physics.preset'))} (it changes "
+                         f"{', '.join(others)} of the run)")
     return conflicts
 
 

@@ -23,7 +23,7 @@ import dataclasses
 import math
 import os
 
-from ..core.config import ConfigError, RunConfig, with_overrides
+from ..core.config import PHYSICS_PRESETS, ConfigError, RunConfig, with_overrides
 
 MAX_SEEDS = 1000
 MAX_PLAYS = 1_000_000
@@ -145,6 +145,10 @@ def check_overrides(config: RunConfig, overrides: dict) -> None:
     for key, value in overrides.items():
         section, _, name = key.partition(".")
         sub = getattr(config, section, None) if section in {f.name for f in dataclasses.fields(config)} else None
+        if key == "physics.preset":                   # a named starting point for the physics options
+            if value not in PHYSICS_PRESETS:
+                raise ConfigError(f"--set physics.preset must be one of {list(PHYSICS_PRESETS)}, got {value!r}")
+            continue
         if name:
             if sub is None or not dataclasses.is_dataclass(sub) or name not in {f.name for f in dataclasses.fields(sub)}:
                 raise ConfigError(f"unknown parameter {key!r}")
