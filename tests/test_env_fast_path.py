@@ -57,21 +57,20 @@ def test_the_env_steps_bit_for_bit_as_the_batched_simulator(physics):
     game.close()
 
 
-def test_mj_step1_then_mj_step2_is_mj_step_bit_for_bit():
-    """The split step dm_control's Physics.step takes after ours (positions were left consistent)."""
+def test_dm_controls_own_physics_step_after_ours_is_a_whole_mj_step():
+    """dm_control's Physics.step (mj_step2 first, then mj_step1) assumes the data was left
+    position-consistent: after env.step it must equal a whole mj_step of the same state."""
     env = suite.load(mode="physics", evader_start=(6.0, 7.0, 0.0))
     env.reset()
+    model = env.physics.model.ptr
     for _ in range(3):
         env.step([np.array([0.4]), np.array([-0.3])])
-    model = env.physics.model.ptr
-    whole, split = mujoco.MjData(model), mujoco.MjData(model)
-    for twin in (whole, split):
-        mujoco.mj_copyData(twin, model, env.physics.data.ptr)
-    for _ in range(10):
+        whole = mujoco.MjData(model)
+        mujoco.mj_copyData(whole, model, env.physics.data.ptr)
         mujoco.mj_step(model, whole)
-        mujoco.mj_step1(model, split)
-        mujoco.mj_step2(model, split)
-    np.testing.assert_array_equal(integration_state(model, whole), integration_state(model, split))
+        env.physics.step()                               # dm_control's split step on the env's own data
+        np.testing.assert_array_equal(integration_state(model, env.physics.data.ptr)[1:],
+                                      integration_state(model, whole)[1:])   # all but the clock
     env.close()
 
 

@@ -102,8 +102,6 @@ def _close_period(poses, fraction, active, plays, rules, delta, delta_rate, dist
 class BatchedGame:
     """B independent games of one mode. Steering beyond a robot's limit is clipped."""
 
-    _checked_failures = None                 # the simulator's `failed` array, once it is known to be one
-
     def __init__(self, config: GameConfig, batch_size: int, mode: str = "kinematic",
                  physics: PhysicsConfig | dict | None = None, *, simulator=None):
         """`simulator` (optional) is a ready simulator of `mode` for these B games, e.g. one that
@@ -205,14 +203,8 @@ class BatchedGame:
         active = ~self.done
         poses, fraction = self.simulator.advance(steering, active)
         reward, captured_now = self._reward, self._captured_now
-        simulator_failed = getattr(self.simulator, "failed", None)
-        if simulator_failed is None:
-            simulator_failed = self._never_failed
-        elif simulator_failed is not self._checked_failures:   # a simulator's own (B,) bool array, checked once
-            if isinstance(simulator_failed, np.ndarray) and simulator_failed.dtype == np.bool_:
-                self._checked_failures = simulator_failed
-            else:
-                simulator_failed = np.asarray(simulator_failed, dtype=bool)
+        # the simulator's (B,) failures (no copy of a bool array); a simulator without any never fails
+        simulator_failed = np.asarray(getattr(self.simulator, "failed", self._never_failed), dtype=bool)
         failed_now = None
         if _close_period(poses, fraction, active, self.plays, self.rules, self.delta, self.delta_rate, self.distance,
                          self.previous_reward, reward, captured_now, self.capture_time, simulator_failed, self.failed,
