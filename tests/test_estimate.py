@@ -206,3 +206,20 @@ def test_cli_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
         assert lines[-1].strip().startswith("nothing was run or written")
     assert sorted(os.listdir(tmp_path)) == before                   # no folder created
     assert os.listdir(existing) == ["notes.txt"]                    # no lock, no study.json, nothing moved aside
+
+
+def test_the_mujoco_floor_is_the_physics_steps_at_the_open_loop_rate_counted_by_hand():
+    config = tiny("physics")
+    substeps = config.physics.substeps(config.game.control_period)
+    rates = estimate.Rates(threads=2, substeps=substeps, open_loop_steps_per_s=1000.0)      # 500 steps/s a core
+    blocks = estimate.train_work("qlbgfc", config)
+    fractions = {"phase1": 0.5, "stage1_select": 1.0, "stage2": 0.25, "stage2_select": 1.0}
+    # Q(lambda)'s one game on one core; the batched games on both; the stage 1 fit has no MuJoCo steps
+    phase1 = 0.5 * 750 * substeps / 500.0
+    batched = (1.0 * 6 * 6 * 20 * 60 + 0.25 * 2 * 4 * 60 + 1.0 * 2 * 2 * 20 * 60) * substeps / 1000.0
+    assert estimate.mujoco_floor_seconds(blocks, rates, fractions) == pytest.approx(phase1 + batched)
+    assert estimate.mujoco_floor_seconds(estimate.train_work("qlbgfc", tiny()), rates, fractions) == 0.0   # kinematic
+    # a study: its steps shared over every core, but never under its slowest job alone
+    one = estimate.mujoco_floor_seconds(blocks, rates, fractions, cores=1)
+    assert estimate.study_floor_seconds([blocks] * 4, rates, fractions, cores=2, threads=1) == pytest.approx(4 * one / 2)
+    assert estimate.study_floor_seconds([blocks], rates, fractions, cores=8, threads=1) == pytest.approx(one)

@@ -408,3 +408,26 @@ def test_a_single_physics_game_steps_one_world_in_place_exactly_as_the_batch_doe
         np.testing.assert_array_equal(a.reward, b.reward)
     single.close()
     batch.close()
+
+
+def test_a_training_world_skips_the_closing_position_stage_and_keeps_the_same_state():
+    """The dm_control task's world is left position-consistent after a period (mj_step1: what a
+    user reads of the data is the new state's); a training game's is not (nobody else reads it),
+    and its state is the same bit for bit."""
+    import mujoco
+
+    from pe_mujoco.core.physics import SingleWorldSimulator
+    config = GameConfig()
+    consistent, training = SingleWorldSimulator(config), SingleWorldSimulator(config, consistent=False)
+    steering = np.random.default_rng(5).uniform(-1, 1, (30, 2)) * config.steer_limits
+    for simulator in (consistent, training):
+        simulator.set_poses(np.array([[[0.0, 0.0, 0.0], [4.0, 3.0, 0.5]]]))
+        for row in steering:
+            simulator.advance(row[None], np.ones(1, dtype=bool))
+    for field in ("qpos", "qvel", "qacc_warmstart", "act"):
+        np.testing.assert_array_equal(getattr(consistent.data, field), getattr(training.data, field))
+    assert consistent.consistent and not training.consistent
+    positions = consistent.data.xpos.copy()
+    mujoco.mj_forward(consistent.model, consistent.data)
+    np.testing.assert_array_equal(consistent.data.xpos, positions)                    # already the new state's
+    assert not np.array_equal(training.data.xpos, consistent.data.xpos)              # the last substep's start

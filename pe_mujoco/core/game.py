@@ -51,7 +51,7 @@ def make_simulator(mode: str, config: GameConfig, batch_size: int, physics: Phys
     if mode == "physics":
         from .physics import PhysicsSimulator, SingleWorldSimulator
         if batch_size == 1:          # one game (Q(lambda), a played game): one MjData stepped in place, no thread pool
-            return SingleWorldSimulator(config, physics)
+            return SingleWorldSimulator(config, physics, consistent=False)     # its data is read by nobody else
         return PhysicsSimulator(config, batch_size, physics)
     raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
 

@@ -351,10 +351,13 @@ _ONE_ACTIVE = np.ones(1, dtype=np.bool_)        # first_hit_along's `active` for
 class SingleWorldSimulator(_CarWorlds):
     """One game stepping `data` of `model` in place: whatever is changed in them (geom_friction,
     body_mass, actuator gains, data.xfrc_applied, the state itself) acts from the first substep
-    of the next period (each substep is a whole ``mj_step``). After a period the data is left as
-    dm_control's ``Physics.step`` leaves it (``mj_step1`` on the new state): positions,
-    velocities, contacts and the position and velocity sensors are the new state's, forces and
-    accelerations those of the period's last substep (``mj_forward`` gives the state's own). Any
+    of the next period (each substep is a whole ``mj_step``). With `consistent` (the dm_control
+    task's, set by :meth:`bind`) the data is left after a period as dm_control's ``Physics.step``
+    leaves it (``mj_step1`` on the new state): positions, velocities, contacts and the position
+    and velocity sensors are the new state's, forces and accelerations those of the period's last
+    substep (``mj_forward`` gives the state's own). Without it (a training game, whose data nobody
+    else reads) that ``mj_step1`` is skipped: the state (qpos, qvel, ...) is the same, bit for
+    bit, and the derived quantities stay those of the last substep's start. Any
     MuJoCo warning in a period (a blow-up, after which MuJoCo resets the data and the period runs
     on from there, or any other) makes the world diverged: the game ends as a failure.
 
@@ -369,11 +372,14 @@ class SingleWorldSimulator(_CarWorlds):
     """
 
     def __init__(self, config: GameConfig, physics: PhysicsConfig | dict | None = None, *,
-                 model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None):
+                 model: mujoco.MjModel | None = None, data: mujoco.MjData | None = None, consistent: bool = True):
         self._setup(config, 1, physics, model)
         self.data = data if data is not None else mujoco.MjData(self.model)
         self.threads = 1
+        self.consistent = bool(consistent)       # leave the data position-consistent after a period (mj_step1)
         self._hold_data()
+
+    consistent = True          # (a copy pickled before the attribute existed left its data consistent)
 
     # -- what is held: the model's layout and the data's views ---------------------------------------
     _HELD = ("_warning_numbers", "_qpos", "_ctrl", "_sensordata", "_opt")
@@ -414,7 +420,9 @@ class SingleWorldSimulator(_CarWorlds):
         self._hold_data()
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """Step `data` of `model` from now on (the same scene: both cars named as this one's)."""
+        """Step `data` of `model` from now on (the same scene: both cars named as this one's),
+        leaving it position-consistent after each period (others read it: `consistent`)."""
+        self.consistent = True
         if model is not self.model:
             self.model = model
             self._index_model()
@@ -503,9 +511,10 @@ class SingleWorldSimulator(_CarWorlds):
                 track[k] = qpos
                 if touch_track is not None:
                     touch_track[k - 1] = sensordata
-        # positions, velocities, contacts and the position and velocity sensors of the state now
-        # (dm_control's convention: forces and accelerations stay those of the last substep)
-        mujoco.mj_step1(model, data)
+        if self.consistent:
+            # positions, velocities, contacts and the position and velocity sensors of the state now
+            # (dm_control's convention: forces and accelerations stay those of the last substep)
+            mujoco.mj_step1(model, data)
         # any MuJoCo warning (a blow-up, after which MuJoCo resets the data, or any other) is a divergence
         diverged = numbers.tolist() != before
         if diverged:

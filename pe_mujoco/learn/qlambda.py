@@ -291,22 +291,23 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                                       config.state_step, per_axis) for r in (PURSUER, EVADER)]
                 actions = first                                                             # step 4d
                 captured[episode] = game.captured[0]
+                steering = np.zeros((1, 2))          # the actions' steering: finite and within the limits
                 while not game.done[0]:                                                     # step 4e: each play
                     # take a_t for T; i) receive r_{t+1} (eq. 8) and the new (delta, delta_rate)
                     play = plays[episode]
                     rate = float(play_alpha(total_plays + play + 1)) if per_play else alpha
-                    result = game.step([pursuer.actions[actions[PURSUER]]], [evader.actions[actions[EVADER]]])
-                    caught = bool(result.captured[0])
-                    if result.failed[0]:              # a diverged world is no transition to learn from
+                    steering[0, PURSUER], steering[0, EVADER] = pursuer.actions[actions[PURSUER]], evader.actions[actions[EVADER]]
+                    if game.advance_checked(steering) is not None:   # a diverged world is no transition to learn from
                         failed[episode] = True
                         break
+                    caught = bool(game.captured_now[0])
                     for r, agent in enumerate(agents):
                         # ii) observe s_{t+1}; iii) select a_{t+1} (eq. 9); iv-v) traces and Q (eq. 13-15)
-                        next_state = state_index(result.observation.delta[0, r], result.observation.delta_rate[0, r],
+                        next_state = state_index(game.delta[0, r], game.delta_rate[0, r],
                                                  config.state_limit, config.state_step, per_axis)
                         next_action = epsilon_greedy(agent.q_table, next_state, epsilon, draws[play, r, 0],
                                                      draws[play, r, 1])
-                        agent.learn(states[r], actions[r], result.reward[0, r], next_state, caught, rate, config)
+                        agent.learn(states[r], actions[r], game.last_reward[0, r], next_state, caught, rate, config)
                         states[r], actions[r] = next_state, next_action
                     plays[episode] += 1
                     captured[episode] = caught

@@ -122,8 +122,10 @@ def physics_training_estimates(config: RunConfig) -> dict:
     threads = config.physics.threads or os.cpu_count() or 1
     rates = estimate.calibrate(physics, ("physics",), threads=threads)
     fractions = estimate.PLAY_FRACTION.get(config.scale)
-    return {"threads": threads, **{trainer: estimate.work_seconds(estimate.train_work(trainer, physics), rates, fractions)
-                                   for trainer in ("qlbgfc", "reward_ga")}}
+    work = {trainer: estimate.train_work(trainer, physics) for trainer in ("qlbgfc", "reward_ga")}
+    return {"threads": threads, **{trainer: estimate.work_seconds(blocks, rates, fractions) for trainer, blocks in work.items()},
+            "mujoco_floor": {trainer: estimate.mujoco_floor_seconds(blocks, rates, fractions) for trainer, blocks in work.items()},
+            "open_loop_steps_per_s": rates.open_loop_steps_per_s}
 
 
 def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
@@ -187,10 +189,13 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
                "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates, "physics": physics, "envs": envs}
     if config.mode == "physics":
         estimates = physics_training_estimates(config)
+        floor = {k: estimate.format_duration(v) for k, v in estimates["mujoco_floor"].items()}
         print_fn(f"physics training at scale {config.scale}, estimated from rates measured now on "
                  f"{estimates['threads']} thread(s) (pe_mujoco.study.estimate): QLBGFC "
                  f"{estimate.format_duration(estimates['qlbgfc'])} (target <= 8 min at the paper's scale), reward-based "
-                 f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min)")
+                 f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min); their MuJoCo steps alone "
+                 f"(open-loop mujoco.batch, {estimates['open_loop_steps_per_s']:,.0f} steps/s, Q(lambda) on one core) "
+                 f"take {floor['qlbgfc']} and {floor['reward_ga']}")
         figures["physics_training_estimate_s"] = estimates
         times = physics_pipeline_time(config, quiet=quiet)
         choice = times.get("stage1_validation", 0.0)

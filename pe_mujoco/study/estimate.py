@@ -19,8 +19,8 @@ of one *path* through the code, each costed at rates measured here (:func:`calib
                 controller at every Q(lambda) state
     generation  the GA's operators (stage 2, reward GA)      chromosomes x s per chromosome
 
-In physics mode phase 1 is the batched game's loop with one game (plus two table updates a play,
-next to nothing), so its rate is that loop's at B = 1.
+Phase 1's rates are Q(lambda)'s own episodes in each mode (compiled in kinematic mode, the plain
+loop in physics), on short episodes that do not end.
 
 Calibration. :func:`calibrate` measures these rates in a second or two (three under load, and a
 first call on a fresh install also compiles numba's kernels first) with the thread count each job
@@ -41,6 +41,12 @@ Games end at capture, so the estimate plays PLAY_FRACTION of those plays: the sh
 whole studies at that scale (see PLAY_FRACTION). In a `stepped` loop only the per-game part shrinks
 (finished games cost nothing; the loop lasts until the longest game ends, taken as the horizon); the
 stage 1 fit and the GA's operators always run in full.
+
+The MuJoCo floor. :func:`mujoco_floor_seconds` is the time of the physics work's MuJoCo steps
+alone (the estimate's plays, `substeps` steps each) at the open-loop ``mujoco.batch`` rate measured
+here (no controller, no Python between the steps), with Q(lambda)'s one game on one core and all
+cores busy otherwise: no schedule, kernel or binding can bring a study under it on this machine
+with this model; only a cheaper model (`pe-mujoco models`) or more cores can.
 
 Checked against measurements here (2 cores, loaded by other work): one QLBGFC training at the paper
 scale, kinematic, estimated 3.6 s against 3.5 s measured, the reward-based GA 17.0 s against 16.0 s;
@@ -211,6 +217,7 @@ class Rates:
     fit_evaluations_per_s: float = math.nan                    # stage 1: controller x state evaluations
     generation_s_per_row: float = math.nan                     # GA operators per chromosome
     substeps: int = 0                                          # MuJoCo steps per play (physics)
+    open_loop_steps_per_s: float = math.nan                    # mujoco.batch alone, `threads` threads (physics)
     seconds: float = 0.0                                       # the calibration took
 
     def mujoco_steps_per_s(self) -> float | None:
@@ -273,9 +280,22 @@ def _batched(config: RunConfig, mode: str, batch: int, plays: int, repeats: int)
         game.close()
 
 
-def _phase1(config: RunConfig) -> tuple[float, float]:
-    """(plays per second, seconds per episode beyond its plays) of the compiled Q(lambda) episodes
-    (kinematic): episodes that do not end (the evader 10 km away), and episodes captured at their start."""
+def _open_loop(config: RunConfig, worlds: int, substeps: int, periods: int = 10) -> float:
+    """MuJoCo steps per second of `worlds` worlds of the config's scene stepped open-loop by
+    mujoco.batch on config.physics.threads threads (the floor of the physics work), best of three."""
+    from mujoco import batch as mujoco_batch
+
+    from ..core.scene import compile_model
+    batch = mujoco_batch.Batch(compile_model(config.physics, config.game), nsim=worlds, nthread=config.physics.threads)
+    batch.step(nstep=substeps)                                                      # warm-up
+    seconds = _best_seconds(lambda: [batch.step(nstep=substeps) for _ in range(periods)])
+    return worlds * periods * substeps / seconds
+
+
+def _phase1(config: RunConfig, plays: int = 20_000, episodes: int = 100) -> tuple[float, float]:
+    """(plays per second, seconds per episode beyond its plays) of Q(lambda)'s episodes in
+    config.mode (compiled in kinematic mode, the plain loop in physics): episodes that do not end
+    (the evader 10 km away), and episodes captured at their start."""
     from ..learn import qlambda
     q, game = config.qlambda, config.game
     far = dataclasses.replace(game, train_start_distance=(FAR_START[0], FAR_START[0]))
@@ -283,13 +303,11 @@ def _phase1(config: RunConfig) -> tuple[float, float]:
 
     def run(game_config, episodes, max_plays):
         return qlambda.train(game_config, dataclasses.replace(q, episodes=episodes, max_plays=max_plays),
-                             np.random.default_rng(0), mode="kinematic")
+                             np.random.default_rng(0), mode=config.mode, physics=config.physics)
     run(far, 1, 2)                                                                  # warm-up (numba)
-    plays = 20_000
     timed = {n: (_best_seconds(lambda n=n: run(far, 1, n)), int(run(far, 1, n).episode_plays.sum())) for n in (plays, 2 * plays)}
     (short, played_short), (long, played_long) = timed[plays], timed[2 * plays]
     per_play = max(long - short, 1e-12) / max(1, played_long - played_short)   # the game's construction cancels out
-    episodes = 100
     per_episode = max(0.0, (_best_seconds(lambda: run(near, 1 + episodes, q.max_plays))
                             - _best_seconds(lambda: run(near, 1, q.max_plays))) / episodes)
     return 1.0 / per_play, per_episode
@@ -319,14 +337,15 @@ def calibrate(config: RunConfig, modes=MODES, *, threads: int = 1) -> Rates:
             base = with_overrides(config, {"mode": mode, "physics.threads": threads})
             physics = mode == "physics"
             # the batched game's loop at one game and at a population: s = period + games x per game
-            one, reset_one, _ = _batched(base, mode, 1, 10, 3)
+            one, _, _ = _batched(base, mode, 1, 10, 3)
             many, _, call = _batched(base, mode, population, 4 if physics else 40, 2 if physics else 3)
             per_game = max(0.0, (many - one) / (population - 1))
             rates.period_s[mode], rates.game_period_s[mode] = max(0.0, one - per_game), per_game
             rates.rollout_s[mode] = max(0.0, call - (many if physics else 0.0))
-            if physics:      # phase 1 in physics is that loop with one game (and two tiny table updates a play)
-                rates.phase1_plays_per_s[mode], rates.episode_s[mode] = 1.0 / one, reset_one
+            if physics:      # phase 1: Q(lambda)'s own loop over one game (its steering, its table updates)
+                rates.phase1_plays_per_s[mode], rates.episode_s[mode] = _phase1(base, plays=500, episodes=20)
                 rates.substeps = base.physics.substeps(base.game.control_period)
+                rates.open_loop_steps_per_s = _open_loop(base, population, rates.substeps)
             else:
                 rates.phase1_plays_per_s[mode], rates.episode_s[mode] = _phase1(base)
         if "kinematic" in modes:
@@ -375,6 +394,30 @@ def block_seconds(block: Block, rates: Rates, fraction: float = 1.0) -> float:
     if block.path == "generation":
         return block.batches * block.games * rates.generation_s_per_row
     raise ValueError(f"unknown path {block.path!r}; known: {list(PATHS)}")
+
+
+def mujoco_floor_seconds(blocks: list[Block], rates: Rates, fractions: dict | None = None, *, cores: int | None = None) -> float:
+    """The MuJoCo floor of `blocks` (see the module doc): their MuJoCo steps (the estimate's with
+    `fractions`, else the upper bound's) at the open-loop rate, per core times `cores` (default
+    the rate's threads), Q(lambda)'s sequential game on one core. 0 without physics work."""
+    per_core = rates.open_loop_steps_per_s / max(1, rates.threads)
+    cores = max(1, cores or rates.threads)
+    seconds = 0.0
+    for block in blocks:
+        steps = block.mujoco_steps * (1.0 if fractions is None else fraction_of(block, fractions))
+        if steps:
+            seconds += steps / (per_core if block.path == "phase1" else per_core * cores)
+    return seconds
+
+
+def study_floor_seconds(jobs: list[list[Block]], rates: Rates, fractions: dict, *, cores: int, threads: int) -> float:
+    """The MuJoCo floor of a study's jobs (each a list of blocks) on `cores` cores, each job on
+    `threads`: their steps shared out over every core, and no less than the slowest job alone."""
+    if not jobs or not math.isfinite(rates.open_loop_steps_per_s):
+        return 0.0
+    core_seconds = sum(mujoco_floor_seconds(blocks, rates, fractions, cores=1) for blocks in jobs)
+    slowest = max(mujoco_floor_seconds(blocks, rates, fractions, cores=threads) for blocks in jobs)
+    return max(core_seconds / max(1, cores), slowest)
 
 
 def fraction_of(block: Block, fractions: dict) -> float:
@@ -454,6 +497,7 @@ class Estimate:
     expected_s: float = 0.0
     upper_s: float = 0.0
     address: str | None = None
+    floor_s: float = 0.0             # the MuJoCo floor of the pending jobs (0 without physics)
 
     @property
     def pending(self) -> list:
@@ -468,8 +512,9 @@ class Estimate:
         where = (f"{min(self.workers, max(1, pending))} at a time on {self.cores} cores, {_threads(self.threads)} each"
                  if self.backend == "local" else
                  f"on Ray{f' at {self.address}' if self.address else ''}, reckoned {self.workers} at a time")
+        floor = f"; MuJoCo alone needs {format_duration(self.floor_s)} here" if self.floor_s else ""
         return (f"estimated {format_duration(self.expected_s)} (upper bound {format_duration(self.upper_s)} if no game "
-                f"ends early) for {scope}, {where}; rates measured here in {self.rates.seconds:.1f} s")
+                f"ends early) for {scope}, {where}{floor}; rates measured here in {self.rates.seconds:.1f} s")
 
     def lines(self) -> list[str]:
         """line(), then the work (upper bound), the rates, the play fractions and the time per kind of job."""
@@ -486,6 +531,9 @@ class Estimate:
         steps = sum(b.mujoco_steps for b in blocks)
         if steps:
             work.append(f"physics {_count(steps)} MuJoCo steps ({self.rates.substeps} a play)")
+            work.append(f"MuJoCo floor {format_duration(self.floor_s)}: the estimate's MuJoCo steps at the open-loop "
+                        f"mujoco.batch rate ({_count(self.rates.open_loop_steps_per_s)} steps/s on "
+                        f"{_threads(self.rates.threads)}) on all {self.cores} cores, Q(lambda) on one")
         r = self.rates
         measured = [f"Q(lambda) {', '.join(f'{_count(v)} plays/s ({m})' for m, v in r.phase1_plays_per_s.items())}"]
         if math.isfinite(r.fused_game_plays_per_s):
@@ -514,7 +562,8 @@ class Estimate:
                 f"per job: {per_job or 'none left'}; plus " + " and ".join(overhead)]
 
     def to_dict(self) -> dict:
-        return {"expected_s": self.expected_s, "upper_s": self.upper_s, "workers": self.workers, "cores": self.cores,
+        return {"expected_s": self.expected_s, "upper_s": self.upper_s, "floor_s": self.floor_s, "workers": self.workers,
+                "cores": self.cores,
                 "threads": self.threads, "backend": self.backend, "scale": self.scale, "fractions": dict(self.fractions),
                 "rates": dataclasses.asdict(self.rates),
                 "jobs": [{"name": j.name, "label": j.label, "expected_s": j.expected_s, "upper_s": j.upper_s,
@@ -566,9 +615,11 @@ def study_estimate(train, evaluate, *, workers: int, threads: int, cores: int | 
                                    threads=threads, pool=pool)
         totals.append(total)
     return Estimate(estimates, len(train), workers, cores, threads, backend, rates, fractions, scale, totals[0], totals[1],
-                    address)
+                    address, study_floor_seconds([j.blocks for j in estimates if not j.done], rates, fractions,
+                                                 cores=cores, threads=threads))
 
 
 __all__ = ["Block", "Estimate", "FUZZY_TECHNIQUES", "JobEstimate", "PATHS", "PLAY_FRACTION", "REPORT_S", "Rates",
            "WORKER_START_S", "block_seconds", "calibrate", "eval_work", "format_duration", "job_label", "job_work",
-           "makespan", "phase_seconds", "study_estimate", "train_work", "work_seconds"]
+           "makespan", "mujoco_floor_seconds", "phase_seconds", "study_estimate", "study_floor_seconds", "train_work",
+           "work_seconds"]
