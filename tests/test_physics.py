@@ -431,3 +431,74 @@ def test_a_training_world_skips_the_closing_position_stage_and_keeps_the_same_st
     mujoco.mj_forward(consistent.model, consistent.data)
     np.testing.assert_array_equal(consistent.data.xpos, positions)                    # already the new state's
     assert not np.array_equal(training.data.xpos, consistent.data.xpos)              # the last substep's start
+
+
+def test_the_step_count_adds_each_period_of_every_world_in_play():
+    from pe_mujoco.core.physics import PhysicsSimulator, StepCount
+    config = GameConfig()
+    single = BatchedGame(config, 1, "physics")
+    batch = BatchedGame(config, 3, "physics", simulator=PhysicsSimulator(config, 3))
+    substeps = single.simulator.substeps
+    single.reset(np.array([[30.0, 0.0]]), max_plays=10)
+    # the third game starts inside the capture radius: over at once, it is never stepped
+    batch.reset(np.array([[30.0, 0.0], [0.0, 30.0], [0.1, 0.0]]), max_plays=10)
+    assert batch.done.tolist() == [False, False, True]
+    before = StepCount.now()
+    for _ in range(4):
+        single.step([0.1], [0.2])
+        batch.step([0.1, 0.0, 0.0], [0.2, 0.0, 0.0])
+    after = StepCount.now()
+    assert after[0] - before[0] == 4 * substeps
+    assert after[1] - before[1] == 4 * 2 * substeps
+    single.close()
+    batch.close()
+
+
+def test_the_batch_kernels_compute_the_numpy_poses_and_servo_targets_bit_for_bit():
+    """The batch's compiled track and servo targets are _poses_from_qpos and _write_controls
+    term by term (exactly where numpy's arctan2/tan agree with libm here, LIBM_IS_NUMPY; the
+    simulator takes numpy's own elsewhere)."""
+    from pe_mujoco.core import physics as physics_module
+    simulator = physics_module.PhysicsSimulator(GameConfig(), 3)
+    rng = np.random.default_rng(11)
+    qpos = rng.normal(size=(3, simulator.substeps, simulator.model.nq))
+    for root in simulator._roots:                                  # unit quaternions, as MuJoCo keeps them
+        q = qpos[..., root + 3:root + 7]
+        q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    qpos[2, 1, simulator._roots[1]] = np.nan                       # one world's track not finite
+    track, finite = np.empty((3, simulator.substeps, 2, 3)), np.empty(3, dtype=bool)
+    physics_module._track_poses(qpos, simulator._roots, track, finite)
+    expected = simulator._poses_from_qpos(qpos)
+    assert finite.tolist() == [True, True, False] == np.isfinite(expected).all(axis=(1, 2, 3)).tolist()
+    steering = rng.uniform(-1, 1, (3, 2)) * GameConfig().steer_limits
+    ctrl, expected_ctrl = np.zeros((3, simulator.model.nu)), np.zeros((3, simulator.model.nu))
+    physics_module._batch_servo_targets(steering, simulator._geometry, simulator._speeds, simulator._ctrl_columns, ctrl)
+    simulator._write_controls(expected_ctrl, steering)
+    if physics_module.LIBM_IS_NUMPY:
+        np.testing.assert_array_equal(track[:2], expected[:2])
+        np.testing.assert_array_equal(ctrl, expected_ctrl)
+    else:
+        np.testing.assert_allclose(track[:2], expected[:2], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl, expected_ctrl, rtol=0, atol=1e-12)
+    simulator.close()
+
+
+@pytest.mark.parametrize("batch_size", [1, 3])
+def test_the_numpy_fallback_steps_as_the_kernels_where_they_agree(monkeypatch, batch_size):
+    """Where numpy's transcendental functions differ from libm (LIBM_IS_NUMPY False) the simulators
+    take numpy's; here, where they agree, both ways give the same games bit for bit."""
+    from pe_mujoco.core import physics as physics_module
+    if not physics_module.LIBM_IS_NUMPY:
+        pytest.skip("numpy's tan/arctan2 differ from libm on this machine: the kernels are not used")
+    config = GameConfig()
+    steering = np.random.default_rng(4).uniform(-1, 1, (25, 2)) * config.steer_limits
+    starts = np.array([[3.0, 2.0], [-4.0, 1.0], [0.5, 6.0]])[:batch_size]
+    runs = []
+    for libm in (True, False):
+        monkeypatch.setattr(physics_module, "LIBM_IS_NUMPY", libm)
+        game = BatchedGame(config, batch_size, "physics")
+        game.reset(starts, max_plays=25)
+        poses = [game.step(np.full(batch_size, u_p), np.full(batch_size, u_e)).observation.poses for u_p, u_e in steering]
+        runs.append(np.array(poses))
+        game.close()
+    np.testing.assert_array_equal(runs[0], runs[1])

@@ -38,6 +38,20 @@ BATCH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION      # what a mujoco.batch row
 ROLES = ("pursuer", "evader")
 
 
+class StepCount:
+    """MuJoCo steps taken in this process by every physics simulator, for a benchmark to
+    read before and after a run (see :func:`pe_mujoco.study.bench.physics_pipeline_time`):
+    `single`, one world stepped by a SingleWorldSimulator (sequential, one core), and `batched`,
+    the worlds of PhysicsSimulator batches (on their thread pool)."""
+
+    single = 0
+    batched = 0
+
+    @classmethod
+    def now(cls) -> tuple[int, int]:
+        return cls.single, cls.batched
+
+
 class _CarWorlds:
     """What both simulators share: the model's cars, the steering ramp, poses and capture."""
 
@@ -60,6 +74,14 @@ class _CarWorlds:
         model = self.model
         self.cars = [CarIndex(model, role) for role in ROLES]
         self._root_columns = np.array([[car.qpos_root + k for k in range(7)] for car in self.cars])
+        self._roots = np.ascontiguousarray(self._root_columns[:, 0])          # each free joint's qpos address
+        cars = self.cars
+        # ctrl columns in the order of the kernels' servo targets: left (pursuer, evader), right (pursuer, evader), drive
+        self._ctrl_columns = np.array([cars[0].actuator_steer[0], cars[1].actuator_steer[0],
+                                       cars[0].actuator_steer[1], cars[1].actuator_steer[1],
+                                       cars[0].actuator_drive, cars[1].actuator_drive], dtype=np.intp)
+        self._geometry = np.array([[car.wheelbase, car.track] for car in cars])
+        self._speeds = np.array(self.speeds, dtype=float)
         self.collide_cars = any(model.sensor(i).name == "cars_touch" for i in range(model.nsensor))
         self.touch_sensor = int(model.sensor_adr[model.sensor("cars_touch").id]) if self.collide_cars else None
         self.timestep = float(model.opt.timestep)
@@ -127,8 +149,8 @@ class _CarWorlds:
         return out
 
     def _finish(self, rows, start, track, diverged, sensordata) -> tuple[np.ndarray, np.ndarray]:
-        """Poses and capture fractions of rows from their substep track (n, substeps, 2, 3)."""
-        diverged = diverged | ~np.isfinite(track).all(axis=(1, 2, 3))
+        """Poses and capture fractions of rows from their substep track (n, substeps, 2, 3); `diverged`
+        (n,): worlds MuJoCo stopped or warned about, or whose track is not all finite."""
         if diverged.any():
             warnings.warn(f"physics diverged in {int(diverged.sum())} game(s); they end as failures", RuntimeWarning,
                           stacklevel=3)
@@ -211,9 +233,13 @@ class PhysicsSimulator(_CarWorlds):
         if rows.size == 0:
             return self.poses, self._fraction
         ids = None if rows.size == self.batch_size else rows
+        StepCount.batched += rows.size * self.substeps
         ramp = self._steering_ramp(steering, rows)
         control = None
-        if ramp is None:
+        if ramp is None and LIBM_IS_NUMPY:                # the servo targets in scalar arithmetic, bit for bit numpy's
+            _batch_servo_targets(np.ascontiguousarray(steering, dtype=np.float64), self._geometry, self._speeds,
+                                 self._ctrl_columns, self._ctrl)
+        elif ramp is None:
             self._write_controls(self._ctrl, steering)
         else:                                             # a new servo target on every substep
             control = np.repeat(np.asarray(self._ctrl)[rows][:, None, :], self.substeps, axis=1)
@@ -232,10 +258,15 @@ class PhysicsSimulator(_CarWorlds):
                                     record=self._record, ids=ids, out=records)
         except SimulationError as error:              # those worlds kept their state; the others ran
             raised = np.isin(rows, error.ids)
-        track = self._poses_from_qpos(records["qpos"])                        # (n, substeps, 2, 3) after each substep
+        # (n, substeps, 2, 3) the poses after each substep, and which worlds' are all finite
+        track, finite = np.empty((rows.size, self.substeps, 2, 3)), np.empty(rows.size, dtype=np.bool_)
+        _track_poses(records["qpos"], self._roots, track, finite)
+        if not LIBM_IS_NUMPY:                               # the heading through numpy's arctan2 (see LIBM_IS_NUMPY)
+            track = self._poses_from_qpos(records["qpos"])
+            finite = np.isfinite(track).all(axis=(1, 2, 3))
         # MuJoCo warns (and the batch stops the world) when its state blows up
         diverged = raised | (self.worlds.warning[rows, :, 1].sum(axis=1) > warnings_before)
-        return self._finish(rows, start, track, diverged, records.get("sensordata"))
+        return self._finish(rows, start, track, diverged | ~finite, records.get("sensordata"))
 
     def write_scene(self, model, data, b: int, steering) -> None:
         """Copy world b's MuJoCo state into another MjData of the same scene (for rendering)."""
@@ -274,6 +305,47 @@ LIBM_IS_NUMPY = _libm_is_numpy()
 
 
 @njit(cache=True)
+def _wheel_targets(steer, wheelbase, track_width):
+    """(left, right) front-wheel angles of :func:`~pe_mujoco.core.scene.ackermann_angles` for one
+    steering angle, operation for operation (numpy's own where LIBM_IS_NUMPY)."""
+    tan_u = math.tan(steer)
+    half = 0.5 * track_width * tan_u
+    left = math.atan2(wheelbase * tan_u, wheelbase - half)
+    right = math.atan2(wheelbase * tan_u, wheelbase + half)
+    return math.atan(math.tan(left)), math.atan(math.tan(right))
+
+
+@njit(cache=True)
+def _batch_servo_targets(steering, geometry, speeds, columns, ctrl):
+    """The batch's ctrl (B, nu) for steering (B, 2): in the columns of _ctrl_columns, each car's
+    wheel angles (:func:`_wheel_targets`) and drive speed."""
+    for b in range(steering.shape[0]):
+        for r in range(2):
+            ctrl[b, columns[r]], ctrl[b, columns[2 + r]] = _wheel_targets(steering[b, r], geometry[r, 0], geometry[r, 1])
+            ctrl[b, columns[4 + r]] = speeds[r]
+
+
+@njit(cache=True)
+def _track_poses(qpos, roots, out, finite):
+    """The batch's track: out (n, substeps, 2, 3) the reference points' poses from qpos (n,
+    substeps, nq), :meth:`_CarWorlds._poses_from_qpos` term by term (the heading by the kernel's
+    atan2: numpy's own where LIBM_IS_NUMPY); finite (n,) whether all of a world's are finite."""
+    for i in range(qpos.shape[0]):
+        ok = True
+        for k in range(qpos.shape[1]):
+            for r in range(2):
+                c = roots[r]
+                w, x, y, z = qpos[i, k, c + 3], qpos[i, k, c + 4], qpos[i, k, c + 5], qpos[i, k, c + 6]
+                px = qpos[i, k, c] + CHASSIS_HEIGHT * 2 * (x * z + w * y)
+                py = qpos[i, k, c + 1] + CHASSIS_HEIGHT * 2 * (y * z - w * x)
+                heading = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+                out[i, k, r, 0], out[i, k, r, 1], out[i, k, r, 2] = px, py, heading
+                if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(heading)):
+                    ok = False
+        finite[i] = ok
+
+
+@njit(cache=True)
 def _start_period(steering, steer_now, geometry, speeds, columns, ctrl, qpos, track):
     """Hold steering (1, 2) (into steer_now (1, 2)) for a period: its servo targets into
     ctrl[columns], the wheel angles of :func:`~pe_mujoco.core.scene.ackermann_angles`,
@@ -281,13 +353,7 @@ def _start_period(steering, steer_now, geometry, speeds, columns, ctrl, qpos, tr
     speeds; and qpos into track row 0."""
     for r in range(2):
         steer_now[0, r] = steering[0, r]
-        wheelbase, track_width = geometry[r, 0], geometry[r, 1]
-        tan_u = math.tan(steering[0, r])
-        half = 0.5 * track_width * tan_u
-        left = math.atan2(wheelbase * tan_u, wheelbase - half)
-        right = math.atan2(wheelbase * tan_u, wheelbase + half)
-        ctrl[columns[r]] = math.atan(math.tan(left))
-        ctrl[columns[2 + r]] = math.atan(math.tan(right))
+        ctrl[columns[r]], ctrl[columns[2 + r]] = _wheel_targets(steering[0, r], geometry[r, 0], geometry[r, 1])
         ctrl[columns[4 + r]] = speeds[r]
     for i in range(qpos.shape[0]):
         track[0, i] = qpos[i]
@@ -388,18 +454,10 @@ class SingleWorldSimulator(_CarWorlds):
         super()._index_model()
         model = self.model
         self._opt = model.opt                              # held: model.opt builds a new wrapper each time
-        self._roots = np.array([car.qpos_root for car in self.cars], dtype=np.intp)
-        # ctrl columns in the order of wheel_targets: left (pursuer, evader), right (pursuer, evader), drive
-        cars = self.cars
-        self._ctrl_columns = np.array([cars[0].actuator_steer[0], cars[1].actuator_steer[0],
-                                       cars[0].actuator_steer[1], cars[1].actuator_steer[1],
-                                       cars[0].actuator_drive, cars[1].actuator_drive], dtype=np.intp)
         self._ctrl_values = np.empty(6)
         self._ctrl_values[4:] = self.speeds
-        self._geometry = np.array([[car.wheelbase, car.track] for car in cars])
-        self._speeds = np.array(self.speeds, dtype=float)
-        self._wheelbases = np.array([car.wheelbase for car in cars])
-        self._tracks = np.array([car.track for car in cars])
+        self._wheelbases = np.array([car.wheelbase for car in self.cars])
+        self._tracks = np.array([car.track for car in self.cars])
         self._held_steering = None                         # the steering whose servo targets _ctrl_values hold
         self._unlimited_steering = self.physics.steer_rate_limit is None
         self._track = np.empty((self.substeps + 1, model.nq))
@@ -494,6 +552,7 @@ class SingleWorldSimulator(_CarWorlds):
             targets = self._servo_targets(ramp[0].T)         # (substeps, 6)
             track[0] = qpos
         n = self.substeps
+        StepCount.single += n
         touch_track = self._touch_track if self.touch_sensor is not None else None
         numbers = self._warning_numbers
         before = numbers.tolist()

@@ -109,9 +109,13 @@ def render_rates(frames: int = 60, width: int = 640, height: int = 480) -> dict:
     return rates
 
 
-def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> dict:
-    """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale."""
-    return driver.train("qlbgfc", dataclasses.replace(config, mode="physics"), quiet=quiet).learning_time_s
+def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> tuple[dict, dict]:
+    """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale: its
+    learning_time_s, and the MuJoCo steps it took ({"single": one world at a time, "batched"})."""
+    from ..core.physics import StepCount
+    single, batched = StepCount.now()
+    times = driver.train("qlbgfc", dataclasses.replace(config, mode="physics"), quiet=quiet).learning_time_s
+    return times, {"single": StepCount.single - single, "batched": StepCount.batched - batched}
 
 
 def physics_training_estimates(config: RunConfig) -> dict:
@@ -197,11 +201,17 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
                  f"(open-loop mujoco.batch, {estimates['open_loop_steps_per_s']:,.0f} steps/s, Q(lambda) on one core) "
                  f"take {floor['qlbgfc']} and {floor['reward_ga']}")
         figures["physics_training_estimate_s"] = estimates
-        times = physics_pipeline_time(config, quiet=quiet)
+        times, steps = physics_pipeline_time(config, quiet=quiet)
         choice = times.get("stage1_validation", 0.0)
         total = times["phase1"] + times["stage1"] + choice + times["stage2"]
+        # its own MuJoCo steps at the open-loop rate: one world on one core, the batches on every thread
+        open_loop = estimates["open_loop_steps_per_s"]
+        floor = steps["single"] / (open_loop / estimates["threads"]) + steps["batched"] / open_loop
         print_fn(f"QLBGFC in physics mode, scale {config.scale}: phase 1 {times['phase1']:.1f} s, stage 1 "
                  f"{times['stage1']:.1f} s (+ {choice:.1f} s validation choice), stage 2 {times['stage2']:.1f} s, "
-                 f"total {total / 60:.1f} min (target <= 8 min at the paper's scale)")
+                 f"total {total / 60:.1f} min (target <= 8 min at the paper's scale); its "
+                 f"{(steps['single'] + steps['batched']) / 1e6:.1f} M MuJoCo steps ({steps['single'] / 1e6:.1f} M of one "
+                 f"world) alone take {estimate.format_duration(floor)} at the open-loop rate")
         figures["physics_pipeline_s"] = times
+        figures["physics_pipeline_mujoco_steps"] = {**steps, "floor_s": floor}
     return figures
