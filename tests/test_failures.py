@@ -139,3 +139,17 @@ def test_a_study_entry_whose_every_game_failed_is_shown_without_a_rate():
     entry = {**stats.capture_rate([math.nan, math.nan], failed=[True, True]), "capture_time_s": stats.mean_ci([])}
     assert entry["rate"] is None and entry["failed"] == 2
     assert compare_plots._fmt_rate(entry) == "–" and math.isnan(compare_plots._rate(entry))
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_a_diverged_world_ends_a_q_lambda_episode_without_learning_from_it():
+    from pe_mujoco.core.config import QLambdaConfig
+    from pe_mujoco.learn import qlambda
+    result = qlambda.train(FAST, QLambdaConfig(episodes=3, max_plays=200), np.random.default_rng(0), mode="physics")
+    assert result.episode_failed.all() and not result.episode_captured.any()
+    assert (result.episode_plays < 200).all()            # each episode ended on the period its world failed
+    assert math.isnan(result.capture_rate)               # no episode played to an outcome
+    for table, visits in zip(result.q_tables, result.visits):
+        assert np.isfinite(table).all()
+        # one update per counted play: the failed period's transition is not learned from
+        assert visits.sum() == result.episode_plays.sum()

@@ -427,6 +427,10 @@ def test_a_training_world_skips_the_closing_position_stage_and_keeps_the_same_st
     for field in ("qpos", "qvel", "qacc_warmstart", "act"):
         np.testing.assert_array_equal(getattr(consistent.data, field), getattr(training.data, field))
     assert consistent.consistent and not training.consistent
+    game = BatchedGame(config, 1, "physics")                   # a training game's world: not consistent
+    assert game.simulator.consistent is False
+    game.simulator.bind(game.simulator.model, game.simulator.data)   # bound by a dm task: consistent again
+    assert game.simulator.consistent is True
     positions = consistent.data.xpos.copy()
     mujoco.mj_forward(consistent.model, consistent.data)
     np.testing.assert_array_equal(consistent.data.xpos, positions)                    # already the new state's
@@ -447,9 +451,10 @@ def test_the_step_count_adds_each_period_of_every_world_in_play():
     for _ in range(4):
         single.step([0.1], [0.2])
         batch.step([0.1, 0.0, 0.0], [0.2, 0.0, 0.0])
-    after = StepCount.now()
-    assert after[0] - before[0] == 4 * substeps
-    assert after[1] - before[1] == 4 * 2 * substeps
+    work = StepCount.since(before)
+    assert work["single"] == 4 * substeps
+    assert work["batched"] == 4 * 2 * substeps
+    assert work["single_s"] > 0 and work["batched_s"] > 0
     single.close()
     batch.close()
 
@@ -502,3 +507,24 @@ def test_the_numpy_fallback_steps_as_the_kernels_where_they_agree(monkeypatch, b
         runs.append(np.array(poses))
         game.close()
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_a_batch_pickled_before_the_kernels_layout_arrays_steps_like_a_fresh_one():
+    import pickle
+
+    from pe_mujoco.core.physics import PhysicsSimulator
+    config = GameConfig()
+    game = BatchedGame(config, 2, "physics", simulator=PhysicsSimulator(config, 2))
+    game.reset(np.array([[3.0, 2.0], [-2.0, 5.0]]), max_plays=20)
+    state = game.simulator.__getstate__()
+    for name in ("_roots", "_ctrl_columns", "_geometry", "_speeds"):    # what an older release did not keep
+        state.pop(name)
+    old = PhysicsSimulator.__new__(PhysicsSimulator)
+    old.__setstate__(pickle.loads(pickle.dumps(state)))
+    copy = BatchedGame(config, 2, "physics", simulator=old)
+    copy.reset(np.array([[3.0, 2.0], [-2.0, 5.0]]), max_plays=20)
+    for _ in range(5):
+        a, b = game.step([0.2, -0.1], [0.4, 0.3]), copy.step([0.2, -0.1], [0.4, 0.3])
+        np.testing.assert_array_equal(a.observation.poses, b.observation.poses)
+    game.close()
+    copy.close()

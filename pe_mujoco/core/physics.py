@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import time
 import warnings
 
 import numpy as np
@@ -39,17 +40,24 @@ ROLES = ("pursuer", "evader")
 
 
 class StepCount:
-    """MuJoCo steps taken in this process by every physics simulator, for a benchmark to
-    read before and after a run (see :func:`pe_mujoco.study.bench.physics_pipeline_time`):
-    `single`, one world stepped by a SingleWorldSimulator (sequential, one core), and `batched`,
-    the worlds of PhysicsSimulator batches (on their thread pool)."""
+    """MuJoCo's work in this process, for a benchmark to read before and after a run (see
+    :func:`pe_mujoco.study.bench.physics_pipeline_time`): the steps of one world stepped by a
+    SingleWorldSimulator (`single`, sequential, one core) and of the worlds of PhysicsSimulator
+    batches (`batched`, on their thread pool), and the wall seconds spent in those calls
+    (`single_s`: the substep loop of `mj_step` calls; `batched_s`: ``mujoco.batch``'s rollouts)."""
 
     single = 0
     batched = 0
+    single_s = 0.0
+    batched_s = 0.0
 
     @classmethod
-    def now(cls) -> tuple[int, int]:
-        return cls.single, cls.batched
+    def now(cls) -> dict:
+        return {"single": cls.single, "batched": cls.batched, "single_s": cls.single_s, "batched_s": cls.batched_s}
+
+    @classmethod
+    def since(cls, before: dict) -> dict:
+        return {key: value - before[key] for key, value in cls.now().items()}
 
 
 class _CarWorlds:
@@ -74,7 +82,7 @@ class _CarWorlds:
         model = self.model
         self.cars = [CarIndex(model, role) for role in ROLES]
         self._root_columns = np.array([[car.qpos_root + k for k in range(7)] for car in self.cars])
-        self._roots = np.ascontiguousarray(self._root_columns[:, 0])          # each free joint's qpos address
+        self._roots = np.array([car.qpos_root for car in self.cars], dtype=np.intp)   # each free joint's qpos address
         cars = self.cars
         # ctrl columns in the order of the kernels' servo targets: left (pursuer, evader), right (pursuer, evader), drive
         self._ctrl_columns = np.array([cars[0].actuator_steer[0], cars[1].actuator_steer[0],
@@ -186,17 +194,20 @@ class PhysicsSimulator(_CarWorlds):
         from mujoco import batch as mujoco_batch
         self.worlds = mujoco_batch.Batch(self.model, nsim=self.batch_size, nthread=self.threads)
         self._qpos, self._qvel, self._ctrl = (self.worlds.bind(name) for name in ("qpos", "qvel", "ctrl"))
+        self._ctrl_targets = np.array(self._ctrl)                              # C-contiguous scratch of ctrl's shape
         self._record = ("qpos", "sensordata") if self.touch_sensor is not None else ("qpos",)
 
     # -- copies: the Batch is rebuilt from the model and each world's integration state ------------
     def __getstate__(self) -> dict:
-        state = {k: v for k, v in self.__dict__.items() if k not in ("worlds", "_qpos", "_qvel", "_ctrl")}
+        state = {k: v for k, v in self.__dict__.items() if k not in ("worlds", "_qpos", "_qvel", "_ctrl", "_ctrl_targets")}
         state["_world_state"] = None if self.worlds is None else np.array(self.worlds.state)
         return state
 
     def __setstate__(self, state: dict) -> None:
         world_state = state.pop("_world_state")
         self.__dict__.update(state)
+        if "_geometry" not in state:          # pickled before the kernels' layout arrays were indexed
+            self._index_model()
         if world_state is None:
             self.worlds = None
             return
@@ -233,12 +244,14 @@ class PhysicsSimulator(_CarWorlds):
         if rows.size == 0:
             return self.poses, self._fraction
         ids = None if rows.size == self.batch_size else rows
-        StepCount.batched += rows.size * self.substeps
         ramp = self._steering_ramp(steering, rows)
         control = None
         if ramp is None and LIBM_IS_NUMPY:                # the servo targets in scalar arithmetic, bit for bit numpy's
+            targets = self._ctrl_targets                   # (B, nu) C-contiguous: the kernel compiles for one layout
+            targets[:] = self._ctrl
             _batch_servo_targets(np.ascontiguousarray(steering, dtype=np.float64), self._geometry, self._speeds,
-                                 self._ctrl_columns, self._ctrl)
+                                 self._ctrl_columns, targets)
+            self._ctrl[:] = targets
         elif ramp is None:
             self._write_controls(self._ctrl, steering)
         else:                                             # a new servo target on every substep
@@ -250,6 +263,7 @@ class PhysicsSimulator(_CarWorlds):
         if self.touch_sensor is not None:
             records["sensordata"] = np.empty((rows.size, self.substeps, self.model.nsensordata))
         raised = np.zeros(rows.size, dtype=bool)
+        started = time.perf_counter()
         try:
             if control is None:
                 self.worlds.rollout(self.substeps, record=self._record, ids=ids, out=records)
@@ -258,10 +272,13 @@ class PhysicsSimulator(_CarWorlds):
                                     record=self._record, ids=ids, out=records)
         except SimulationError as error:              # those worlds kept their state; the others ran
             raised = np.isin(rows, error.ids)
+        StepCount.batched += rows.size * self.substeps
+        StepCount.batched_s += time.perf_counter() - started
         # (n, substeps, 2, 3) the poses after each substep, and which worlds' are all finite
-        track, finite = np.empty((rows.size, self.substeps, 2, 3)), np.empty(rows.size, dtype=np.bool_)
-        _track_poses(records["qpos"], self._roots, track, finite)
-        if not LIBM_IS_NUMPY:                               # the heading through numpy's arctan2 (see LIBM_IS_NUMPY)
+        if LIBM_IS_NUMPY:
+            track, finite = np.empty((rows.size, self.substeps, 2, 3)), np.empty(rows.size, dtype=np.bool_)
+            _track_poses(records["qpos"], self._roots, track, finite)
+        else:                                               # the heading through numpy's arctan2 (see LIBM_IS_NUMPY)
             track = self._poses_from_qpos(records["qpos"])
             finite = np.isfinite(track).all(axis=(1, 2, 3))
         # MuJoCo warns (and the batch stops the world) when its state blows up
@@ -423,7 +440,9 @@ class SingleWorldSimulator(_CarWorlds):
     and velocity sensors are the new state's, forces and accelerations those of the period's last
     substep (``mj_forward`` gives the state's own). Without it (a training game, whose data nobody
     else reads) that ``mj_step1`` is skipped: the state (qpos, qvel, ...) is the same, bit for
-    bit, and the derived quantities stay those of the last substep's start. Any
+    bit, and the derived quantities stay those of the last substep's start (as in a batch world;
+    so are its checks: a state gone huge but finite in the last substep is caught by the next
+    period's ``mj_step``, one period later than the dm task's world catches it). Any
     MuJoCo warning in a period (a blow-up, after which MuJoCo resets the data and the period runs
     on from there, or any other) makes the world diverged: the game ends as a failure.
 
@@ -537,6 +556,7 @@ class SingleWorldSimulator(_CarWorlds):
         targets = None
         if self._unlimited_steering:
             if LIBM_IS_NUMPY:                              # the servo targets in scalar arithmetic, bit for bit numpy's
+                steering = np.ascontiguousarray(steering, dtype=np.float64)     # (1, 2): one layout, one compile
                 _start_period(steering, self.steer_now, self._geometry, self._speeds, columns, ctrl, qpos, track)
             else:
                 now = self.steer_now[0]
@@ -552,7 +572,7 @@ class SingleWorldSimulator(_CarWorlds):
             targets = self._servo_targets(ramp[0].T)         # (substeps, 6)
             track[0] = qpos
         n = self.substeps
-        StepCount.single += n
+        started = time.perf_counter()
         touch_track = self._touch_track if self.touch_sensor is not None else None
         numbers = self._warning_numbers
         before = numbers.tolist()
@@ -574,6 +594,8 @@ class SingleWorldSimulator(_CarWorlds):
             # positions, velocities, contacts and the position and velocity sensors of the state now
             # (dm_control's convention: forces and accelerations stay those of the last substep)
             mujoco.mj_step1(model, data)
+        StepCount.single += n
+        StepCount.single_s += time.perf_counter() - started
         # any MuJoCo warning (a blow-up, after which MuJoCo resets the data, or any other) is a divergence
         diverged = numbers.tolist() != before
         if diverged:

@@ -111,11 +111,12 @@ def render_rates(frames: int = 60, width: int = 640, height: int = 480) -> dict:
 
 def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> tuple[dict, dict]:
     """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale: its
-    learning_time_s, and the MuJoCo steps it took ({"single": one world at a time, "batched"})."""
+    learning_time_s, and MuJoCo's work in it (:meth:`StepCount.since`: the steps of one world at a
+    time and of the batches, and the seconds spent in those calls)."""
     from ..core.physics import StepCount
-    single, batched = StepCount.now()
+    before = StepCount.now()
     times = driver.train("qlbgfc", dataclasses.replace(config, mode="physics"), quiet=quiet).learning_time_s
-    return times, {"single": StepCount.single - single, "batched": StepCount.batched - batched}
+    return times, StepCount.since(before)
 
 
 def physics_training_estimates(config: RunConfig) -> dict:
@@ -193,13 +194,13 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
                "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates, "physics": physics, "envs": envs}
     if config.mode == "physics":
         estimates = physics_training_estimates(config)
-        floor = {k: estimate.format_duration(v) for k, v in estimates["mujoco_floor"].items()}
+        floors = {k: estimate.format_duration(v) for k, v in estimates["mujoco_floor"].items()}
         print_fn(f"physics training at scale {config.scale}, estimated from rates measured now on "
                  f"{estimates['threads']} thread(s) (pe_mujoco.study.estimate): QLBGFC "
                  f"{estimate.format_duration(estimates['qlbgfc'])} (target <= 8 min at the paper's scale), reward-based "
                  f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min); their MuJoCo steps alone "
                  f"(open-loop mujoco.batch, {estimates['open_loop_steps_per_s']:,.0f} steps/s, Q(lambda) on one core) "
-                 f"take {floor['qlbgfc']} and {floor['reward_ga']}")
+                 f"take {floors['qlbgfc']} and {floors['reward_ga']}")
         figures["physics_training_estimate_s"] = estimates
         times, steps = physics_pipeline_time(config, quiet=quiet)
         choice = times.get("stage1_validation", 0.0)
@@ -207,11 +208,15 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
         # its own MuJoCo steps at the open-loop rate: one world on one core, the batches on every thread
         open_loop = estimates["open_loop_steps_per_s"]
         floor = steps["single"] / (open_loop / estimates["threads"]) + steps["batched"] / open_loop
+        in_mujoco = steps["single_s"] + steps["batched_s"]
         print_fn(f"QLBGFC in physics mode, scale {config.scale}: phase 1 {times['phase1']:.1f} s, stage 1 "
                  f"{times['stage1']:.1f} s (+ {choice:.1f} s validation choice), stage 2 {times['stage2']:.1f} s, "
                  f"total {total / 60:.1f} min (target <= 8 min at the paper's scale); its "
                  f"{(steps['single'] + steps['batched']) / 1e6:.1f} M MuJoCo steps ({steps['single'] / 1e6:.1f} M of one "
-                 f"world) alone take {estimate.format_duration(floor)} at the open-loop rate")
+                 f"world) took {estimate.format_duration(in_mujoco)} in MuJoCo's calls ({in_mujoco / max(total, 1e-9):.0%} "
+                 f"of the run; one world {estimate.format_duration(steps['single_s'])}, the batches "
+                 f"{estimate.format_duration(steps['batched_s'])}), and would take {estimate.format_duration(floor)} at "
+                 f"the open-loop rate")
         figures["physics_pipeline_s"] = times
         figures["physics_pipeline_mujoco_steps"] = {**steps, "floor_s": floor}
     return figures

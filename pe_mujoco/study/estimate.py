@@ -22,7 +22,8 @@ of one *path* through the code, each costed at rates measured here (:func:`calib
 Phase 1's rates are Q(lambda)'s own episodes in each mode (compiled in kinematic mode, the plain
 loop in physics), on short episodes that do not end.
 
-Calibration. :func:`calibrate` measures these rates in a second or two (three under load, and a
+Calibration. :func:`calibrate` measures these rates in a second or two per mode (a few more in
+physics, whose Q(lambda) episodes are MuJoCo's; more under load, and a
 first call on a fresh install also compiles numba's kernels first) with the thread count each job
 will have (compare gives each job cores // --jobs threads, at least 1: numba's parallel loops and
 the mujoco.batch pool), at the study's population sizes, on games that do not end (the evader 10
@@ -44,11 +45,16 @@ stage 1 fit and the GA's operators always run in full.
 
 The MuJoCo floor. :func:`mujoco_floor_seconds` is the time of the physics work's MuJoCo steps
 alone (the estimate's plays, `substeps` steps each) at the open-loop ``mujoco.batch`` rate measured
-here (no controller, no Python between the steps), with Q(lambda)'s one game on one core and all
-cores busy otherwise: no schedule, kernel or binding can bring a study under it on this machine
-with this model; only a cheaper model (`pe-mujoco models`) or more cores can.
+here (:func:`_open_loop`: no controller, no Python between the steps, a constant steering), with
+Q(lambda)'s one game on one core and all cores busy otherwise: a lower bound on MuJoCo's own time
+for the estimate's plays (learners steer less steadily than that, which costs MuJoCo more), which
+no schedule or Python can undercut on this machine with this model; only a cheaper model
+(`pe-mujoco models`) or more cores can. A run whose games end sooner plays fewer steps:
+`pe-mujoco bench --mode physics` also measures a real run's own steps and the time spent in
+MuJoCo's calls (:class:`pe_mujoco.core.physics.StepCount`).
 
-Checked against measurements here (2 cores, loaded by other work): one QLBGFC training at the paper
+Checked against measurements here on the release before (2 cores, loaded by other work; phase 1 in
+physics then costed as the batched game's loop at B = 1): one QLBGFC training at the paper
 scale, kinematic, estimated 3.6 s against 3.5 s measured, the reward-based GA 17.0 s against 16.0 s;
 QLBGFC at the quick scale in physics 4 min 18 s against 4 min 42 s.
 """
@@ -282,7 +288,9 @@ def _batched(config: RunConfig, mode: str, batch: int, plays: int, repeats: int)
 
 def _open_loop(config: RunConfig, worlds: int, substeps: int, periods: int = 10) -> float:
     """MuJoCo steps per second of `worlds` worlds of the config's scene stepped open-loop by
-    mujoco.batch on config.physics.threads threads (the floor of the physics work), best of three."""
+    mujoco.batch on config.physics.threads threads, best of three: the cars at rest with ctrl 0,
+    which steps at the rate of cars driving at a constant steering (measured alike here); a
+    controller's changing steering makes MuJoCo's solver work more, so this is the cheap end."""
     from mujoco import batch as mujoco_batch
 
     from ..core.scene import compile_model
@@ -305,9 +313,9 @@ def _phase1(config: RunConfig, plays: int = 20_000, episodes: int = 100) -> tupl
         return qlambda.train(game_config, dataclasses.replace(q, episodes=episodes, max_plays=max_plays),
                              np.random.default_rng(0), mode=config.mode, physics=config.physics)
     run(far, 1, 2)                                                                  # warm-up (numba)
-    timed = {n: (_best_seconds(lambda n=n: run(far, 1, n)), int(run(far, 1, n).episode_plays.sum())) for n in (plays, 2 * plays)}
-    (short, played_short), (long, played_long) = timed[plays], timed[2 * plays]
-    per_play = max(long - short, 1e-12) / max(1, played_long - played_short)   # the game's construction cancels out
+    # an episode 10 km from capture plays every one of its max_plays; the game's construction cancels out
+    short, long = (_best_seconds(lambda n=n: run(far, 1, n)) for n in (plays, 2 * plays))
+    per_play = max(long - short, 1e-12) / plays
     per_episode = max(0.0, (_best_seconds(lambda: run(near, 1 + episodes, q.max_plays))
                             - _best_seconds(lambda: run(near, 1, q.max_plays))) / episodes)
     return 1.0 / per_play, per_episode
@@ -316,7 +324,7 @@ def _phase1(config: RunConfig, plays: int = 20_000, episodes: int = 100) -> tupl
 def calibrate(config: RunConfig, modes=MODES, *, threads: int = 1) -> Rates:
     """Measure the rates of the module doc for `config`'s sizes, with `threads` threads (numba's
     parallel loops and the mujoco.batch pool), in the modes listed; about a second in kinematic
-    mode, another in physics. Each figure is the best of three short runs after a warm-up."""
+    mode, a few more in physics. Each figure is the best of three short runs after a warm-up."""
     import numba
 
     from ..control.rollout import play_games
@@ -399,7 +407,8 @@ def block_seconds(block: Block, rates: Rates, fraction: float = 1.0) -> float:
 def mujoco_floor_seconds(blocks: list[Block], rates: Rates, fractions: dict | None = None, *, cores: int | None = None) -> float:
     """The MuJoCo floor of `blocks` (see the module doc): their MuJoCo steps (the estimate's with
     `fractions`, else the upper bound's) at the open-loop rate, per core times `cores` (default
-    the rate's threads), Q(lambda)'s sequential game on one core. 0 without physics work."""
+    the rate's threads), Q(lambda)'s sequential game on one core. 0 without physics work, NaN with
+    physics work but no open-loop rate measured."""
     per_core = rates.open_loop_steps_per_s / max(1, rates.threads)
     cores = max(1, cores or rates.threads)
     seconds = 0.0
@@ -512,7 +521,7 @@ class Estimate:
         where = (f"{min(self.workers, max(1, pending))} at a time on {self.cores} cores, {_threads(self.threads)} each"
                  if self.backend == "local" else
                  f"on Ray{f' at {self.address}' if self.address else ''}, reckoned {self.workers} at a time")
-        floor = f"; MuJoCo alone needs {format_duration(self.floor_s)} here" if self.floor_s else ""
+        floor = f"; MuJoCo alone needs {format_duration(self.floor_s)} here" if self.floor_s > 0 else ""
         return (f"estimated {format_duration(self.expected_s)} (upper bound {format_duration(self.upper_s)} if no game "
                 f"ends early) for {scope}, {where}{floor}; rates measured here in {self.rates.seconds:.1f} s")
 
@@ -531,6 +540,7 @@ class Estimate:
         steps = sum(b.mujoco_steps for b in blocks)
         if steps:
             work.append(f"physics {_count(steps)} MuJoCo steps ({self.rates.substeps} a play)")
+        if steps and self.floor_s > 0:
             work.append(f"MuJoCo floor {format_duration(self.floor_s)}: the estimate's MuJoCo steps at the open-loop "
                         f"mujoco.batch rate ({_count(self.rates.open_loop_steps_per_s)} steps/s on "
                         f"{_threads(self.rates.threads)}) on all {self.cores} cores, Q(lambda) on one")
