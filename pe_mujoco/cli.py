@@ -153,6 +153,7 @@ def cmd_reproduce(args) -> int:
         raise ValueError("--jobs, --backend and --address go with --seeds")
     config = _reproduce_config(args)                      # validated before any work
     video = _reproduce_video(args)
+    from .study import techniques as tech
     from .study.reproduce import run
     results = run(config, Path(args.out), quiet=args.quiet, log=_log(args), video=video, resume=args.resume)
     times = results["learning_time_s"]
@@ -160,7 +161,7 @@ def cmd_reproduce(args) -> int:
     capture = ", ".join(f"{k} {'FAILED (not a result)' if k in failures else 'escape' if v is None else f'{v:.2f} s'}"
                         for k, v in results["capture_time_s"].items())
     print(f"reproduce ({results['mode']}, {results['scale']}, seed {results['seed']}): QLBGFC learned in "
-          f"{times['phase1'] + times['stage1'] + times.get('stage1_validation', 0.0) + times['stage2']:.1f} s, "
+          f"{tech.qlbgfc_wall_s(times):.1f} s, "
           f"reward-based GA in {times['reward_ga']:.1f} s; "
           f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
     return 0

@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+import pe_mujoco.core.scene  # noqa: F401  (chooses MUJOCO_GL before a test module imports mujoco itself)
 from pe_mujoco.core.config import GameConfig
 
 

@@ -27,6 +27,13 @@ def integration_state(model, data):
     return state
 
 
+def data_copy(model, data):
+    """A new MjData of `model` holding a copy of `data` (what the env left after its step)."""
+    copied = mujoco.MjData(model)
+    mujoco.mj_copyData(copied, model, data)
+    return copied
+
+
 def batched_twin(env, physics=None, model=None):
     """A one-game batch (mujoco.batch) from the env's start, on the env's model or `model`."""
     config = env.task.game_config
@@ -65,8 +72,7 @@ def test_dm_controls_own_physics_step_after_ours_is_a_whole_mj_step():
     model = env.physics.model.ptr
     for _ in range(3):
         env.step([np.array([0.4]), np.array([-0.3])])
-        whole = mujoco.MjData(model)
-        mujoco.mj_copyData(whole, model, env.physics.data.ptr)
+        whole = data_copy(model, env.physics.data.ptr)
         mujoco.mj_step(model, whole)
         env.physics.step()                               # dm_control's split step on the env's own data
         np.testing.assert_array_equal(integration_state(model, env.physics.data.ptr)[1:],
@@ -80,8 +86,7 @@ def test_after_a_step_positions_contacts_and_sites_follow_qpos():
     model, data = env.physics.model.ptr, env.physics.data.ptr
     for _ in range(4):
         step = env.step([np.array([0.5]), np.array([-0.2])])
-        fresh = mujoco.MjData(model)
-        mujoco.mj_copyData(fresh, model, data)
+        fresh = data_copy(model, data)
         mujoco.mj_forward(model, fresh)                 # what the state now gives
         for name in ("xpos", "xquat", "geom_xpos", "site_xpos", "site_xmat", "cam_xpos", "qvel"):
             np.testing.assert_array_equal(getattr(data, name), getattr(fresh, name), err_msg=name)
@@ -141,8 +146,7 @@ def test_xfrc_applied_acts_on_the_next_step_exactly_as_on_bare_mujoco():
     env.step([np.array([0.3]), np.zeros(1)])
     model, data = env.physics.model.ptr, env.physics.data.ptr
     data.xfrc_applied[model.body("evader/chassis").id, :3] = [40.0, -30.0, 100.0]
-    twin = mujoco.MjData(model)
-    mujoco.mj_copyData(twin, model, data)
+    twin = data_copy(model, data)
     env.step([np.array([0.3]), np.zeros(1)])
     twin.ctrl[:] = data.ctrl                                           # the same servo targets
     mujoco.mj_step(model, twin, env.task.game.simulator.substeps)
@@ -160,8 +164,7 @@ def test_the_kinematic_scene_follows_the_game_after_each_step():
             np.testing.assert_allclose(env.physics.car_pose(role), step.observation[r]["pose"], atol=1e-9)
             adr = model.sensor_adr[model.sensor(f"{role}/reference_pos").id]
             np.testing.assert_allclose(data.sensordata[adr: adr + 2], step.observation[r]["pose"][:2], atol=1e-9)
-        fresh = mujoco.MjData(model)
-        mujoco.mj_copyData(fresh, model, data)
+        fresh = data_copy(model, data)
         mujoco.mj_forward(model, fresh)
         for name in ("xpos", "xmat", "geom_xpos", "site_xpos", "cam_xpos", "cam_xmat", "light_xpos", "subtree_com"):
             np.testing.assert_allclose(getattr(data, name), getattr(fresh, name), atol=1e-12, err_msg=name)

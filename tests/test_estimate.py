@@ -130,9 +130,13 @@ def test_durations_read_as_people_say_them():
 def test_calibration_measures_positive_rates_here():
     config = tiny()
     rates = estimate.calibrate(config, ["kinematic"], threads=1)
-    values = [rates.phase1_plays_per_s["kinematic"], rates.fused_game_plays_per_s, rates.fit_evaluations_per_s,
-              rates.period_s["kinematic"], rates.episode_s["kinematic"], rates.rollout_s["kinematic"]]
-    assert all(math.isfinite(v) and v >= 0 for v in values) and rates.fused_game_plays_per_s > 0
+    speeds = [rates.phase1_plays_per_s["kinematic"], rates.fused_game_plays_per_s, rates.fit_evaluations_per_s,
+              1.0 / rates.generation_s_per_row]
+    assert all(math.isfinite(v) and v > 0 for v in speeds)
+    # per-call costs, clamped at 0 (a difference of two timings); the period of the loop is never free
+    overheads = [rates.period_s["kinematic"], rates.episode_s["kinematic"], rates.rollout_s["kinematic"]]
+    assert all(math.isfinite(v) and v >= 0 for v in overheads)
+    assert rates.period_s["kinematic"] + rates.game_period_s["kinematic"] > 0
     assert rates.seconds > 0
 
 
@@ -150,6 +154,7 @@ def test_a_run_logs_the_estimate_before_its_first_job(tmp_path, monkeypatch):
                     resume=False, log=lines.append)
     assert len(lines) == 1 and lines[0].startswith("estimated ") and "upper bound" in lines[0]
     quiet = []
+    monkeypatch.setattr(estimate, "calibrate", lambda *a, **k: pytest.fail("a quiet run calibrated"))
     with pytest.raises(Stop):
         compare.run(tmp_path / "quiet", seeds=1, modes=("kinematic",), workers=1, overrides=TINY, resume=False, log=quiet.append)
     assert quiet == []                                  # quiet: no estimate, no calibration

@@ -20,7 +20,9 @@ def test_the_default_model_keeps_every_bound_at_the_papers_speeds():
     assert measured["holds"] == {"radius": True, "full_lock": True, "open_loop": True, "capture": True}
     assert measured["radius"] < 0.01 and measured["full_lock"] < 0.02
     times = measured["capture_times"]        # the classical pair captures in both modes, within 1 s
-    assert math.isfinite(times["kinematic"]) and abs(times["physics"] - times["kinematic"]) == measured["capture"]
+    assert times["kinematic"] == pytest.approx(18.36, abs=0.01)        # the ideal capture from (6, 7), as reproduce prints
+    assert abs(times["physics"] - times["kinematic"]) <= 1.0
+    assert measured["capture_outcomes"] == {"kinematic": "captured", "physics": "captured"}
 
 
 def test_a_coarser_step_with_the_stiff_servos_breaks_the_open_loop_bound():
@@ -42,10 +44,12 @@ def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
     models = fidelity.table_models()
     exact = PhysicsConfig.preset("exact")
     assert models["exact (preset)"] == exact and list(models)[-1].startswith("default")
-    for name, physics in models.items():
-        changed = {f for f in PhysicsConfig.__dataclass_fields__ if getattr(physics, f) != getattr(exact, f)}
-        if not name.startswith(("default", "20 ms +", "solver")):
-            assert len(changed) <= 1, name
+    changes = {name: {f for f in PhysicsConfig.__dataclass_fields__ if getattr(physics, f) != getattr(exact, f)}
+               for name, physics in models.items()}
+    combined = {"solver 10 iterations, tol 1e-6": 2, "solver 3 iterations, tol 1e-4": 2, "20 ms + impratio 1": 2,
+                "default (20 ms, impratio 1, servos 200/12)": 4}
+    for name, changed in changes.items():
+        assert len(changed) == (0 if name == "exact (preset)" else combined.get(name, 1)), (name, changed)
     assert set(PHYSICS_PRESETS["exact"]) <= set(PhysicsConfig.__dataclass_fields__)
 
 
@@ -74,3 +78,22 @@ def test_the_models_command_refuses_bad_rounds_in_one_line(capsys):
     assert cli.main(["models", "--rounds", "0"]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "--rounds" in error[0]
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_a_model_whose_worlds_fail_has_no_cost_and_a_failure_is_not_an_escape():
+    diverging = PhysicsConfig.preset("exact", solver_iterations=3, solver_tolerance=1e-4)   # its worlds diverge
+    costs = fidelity.model_costs({"exact": PhysicsConfig.preset("exact"), "diverging": diverging},
+                                 population=4, plays=100, rounds=1)          # they diverge after about 55 plays
+    assert costs["exact"]["worlds_failed"] is False and costs["exact"]["game_plays_per_s"] > 0
+    assert costs["diverging"]["worlds_failed"] is True and costs["diverging"]["game_plays_per_s"] is None
+    holds = {name: False for name in fidelity.BOUNDS}
+    failed = {name: None for name in fidelity.BOUNDS}
+    rows = [{"name": "diverging", "substeps": 10, "game_plays_per_s": None, "cost_ratio": None, "holds": False,
+             "bounds": {**failed, "capture_outcomes": {"kinematic": "captured", "physics": "failed"}, "holds": holds}},
+            {"name": "escaping", "substeps": 10, "game_plays_per_s": 5000.0, "cost_ratio": 1.2, "holds": False,
+             "bounds": {**failed, "capture_outcomes": {"kinematic": "captured", "physics": "escaped"}, "holds": holds}}]
+    lines = fidelity.table_markdown({"rows": rows, "reference": "exact"}).splitlines()
+    assert lines[2].startswith("| diverging | 10 | – (worlds failed) | – | failed ✗")
+    assert lines[2].endswith("| failed ✗ | no |")
+    assert lines[3].startswith("| escaping | 10 | 5,000 | 1.20 | failed ✗") and lines[3].endswith("| no capture ✗ | no |")

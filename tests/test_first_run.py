@@ -47,6 +47,8 @@ def test_a_failing_run_is_an_error_naming_it():
         first_run.measure(command=lambda out: [sys.executable, "-c", "import sys; sys.exit('boom')"])
     with pytest.raises(ValueError, match="scale must be one of"):
         first_run.measure("huge", command=lambda out: pytest.fail("ran with a bad scale"))
+    with pytest.raises(RuntimeError, match="wrote no compiled kernel"):     # a first run that compiled nothing
+        first_run.measure(command=lambda out: [sys.executable, "-c", "pass"])
 
 
 def test_the_command_is_the_readme_one():

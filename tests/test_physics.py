@@ -178,6 +178,8 @@ def test_with_friction_well_below_the_lateral_demand_the_car_slides_onto_the_fri
     assert speed == pytest.approx(3.0, rel=0.02)
     assert radius > 2.5 / math.tan(0.3)                    # far off the ideal 3.23 m
     assert 0.98 * limit_circle <= radius <= 1.15 * limit_circle
+    _, default_speed = circle_run(GameConfig(pursuer_speed=3.0), {"friction": 0.1}, 0.3, 400)
+    assert default_speed < 0.8 * 3.0                       # the 20 ms default is not for sliding (the README says so)
 
 
 def test_a_wheelbase_of_two_metres_turns_on_a_radius_of_two_over_tan_u():
@@ -509,22 +511,27 @@ def test_the_numpy_fallback_steps_as_the_kernels_where_they_agree(monkeypatch, b
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-def test_a_batch_pickled_before_the_kernels_layout_arrays_steps_like_a_fresh_one():
+@pytest.mark.parametrize("batch_size", [1, 2])
+def test_a_simulator_pickled_before_the_kernels_layout_arrays_steps_like_a_fresh_one(batch_size):
     import pickle
 
-    from pe_mujoco.core.physics import PhysicsSimulator
+    from pe_mujoco.core.physics import PhysicsSimulator, SingleWorldSimulator
     config = GameConfig()
-    game = BatchedGame(config, 2, "physics", simulator=PhysicsSimulator(config, 2))
-    game.reset(np.array([[3.0, 2.0], [-2.0, 5.0]]), max_plays=20)
+    kind = SingleWorldSimulator if batch_size == 1 else PhysicsSimulator
+    simulator = SingleWorldSimulator(config) if batch_size == 1 else PhysicsSimulator(config, 2)
+    starts = np.array([[3.0, 2.0], [-2.0, 5.0]])[:batch_size]
+    game = BatchedGame(config, batch_size, "physics", simulator=simulator)
+    game.reset(starts, max_plays=20)
     state = game.simulator.__getstate__()
     for name in ("_roots", "_ctrl_columns", "_geometry", "_speeds"):    # what an older release did not keep
         state.pop(name)
-    old = PhysicsSimulator.__new__(PhysicsSimulator)
+    old = kind.__new__(kind)
     old.__setstate__(pickle.loads(pickle.dumps(state)))
-    copy = BatchedGame(config, 2, "physics", simulator=old)
-    copy.reset(np.array([[3.0, 2.0], [-2.0, 5.0]]), max_plays=20)
+    copy = BatchedGame(config, batch_size, "physics", simulator=old)
+    copy.reset(starts, max_plays=20)
+    steering = [0.2, -0.1][:batch_size], [0.4, 0.3][:batch_size]
     for _ in range(5):
-        a, b = game.step([0.2, -0.1], [0.4, 0.3]), copy.step([0.2, -0.1], [0.4, 0.3])
+        a, b = game.step(*steering), copy.step(*steering)
         np.testing.assert_array_equal(a.observation.poses, b.observation.poses)
     game.close()
     copy.close()

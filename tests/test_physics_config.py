@@ -44,6 +44,8 @@ def test_a_preset_is_a_starting_point_for_other_options_and_unknown_presets_are_
         PhysicsConfig.preset("precise")
     with pytest.raises(ConfigError, match="physics.preset"):
         with_overrides(RunConfig(), {"physics.preset": "precise"})
+    with pytest.raises(ConfigError, match="physics.preset"):          # not a name at all: the same clear error
+        PhysicsConfig.coerce({"preset": ["exact"]})
 
 
 @pytest.mark.parametrize("name, value, allowed", [("cone", "round", "elliptic"), ("wheel_geometry", "box", "sphere"),

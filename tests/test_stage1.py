@@ -140,7 +140,14 @@ def test_stage1_is_seeded():
     np.testing.assert_array_equal(first.validation_scores, again.validation_scores)
 
 
-def test_validation_plays_each_distinct_pair_once_with_the_full_round_robins_result(rng):
+def test_validation_plays_each_distinct_pair_once_with_the_full_round_robins_result(rng, monkeypatch):
+    from pe_mujoco.learn import coevolution
+    played = []                                          # the size of each batch the selection plays
+
+    def counted(config, batch_size, *args, **kwargs):
+        played.append(batch_size)
+        return BatchedGame(config, batch_size, *args, **kwargs)
+    monkeypatch.setattr(coevolution, "BatchedGame", counted)
     game = GameConfig()
     ga = GAConfig(iterations=1, population=10, candidates=6, validation_starts=3, plays=200)
     pursuers = rng.uniform(*parameter_bounds(game.steer_limits[PURSUER]), (3, 21))[[0, 1, 0, 2, 1, 1, 2, 0, 0, 1]]
@@ -148,6 +155,8 @@ def test_validation_plays_each_distinct_pair_once_with_the_full_round_robins_res
     evaders[3] = evaders[1]
     fitness = capture_time_fitness(ga.plays * game.control_period)
     chosen, scores = select_controllers([pursuers, evaders], game, ga, fitness, (True, False))
+    # the first 6 pursuers hold 3 distinct rows, the first 6 evaders 5: 3 x 5 pairs from 3 starts, not 6 x 6 x 3
+    assert played == [3 * 5 * 3]
     # the round robin written out: candidate i against candidate j from every start, all k * k * starts games
     k, n = 6, 3
     batch = BatchedGame(game, k * k * n)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..core.config import EVADER, PURSUER, GameConfig, QLambdaConfig
 from ..core.game import Observation
-from .fuzzy import flc_output
+from .fuzzy import flc_output, parameter_bounds
 from .tabular import state_indices, states_per_axis
 
 
@@ -73,3 +73,11 @@ class FuzzyPolicy:
     def __call__(self, obs: Observation) -> np.ndarray:
         inputs = np.stack([obs.delta[:, self.role], obs.delta_rate[:, self.role]], axis=-1)
         return flc_output(self.params, inputs, self.steer_limit)
+
+
+def random_fuzzy_players(game: GameConfig, size: int, seed: int = 1) -> list[FuzzyPolicy]:
+    """[pursuer, evader]: `size` fuzzy controllers each, drawn uniformly within the parameter bounds
+    of each robot's steering limit by default_rng(seed) (pursuer first); the benchmarks' populations."""
+    rng = np.random.default_rng(seed)
+    return [FuzzyPolicy(role, rng.uniform(*parameter_bounds(game.steer_limits[role]), (size, 21)), game)
+            for role in (PURSUER, EVADER)]

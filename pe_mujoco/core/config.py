@@ -261,7 +261,7 @@ class PhysicsConfig:
     @classmethod
     def preset(cls, name: str, **changes) -> PhysicsConfig:
         """The named preset of :data:`PHYSICS_PRESETS` ("default" or "exact") with `changes` on top."""
-        if name not in PHYSICS_PRESETS:
+        if not isinstance(name, str) or name not in PHYSICS_PRESETS:
             raise ConfigError(f"physics.preset must be one of {list(PHYSICS_PRESETS)}, got {name!r}")
         return cls(**{**PHYSICS_PRESETS[name], **changes})
 

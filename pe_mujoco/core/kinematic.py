@@ -105,14 +105,5 @@ class KinematicSimulator:
     # loop) may run this simulator's periods without returning to Python.
     fused_kernels = True
 
-    def write_scene(self, model, data, b: int, steering) -> None:
-        """Pose both cars of the MuJoCo scene (models/) as game b, front wheels at the steering (2,)."""
-        from .scene import CarIndex
-        if getattr(self, "_scene_model", None) is not model:
-            self._scene_model, self._scene_cars = model, [CarIndex(model, role) for role in ("pursuer", "evader")]
-        for r, car in enumerate(self._scene_cars):
-            x, y, heading = self.poses[b, r]
-            car.write_pose(data.qpos, data.qvel, x, y, heading, self.config.speeds[r], steering[r])
-
     def close(self) -> None:
         pass

@@ -78,6 +78,11 @@ class _CarWorlds:
         self.steer_now = np.zeros((batch_size, 2))         # the steering u the servos are ramping through
         self._fraction = np.empty(batch_size)
 
+    def _reindex_if_older(self, state: dict) -> None:
+        """After __setstate__: a copy pickled before the kernels' layout arrays existed indexes its model anew."""
+        if "_geometry" not in state:
+            self._index_model()
+
     def _index_model(self) -> None:
         model = self.model
         self.cars = [CarIndex(model, role) for role in ROLES]
@@ -206,8 +211,7 @@ class PhysicsSimulator(_CarWorlds):
     def __setstate__(self, state: dict) -> None:
         world_state = state.pop("_world_state")
         self.__dict__.update(state)
-        if "_geometry" not in state:          # pickled before the kernels' layout arrays were indexed
-            self._index_model()
+        self._reindex_if_older(state)
         if world_state is None:
             self.worlds = None
             return
@@ -284,11 +288,6 @@ class PhysicsSimulator(_CarWorlds):
         # MuJoCo warns (and the batch stops the world) when its state blows up
         diverged = raised | (self.worlds.warning[rows, :, 1].sum(axis=1) > warnings_before)
         return self._finish(rows, start, track, diverged | ~finite, records.get("sensordata"))
-
-    def write_scene(self, model, data, b: int, steering) -> None:
-        """Copy world b's MuJoCo state into another MjData of the same scene (for rendering)."""
-        mujoco.mj_setState(model, data, self.worlds.state[b], BATCH_STATE)
-        mujoco.mj_forward(model, data)
 
     def close(self) -> None:
         self.worlds = None
@@ -494,6 +493,7 @@ class SingleWorldSimulator(_CarWorlds):
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self._reindex_if_older(state)
         self._hold_data()
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
@@ -612,15 +612,6 @@ class SingleWorldSimulator(_CarWorlds):
             poses[0, :, 2] = np.arctan2(scratch[[0, 2]], scratch[[1, 3]])
         fraction[0] = hit
         return poses, fraction
-
-    def write_scene(self, model, data, b: int, steering) -> None:
-        """Copy this world's state into another MjData of the same scene (for rendering)."""
-        if data is self.data:
-            return
-        state = np.empty(mujoco.mj_stateSize(self.model, BATCH_STATE))
-        mujoco.mj_getState(self.model, self.data, state, BATCH_STATE)
-        mujoco.mj_setState(model, data, state, BATCH_STATE)
-        mujoco.mj_forward(model, data)
 
     def close(self) -> None:
         pass

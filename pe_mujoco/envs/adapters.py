@@ -13,10 +13,9 @@ import os
 import numpy as np
 
 from ..core.config import ROLES, GameConfig
-from .chase import OBSERVATION_KEYS, observation_values
+from .chase import OBSERVATION_KEYS, OBSERVATION_SIZE, observation_values
 from .chase import load as load_chase
 
-OBSERVATION_SIZE = 8          # delta, delta_rate, distance, x, y, theta, opponent x, opponent y
 RELATIVE_OBSERVATION_SIZE = 4  # delta, delta_rate, distance, opponent heading relative to own
 OBSERVATIONS = ("absolute", "relative")
 STATE_SIZE = 11               # pursuer pose (3), evader pose (3), delta, delta_rate of each, distance
@@ -175,15 +174,9 @@ class ChaseAdapter:
         return spaces.Box(low.astype(self.dtype), high.astype(self.dtype), dtype=self.dtype)
 
     # -- conversions ---------------------------------------------------------------------------
-    def _observe(self, observations, role_index: int) -> np.ndarray:
-        """One agent's observation vector from the dm observation dicts (as :meth:`_observations`)."""
-        if self.observation_kind == "relative":
-            return relative(observations[role_index], observations[1 - role_index], self.dtype)
-        return flatten(observations[role_index], self.dtype)
-
     def _observations(self) -> tuple[np.ndarray, np.ndarray]:
         """Both agents' observation vectors, [pursuer, evader], straight from the game's arrays:
-        the values :meth:`_observe` makes of the dm observation dicts."""
+        the values :func:`flatten` / :func:`relative` make of the dm observation dicts."""
         values = observation_values(self.env.task.game)
         dtype = self.dtype
         if self.observation_kind == "relative":
@@ -191,13 +184,8 @@ class ChaseAdapter:
                     np.array([values[8], values[9], values[10], wrap_angle(values[5] - values[13])], dtype=dtype))
         return np.array(values[0:8], dtype=dtype), np.array(values[8:16], dtype=dtype)
 
-    def _steering(self, role: str, action) -> np.ndarray:
-        """An agent's action -> steering in rad (normalised actions scaled by the robot's limit)."""
-        array = check_action(role, action)
-        return array * self.limits[role] if self.normalize_actions else array
-
     def _steering_value(self, role: str, action) -> float:
-        """:meth:`_steering` as one float."""
+        """An agent's action -> steering in rad, one float (normalised actions scaled by the robot's limit)."""
         value = action_value(role, action)
         scale = self._scales[role]
         return value if scale is None else value * scale

@@ -21,7 +21,7 @@ from ..control.rollout import Rollout, play_games
 from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame
 from ..core.progress import progress_bar
-from .ga import next_generation
+from .ga import next_generation, parent_count
 
 # A fitness maps the iteration's rollout to (pursuer fitness (P,), evader fitness (P,)).
 Fitness = Callable[[Rollout], tuple[np.ndarray, np.ndarray]]
@@ -136,7 +136,7 @@ def candidate_count(config: GAConfig, population_sizes, ranked_rows: int | None 
 
 def parents_kept(config: GAConfig) -> int:
     """The ranked rows at the head of a final GA population (next_generation's parents)."""
-    return max(1, int(round(config.parent_fraction * config.population)))
+    return parent_count(config, config.population)
 
 
 def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

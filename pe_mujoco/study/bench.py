@@ -9,13 +9,13 @@ import time
 
 import numpy as np
 
-from ..control.fuzzy import parameter_bounds
-from ..control.policies import FuzzyPolicy
+from ..control.policies import random_fuzzy_players
 from ..control.rollout import play_games
-from ..core.config import EVADER, PURSUER, PhysicsConfig, RunConfig, with_overrides
+from ..core.config import PhysicsConfig, RunConfig, with_overrides
 from ..core.game import BatchedGame
 from ..learn import qlambda
 from . import driver, estimate
+from . import techniques as tech
 from .bench_envs import env_rates, format_env_rates
 from .report import PAPER
 
@@ -39,10 +39,8 @@ def warm_up(config: RunConfig) -> float:
 
 def rollout_rates(config: RunConfig, population: int, plays: int, repeats: int = 3) -> dict:
     """Closed-loop game-plays per second for a population of fuzzy controllers, fused and plain."""
-    rng = np.random.default_rng(1)
     game = BatchedGame(config.game, population, "kinematic", config.physics)
-    pursuer = FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(config.game.pursuer_steer_limit), (population, 21)), config.game)
-    evader = FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(config.game.evader_steer_limit), (population, 21)), config.game)
+    pursuer, evader = random_fuzzy_players(config.game, population)
     rates = {}
     for name, fused in (("fused", True), ("plain", False)):
         total, seconds = 0, 0.0
@@ -60,12 +58,10 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rou
     alternating measurements."""
     from mujoco import batch as mujoco_batch
     rates = {}
-    rng = np.random.default_rng(1)
     game = BatchedGame(config.game, population, "physics", config.physics)
     substeps = game.simulator.substeps
-    pursuer = FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(config.game.pursuer_steer_limit), (population, 21)), config.game)
-    evader = FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(config.game.evader_steer_limit), (population, 21)), config.game)
-    far = game.random_evader_starts(rng) * 0 + [1000.0, 0.0]          # no capture: every world runs every play
+    pursuer, evader = random_fuzzy_players(config.game, population)
+    far = np.tile([1000.0, 0.0], (population, 1))                      # no capture: every world runs every play
     worlds = mujoco_batch.Batch(game.simulator.model, nsim=population, nthread=game.simulator.threads)
     play_games(game, pursuer, evader, far, 5)                         # warm-up
     worlds.step(nstep=substeps)
@@ -119,18 +115,22 @@ def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> tuple[dic
     return times, StepCount.since(before)
 
 
-def physics_training_estimates(config: RunConfig) -> dict:
+def physics_training_estimates(config: RunConfig, open_loop_steps_per_s: float | None = None) -> dict:
     """Estimated seconds of each trainer in physics mode at the config's scale on every core (the
-    work of its configuration at the rates measured now, games ending as measured in whole studies)."""
+    work of its configuration at the rates measured now, games ending as measured in whole studies),
+    and their MuJoCo floors; `open_loop_steps_per_s`: the open-loop rate measured already (by
+    :func:`physics_rates`, on the same threads), else calibrated here."""
     import os
     physics = dataclasses.replace(config, mode="physics")
     threads = config.physics.threads or os.cpu_count() or 1
     rates = estimate.calibrate(physics, ("physics",), threads=threads)
+    if open_loop_steps_per_s is not None:
+        rates.open_loop_steps_per_s = float(open_loop_steps_per_s)
     fractions = estimate.PLAY_FRACTION.get(config.scale)
     work = {trainer: estimate.train_work(trainer, physics) for trainer in ("qlbgfc", "reward_ga")}
     return {"threads": threads, **{trainer: estimate.work_seconds(blocks, rates, fractions) for trainer, blocks in work.items()},
             "mujoco_floor": {trainer: estimate.mujoco_floor_seconds(blocks, rates, fractions) for trainer, blocks in work.items()},
-            "open_loop_steps_per_s": rates.open_loop_steps_per_s}
+            "open_loop_steps_per_s": rates.open_loop_steps_per_s, "rates": rates}
 
 
 def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
@@ -152,7 +152,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
             ("phase 2 stage 1: GA on MSE", t_stage1, PAPER["learning_time_min"]["stage1"]),
             ("  stage 1's validation choice", t_choice, None),
             ("phase 2 stage 2: closed-loop GA", t_stage2, PAPER["learning_time_min"]["stage2"]),
-            ("QLBGFC total (wall time)", t_phase1 + t_stage1 + t_choice + t_stage2, PAPER["qlbgfc_total_min"]),
+            ("QLBGFC total (wall time)", tech.qlbgfc_wall_s(times), PAPER["qlbgfc_total_min"]),
             ("reward-based GA", t_reward, PAPER["learning_time_min"]["reward_ga"])]
     print_fn(f"pe-mujoco bench: learning stages in kinematic mode, scale {config.scale}, seed {config.seed} "
              f"(numba compile/warm-up {compile_s:.1f} s, not counted)")
@@ -193,7 +193,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
                "stage1_validation_s": t_choice, "stage2_s": t_stage2, "reward_ga_s": t_reward,
                "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates, "physics": physics, "envs": envs}
     if config.mode == "physics":
-        estimates = physics_training_estimates(config)
+        estimates = physics_training_estimates(config, physics["open_loop_mujoco_steps_per_s"])
         floors = {k: estimate.format_duration(v) for k, v in estimates["mujoco_floor"].items()}
         print_fn(f"physics training at scale {config.scale}, estimated from rates measured now on "
                  f"{estimates['threads']} thread(s) (pe_mujoco.study.estimate): QLBGFC "
@@ -201,13 +201,11 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
                  f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min); their MuJoCo steps alone "
                  f"(open-loop mujoco.batch, {estimates['open_loop_steps_per_s']:,.0f} steps/s, Q(lambda) on one core) "
                  f"take {floors['qlbgfc']} and {floors['reward_ga']}")
-        figures["physics_training_estimate_s"] = estimates
+        figures["physics_training_estimate_s"] = {k: v for k, v in estimates.items() if k != "rates"}
         times, steps = physics_pipeline_time(config, quiet=quiet)
         choice = times.get("stage1_validation", 0.0)
-        total = times["phase1"] + times["stage1"] + choice + times["stage2"]
-        # its own MuJoCo steps at the open-loop rate: one world on one core, the batches on every thread
-        open_loop = estimates["open_loop_steps_per_s"]
-        floor = steps["single"] / (open_loop / estimates["threads"]) + steps["batched"] / open_loop
+        total = tech.qlbgfc_wall_s(times)
+        floor = estimate.steps_seconds(steps["single"], steps["batched"], estimates["rates"])    # its own steps
         in_mujoco = steps["single_s"] + steps["batched_s"]
         print_fn(f"QLBGFC in physics mode, scale {config.scale}: phase 1 {times['phase1']:.1f} s, stage 1 "
                  f"{times['stage1']:.1f} s (+ {choice:.1f} s validation choice), stage 2 {times['stage2']:.1f} s, "

@@ -260,12 +260,8 @@ def _best_seconds(run, repeats: int = 3) -> float:
 
 
 def _far_players(game_config, population: int, seed: int = 1):
-    from ..control.fuzzy import parameter_bounds
-    from ..control.policies import FuzzyPolicy
-    from ..core.config import EVADER, PURSUER
-    rng = np.random.default_rng(seed)
-    return [FuzzyPolicy(role, rng.uniform(*parameter_bounds(game_config.steer_limits[role]), (population, 21)), game_config)
-            for role in (PURSUER, EVADER)]
+    from ..control.policies import random_fuzzy_players
+    return random_fuzzy_players(game_config, population, seed)
 
 
 def _batched(config: RunConfig, mode: str, batch: int, plays: int, repeats: int) -> tuple[float, float, float]:
@@ -409,14 +405,21 @@ def mujoco_floor_seconds(blocks: list[Block], rates: Rates, fractions: dict | No
     `fractions`, else the upper bound's) at the open-loop rate, per core times `cores` (default
     the rate's threads), Q(lambda)'s sequential game on one core. 0 without physics work, NaN with
     physics work but no open-loop rate measured."""
-    per_core = rates.open_loop_steps_per_s / max(1, rates.threads)
-    cores = max(1, cores or rates.threads)
-    seconds = 0.0
+    single = batched = 0.0
     for block in blocks:
         steps = block.mujoco_steps * (1.0 if fractions is None else fraction_of(block, fractions))
-        if steps:
-            seconds += steps / (per_core if block.path == "phase1" else per_core * cores)
-    return seconds
+        if block.path == "phase1":
+            single += steps
+        else:
+            batched += steps
+    return steps_seconds(single, batched, rates, cores=cores) if single or batched else 0.0
+
+
+def steps_seconds(single: float, batched: float, rates: Rates, *, cores: int | None = None) -> float:
+    """Seconds of `single` MuJoCo steps of one world (sequential, on one core) and `batched` ones
+    (shared over `cores`, default the rate's threads) at the open-loop rate of `rates`."""
+    per_core = rates.open_loop_steps_per_s / max(1, rates.threads)
+    return single / per_core + batched / (per_core * max(1, cores or rates.threads))
 
 
 def study_floor_seconds(jobs: list[list[Block]], rates: Rates, fractions: dict, *, cores: int, threads: int) -> float:
@@ -631,5 +634,6 @@ def study_estimate(train, evaluate, *, workers: int, threads: int, cores: int | 
 
 __all__ = ["Block", "Estimate", "FUZZY_TECHNIQUES", "JobEstimate", "PATHS", "PLAY_FRACTION", "REPORT_S", "Rates",
            "WORKER_START_S", "block_seconds", "calibrate", "eval_work", "format_duration", "job_label", "job_work",
-           "makespan", "mujoco_floor_seconds", "phase_seconds", "study_estimate", "study_floor_seconds", "train_work",
+           "makespan", "mujoco_floor_seconds", "phase_seconds", "study_estimate", "steps_seconds", "study_floor_seconds",
+           "train_work",
            "work_seconds"]

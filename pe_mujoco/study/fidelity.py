@@ -26,8 +26,7 @@ import warnings
 
 import numpy as np
 
-from ..control.fuzzy import parameter_bounds
-from ..control.policies import ClassicalPolicy, FuzzyPolicy
+from ..control.policies import ClassicalPolicy, random_fuzzy_players
 from ..control.rollout import play_games
 from ..core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame
@@ -103,9 +102,11 @@ def open_loop_gaps(game_config: GameConfig, physics: PhysicsConfig, sequences: i
     return np.where(failed | ~np.isfinite(gaps), math.inf, gaps)
 
 
-def classical_capture_times(game_config: GameConfig, physics: PhysicsConfig, plays: int = 6000) -> dict:
+def classical_capture_times(game_config: GameConfig, physics: PhysicsConfig, plays: int = 6000,
+                            outcomes: dict | None = None) -> dict:
     """Capture time (s) of the classical pursuer against the classical evader from the evaluation
-    start in each mode (NaN: no capture or a failure)."""
+    start in each mode (NaN: no capture or a failure); `outcomes`, if given, receives each mode's
+    "captured", "escaped" or "failed"."""
     times = {}
     for mode in ("kinematic", "physics"):
         game = BatchedGame(game_config, 1, mode, physics)
@@ -115,6 +116,8 @@ def classical_capture_times(game_config: GameConfig, physics: PhysicsConfig, pla
         finally:
             game.close()
         times[mode] = float(rollout.capture_time[0]) if rollout.captured[0] else math.nan
+        if outcomes is not None:
+            outcomes[mode] = rollout.outcomes()[0]
     return times
 
 
@@ -123,14 +126,15 @@ def measure_fidelity(physics: PhysicsConfig | dict | None = None, game_config: G
     physics = PhysicsConfig.coerce(physics)
     game_config = game_config or GameConfig()
     radius, full_lock = _circle_errors(game_config, physics)
-    times = classical_capture_times(game_config, physics)
+    outcomes: dict = {}
+    times = classical_capture_times(game_config, physics, outcomes=outcomes)
     capture = abs(times["physics"] - times["kinematic"])
     gaps = open_loop_gaps(game_config, physics)
     values = {"radius": radius, "full_lock": full_lock, "open_loop": float(np.median(gaps)),
               "capture": capture if math.isfinite(capture) else math.inf}
     p90 = float(np.quantile(gaps, 0.9)) if np.isfinite(gaps).all() else math.inf
     return {**values, "open_loop_sequence_0": float(gaps[0]), "open_loop_p90": p90,
-            "capture_times": times, "holds": {name: bool(values[name] <= BOUNDS[name]) for name in BOUNDS}}
+            "capture_times": times, "capture_outcomes": outcomes, "holds": {name: bool(values[name] <= BOUNDS[name]) for name in BOUNDS}}
 
 
 def point_bounds(game_config: GameConfig, physics: PhysicsConfig) -> dict:
@@ -153,21 +157,18 @@ def _json_ready(measured: dict) -> dict:
     return clean(measured)
 
 
-def _population(game_config: GameConfig, size: int, seed: int = 1):
-    rng = np.random.default_rng(seed)
-    return [FuzzyPolicy(role, rng.uniform(*parameter_bounds(limit), (size, 21)), game_config)
-            for role, limit in ((PURSUER, game_config.pursuer_steer_limit), (EVADER, game_config.evader_steer_limit))]
-
-
 def model_costs(models: dict[str, PhysicsConfig], game_config: GameConfig | None = None, *, population: int = 100,
                 plays: int = 30, rounds: int = 3) -> dict[str, dict]:
-    """{name: {"game_plays_per_s", "sim_s_per_s", "mujoco_steps_per_s", "substeps"}} of each model: the
-    closed loop of `population` fuzzy games, medians of `rounds` measurements taken in turn."""
+    """{name: {"game_plays_per_s", "sim_s_per_s", "mujoco_steps_per_s", "substeps", "worlds_failed"}} of
+    each model: the closed loop of `population` fuzzy games, medians of `rounds` measurements taken
+    in turn. A model with a failed world has no cost (its rates are None, worlds_failed True): a
+    diverged world stops early, and its plays per second would measure the failure, not the model."""
     game_config = game_config or GameConfig()
-    pursuer, evader = _population(game_config, population)
+    pursuer, evader = random_fuzzy_players(game_config, population)
     far = np.tile([1000.0, 0.0], (population, 1))                  # no capture: every world plays every period
     games = {name: BatchedGame(game_config, population, "physics", physics) for name, physics in models.items()}
     rates: dict[str, list[float]] = {name: [] for name in models}
+    failed = dict.fromkeys(models, False)
     try:
         for game in games.values():
             play_games(game, pursuer, evader, far, 3)               # warm-up
@@ -176,15 +177,21 @@ def model_costs(models: dict[str, PhysicsConfig], game_config: GameConfig | None
                 start = time.perf_counter()
                 rollout = play_games(game, pursuer, evader, far, plays)
                 rates[name].append(float(rollout.plays.sum()) / (time.perf_counter() - start))
+                failed[name] = failed[name] or bool(rollout.failed.any())
     finally:
         substeps = {name: game.simulator.substeps for name, game in games.items()}
         for game in games.values():
             game.close()
     out = {}
     for name, samples in rates.items():
+        if failed[name]:
+            out[name] = {"game_plays_per_s": None, "sim_s_per_s": None, "mujoco_steps_per_s": None,
+                         "substeps": substeps[name], "worlds_failed": True}
+            continue
         plays_per_s = float(np.median(samples))
         out[name] = {"game_plays_per_s": plays_per_s, "sim_s_per_s": plays_per_s * game_config.control_period,
-                     "mujoco_steps_per_s": plays_per_s * substeps[name], "substeps": substeps[name]}
+                     "mujoco_steps_per_s": plays_per_s * substeps[name], "substeps": substeps[name],
+                     "worlds_failed": False}
     return out
 
 
@@ -228,8 +235,9 @@ def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: Gam
     rows = []
     for name, physics in models.items():
         bounds = measured[name]
+        here, there = costs[name]["game_plays_per_s"], costs[reference]["game_plays_per_s"]
         rows.append({"name": name, "physics": dataclasses.asdict(physics), **costs[name],
-                     "cost_ratio": costs[reference]["game_plays_per_s"] / costs[name]["game_plays_per_s"],
+                     "cost_ratio": None if here is None or there is None else there / here,
                      "bounds": bounds, "holds": all(bounds["holds"].values())})
     return {"rows": rows, "reference": reference, "bounds": BOUNDS}
 
@@ -238,13 +246,23 @@ def table_markdown(table: dict) -> str:
     """The table as markdown: cost (relative time per simulated second, 1 = the first row) and bounds."""
     def cell(bounds: dict, name: str) -> str:
         value = bounds[name]
-        text = "failed" if value is None else (f"{value:.2%}" if name in ("radius", "full_lock") else f"{value:.2f}")
+        if value is None:       # no value: a failed world, or (capture) no capture within the game
+            escaped = name == "capture" and "failed" not in bounds.get("capture_outcomes", {}).values()
+            text = "no capture" if escaped else "failed"
+        else:
+            text = f"{value:.2%}" if name in ("radius", "full_lock") else f"{value:.2f}"
         return f"{text} {'✓' if bounds['holds'][name] else '✗'}"
+
+    def cost(row: dict) -> str:
+        if row["game_plays_per_s"] is None:
+            return "– (worlds failed) | –"
+        ratio = "–" if row["cost_ratio"] is None else f"{row['cost_ratio']:.2f}"
+        return f"{row['game_plays_per_s']:,.0f} | {ratio}"
     lines = [f"| model | MuJoCo steps per period | game-plays/s | time vs `{table['reference']}` | radius (≤ 1%) | "
              "full lock (≤ 2%) | open loop, median of 64 [m] (≤ 0.4) | classical capture [s] (≤ 1) | all bounds |",
              "|---|---|---|---|---|---|---|---|---|"]
     for row in table["rows"]:
         b = row["bounds"]
-        lines.append(f"| {row['name']} | {row['substeps']} | {row['game_plays_per_s']:,.0f} | {row['cost_ratio']:.2f} | "
+        lines.append(f"| {row['name']} | {row['substeps']} | {cost(row)} | "
                      + " | ".join(cell(b, name) for name in BOUNDS) + f" | {'yes' if row['holds'] else 'no'} |")
     return "\n".join(lines) + "\n"

@@ -74,6 +74,9 @@ def measure(scale: str = "paper", *, extra: tuple[str, ...] = (), command=None, 
             times.append(seconds)
             if run == "first":
                 kernels = sum(1 for _ in cache.rglob("*.nbi"))
+                if kernels == 0:      # nothing compiled into the empty cache: the ratio would not be a first run's
+                    raise RuntimeError(f"the first run wrote no compiled kernel into NUMBA_CACHE_DIR ({cache}): "
+                                       "numba did not use it, so the two runs cannot be told apart")
     first, second = times
     return {"first_s": first, "second_s": second, "ratio": first / second, "target_ratio": TARGET_RATIO,
             "scale": scale, "command": shown, "kernels_cached": kernels}

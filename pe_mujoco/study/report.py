@@ -392,7 +392,7 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
     times = results["learning_time_s"]
     capture = results["capture_time_s"]
     # wall time: stage 1's validation choice (not in the paper, nor in its stage 1 time) counts too
-    qlbgfc_total = times["phase1"] + times["stage1"] + times.get("stage1_validation", 0.0) + times["stage2"]
+    qlbgfc_total = tech.qlbgfc_wall_s(times)
     gaps = results["path_gap_to_classical_m"]
     closest = min(gaps, key=gaps.get)
     lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", ""]

@@ -125,6 +125,12 @@ def plays_key(key: str) -> str:
     return f"{key}.plays"
 
 
+def qlbgfc_wall_s(times: dict) -> float:
+    """QLBGFC's wall time from its learning_time_s: phase1 + stage1 + stage1_validation + stage2 (a
+    record without the validation choice, from before it was timed apart, counts it as 0)."""
+    return times["phase1"] + times["stage1"] + times.get("stage1_validation", 0.0) + times["stage2"]
+
+
 __all__ = ["COLORS", "LABELS", "LEARNED", "NAMES", "PROVIDES", "TECHNIQUES", "TRAINERS", "Technique", "check",
            "controller_key", "evaluated_key", "matchup_key", "parse_controller_key", "parse_matchup_key", "plays_key",
-           "rng", "trainer_of", "trainers_for"]
+           "qlbgfc_wall_s", "rng", "trainer_of", "trainers_for"]
