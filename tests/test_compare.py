@@ -184,3 +184,17 @@ def test_cli_compare_in_both_modes_at_a_tiny_scale(tmp_path):
     assert redraw.returncode == 0, redraw.stderr
     assert (tmp_path / "report.md").read_text().startswith("# Ideal vs physics")
     assert (tmp_path / "figures" / "cross_play.png").is_file()
+
+
+def test_a_capture_rate_comes_with_its_interval_over_the_seeds():
+    from pe_mujoco.study.compare import _capture_summary
+    nan = float("nan")
+    runs = [{"self_play": {"qlbgfc@kinematic": [1.0, nan, 2.0]}},                    # seed 0: 2 of 3 captured
+            {"self_play": {"qlbgfc@kinematic": [nan, nan, nan, 3.0]},                # seed 1: 1 of 3 (one failed)
+             "failed": {"qlbgfc@kinematic": [False, True, False, False]}}]
+    entry = _capture_summary(runs, "self_play", "qlbgfc@kinematic")
+    assert (entry["captured"], entry["escaped"], entry["failed"], entry["rate"]) == (3, 3, 1, 0.5)
+    over = entry["rate_over_seeds"]
+    # mean of 2/3 and 1/3; half-width t(0.975, 1 dof) = 12.706 x sample std (1/3 / sqrt 2) / sqrt 2
+    assert over["n"] == 2 and over["mean"] == pytest.approx(0.5)
+    assert over["half_width"] == pytest.approx(12.7062 * (1 / 3) / 2, rel=1e-4)

@@ -43,6 +43,14 @@ def _fmt_rate(entry) -> str:
     return "–" if entry["rate"] is None else f"{entry['rate']:.0%}"
 
 
+def _fmt_seed_rate(entry) -> str:
+    """The mean of the seeds' own capture rates ± its 95% t half-width ("–" for a study of one seed)."""
+    over = entry.get("rate_over_seeds")          # (results of an earlier release lack it)
+    if not over or over["mean"] is None:
+        return "–"
+    return f"{over['mean']:.0%}" + ("" if over["half_width"] is None else f" ± {over['half_width']:.0%}")
+
+
 def _fmt_time(entry) -> str:
     ct = entry["capture_time_s"]
     if ct["mean"] is None:
@@ -183,13 +191,14 @@ def report_markdown(results: dict) -> str:
     n_starts = len(results["starts"])
     lines = [f"# Ideal vs physics: {results['seeds']} seeds x {n_starts} starts, scale `{results['scale']}`", "",
              f"Horizon {results['horizon_s']:.0f} s per game. Capture time: mean ± 95% CI (Student t) over the captured "
-             "games of all seeds and starts; rate: captured / games. Gap: mean capture time minus the classical "
+             "games of all seeds and starts; rate: captured / games of all seeds and starts, and over seeds: the mean of "
+             "each seed's own rate ± its 95% CI (Student t over the seeds). Gap: mean capture time minus the classical "
              "strategy's in the same evaluation mode. A failed game (diverged physics) is neither a capture nor an "
              "escape: it is counted apart and left out of the rate.", "", "## Reading", ""]
     lines += reading(results)
     lines += ["", "## Capture rate and time", "",
-              "| technique | trained in | evaluated in | capture rate | capture time (s) | gap to classical (s) | failed |",
-              "|---|---|---|---|---|---|---|"]
+              "| technique | trained in | evaluated in | capture rate | over seeds | capture time (s) | gap to classical (s) | failed |",
+              "|---|---|---|---|---|---|---|---|"]
     for technique in techniques:
         for train_mode in ([None] if technique == "classical" else modes):
             for eval_mode in modes:
@@ -197,7 +206,8 @@ def report_markdown(results: dict) -> str:
                 gap = entry["gap_to_classical_s"]
                 rate = _fmt_rate(entry)
                 lines.append(f"| {LABELS[technique]} | {train_mode or '–'} | {eval_mode} | {rate} ({entry['captured']}/{entry['games']}) "
-                             f"| {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} | {entry.get('failed', 0)} |")
+                             f"| {_fmt_seed_rate(entry)} | {_fmt_time(entry)} | {'–' if gap is None else f'{gap:+.1f}'} "
+                             f"| {entry.get('failed', 0)} |")
     if results["divergence"]:
         first, second = results["modes"][:2]
         lines += ["", f"## {first.capitalize()} vs {second} trajectories of the same controllers", "",
