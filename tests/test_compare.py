@@ -198,3 +198,4 @@ def test_a_capture_rate_comes_with_its_interval_over_the_seeds():
     # mean of 2/3 and 1/3; half-width t(0.975, 1 dof) = 12.706 x sample std (1/3 / sqrt 2) / sqrt 2
     assert over["n"] == 2 and over["mean"] == pytest.approx(0.5)
     assert over["half_width"] == pytest.approx(12.7062 * (1 / 3) / 2, rel=1e-4)
+    assert entry["captured_per_seed"] == [2, 1]

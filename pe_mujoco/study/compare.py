@@ -211,14 +211,16 @@ def divergence_between(first_files, second_files, keys) -> dict:
 
 def _capture_summary(runs: list[dict], table: str, key: str) -> dict:
     """Capture rate (failed games apart) and capture time over the runs' games of `key` in `table`,
-    and "rate_over_seeds": the mean and 95% t-interval of the runs' (one per seed) own rates."""
+    "rate_over_seeds": the mean and 95% t-interval of the runs' (one per seed) own rates, and
+    "captured_per_seed": each run's captures."""
     per_run = [(np.asarray(r[table][key], dtype=float),
                 np.asarray(r.get("failed", {}).get(key, np.zeros(len(r[table][key]), dtype=bool)), dtype=bool)) for r in runs]
     times = np.concatenate([t for t, _ in per_run])
     failed = np.concatenate([f for _, f in per_run])
-    seed_rates = [stats.capture_rate(t, f)["rate"] for t, f in per_run]
+    per_seed = [stats.capture_rate(t, f) for t, f in per_run]
     return {**stats.capture_rate(times, failed), "capture_time_s": stats.mean_ci(times[~failed]),
-            "rate_over_seeds": stats.mean_ci([np.nan if rate is None else rate for rate in seed_rates])}
+            "rate_over_seeds": stats.mean_ci([np.nan if c["rate"] is None else c["rate"] for c in per_seed]),
+            "captured_per_seed": [c["captured"] for c in per_seed]}
 
 
 def controller_keys(techniques, train_modes) -> list[str]:

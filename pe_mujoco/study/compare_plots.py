@@ -44,11 +44,19 @@ def _fmt_rate(entry) -> str:
 
 
 def _fmt_seed_rate(entry) -> str:
-    """The mean of the seeds' own capture rates ± its 95% t half-width ("–" for a study of one seed)."""
-    over = entry.get("rate_over_seeds")          # (results of an earlier release lack it)
+    """The mean of the seeds' own capture rates ± its 95% t half-width, and each seed's captures
+    ("–" where a result of an earlier release lacks them)."""
+    over = entry.get("rate_over_seeds")
     if not over or over["mean"] is None:
         return "–"
-    return f"{over['mean']:.0%}" + ("" if over["half_width"] is None else f" ± {over['half_width']:.0%}")
+    text = f"{over['mean']:.0%}" + ("" if over["half_width"] is None else f" ± {over['half_width']:.0%}")
+    return text + f" ({', '.join(str(c) for c in entry['captured_per_seed'])})"
+
+
+def _per_seed(entry) -> str:
+    """ " (captures per seed: 25, 0, 10)" for a study of several seeds, else nothing."""
+    counts = entry.get("captured_per_seed") or []
+    return f" (per seed {', '.join(str(c) for c in counts)})" if len(counts) > 1 else ""
 
 
 def _fmt_time(entry) -> str:
@@ -192,7 +200,8 @@ def report_markdown(results: dict) -> str:
     lines = [f"# Ideal vs physics: {results['seeds']} seeds x {n_starts} starts, scale `{results['scale']}`", "",
              f"Horizon {results['horizon_s']:.0f} s per game. Capture time: mean ± 95% CI (Student t) over the captured "
              "games of all seeds and starts; rate: captured / games of all seeds and starts, and over seeds: the mean of "
-             "each seed's own rate ± its 95% CI (Student t over the seeds). Gap: mean capture time minus the classical "
+             "each seed's own rate ± its 95% CI (Student t over the seeds), with each seed's captures. "
+             "Gap: mean capture time minus the classical "
              "strategy's in the same evaluation mode. A failed game (diverged physics) is neither a capture nor an "
              "escape: it is counted apart and left out of the rate.", "", "## Reading", ""]
     lines += reading(results)
@@ -222,7 +231,7 @@ def report_markdown(results: dict) -> str:
                   "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in techniques) + " |", "|---" * (len(techniques) + 1) + "|"]
         for p in techniques:
             cells = [_matchup(results, eval_mode, p, e) for e in techniques]
-            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{_fmt_rate(c)}, {_fmt_time(c)} s" for c in cells) + " |")
+            lines.append(f"| {LABELS[p]} | " + " | ".join(f"{_fmt_rate(c)}, {_fmt_time(c)} s{_per_seed(c)}" for c in cells) + " |")
     lines += ["", "## Learning time per job (s, mean ± 95% CI over seeds)", "", "| training | mode | stage | time |",
               "|---|---|---|---|"]
     for key, stages in results["learning_time_s"].items():
