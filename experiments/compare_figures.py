@@ -1,6 +1,6 @@
 """Redraw a comparison study's figures and report from its results.json and paths.npz, without
 retraining (a folder written by `pe-mujoco compare` or `pe-mujoco sweep`; keys as in
-pe_mujoco.study.techniques).
+pe_mujoco.study.pipeline.techniques).
 
     python experiments/compare_figures.py runs/compare
 """
@@ -8,7 +8,7 @@ import argparse
 from pathlib import Path
 
 from pe_mujoco.core import files as storage
-from pe_mujoco.study import compare_plots
+from pe_mujoco.study.reports import compare as compare_plots
 
 
 def main() -> None:

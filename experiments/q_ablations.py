@@ -8,14 +8,14 @@ differences) -- and each seed, train QLBGFC (phase 1, stages 1 and 2; the same r
     q          per robot: N_eff = final ||Q||_1 / max|Q| over training (and over the final table's
                own max|Q|), the final Q range, the range over training, the final ||Q||_1, and the
                shape of the ||Q||_1 curve (share of rising steps, the episode it levels off at, its
-               peak over its final value, samples) -- pe_mujoco.study.report.q_statistics
-    heldout    on the 200 held-out starts of pe_mujoco.study.seeds (the same for every reading and
+               peak over its final value, samples) -- pe_mujoco.study.reports.reproduce.q_statistics
+    heldout    on the 200 held-out starts of pe_mujoco.study.studies.seeds (the same for every reading and
                seed): QLBGFC's pursuer against the classical evader and the classical pursuer
                against QLBGFC's evader (capture rate, mean capture time)
 
 Writes OUT/summary.json (per seed and aggregate: mean, 95% interval, min, max over seeds),
-OUT/summary.md (the table and findings of pe_mujoco.study.report.q_ablation_markdown) and
-OUT/digest.json (the figures report.md cites: pe_mujoco.study.report.Q_ABLATIONS, pasted from it).
+OUT/summary.md (the table and findings of pe_mujoco.study.reports.reproduce.q_ablation_markdown) and
+OUT/digest.json (the figures report.md cites: pe_mujoco.study.reports.reproduce.Q_ABLATIONS, pasted from it).
 
     python experiments/q_ablations.py --out runs/q_ablations --seeds 5            # paper scale, kinematic
     python experiments/q_ablations.py --out /tmp/qa --seeds 2 --scale quick
@@ -26,9 +26,11 @@ from pathlib import Path
 
 from pe_mujoco.core import files as storage
 from pe_mujoco.core.config import preset, with_overrides
-from pe_mujoco.study import driver, report, stats
-from pe_mujoco.study import techniques as tech
-from pe_mujoco.study.seeds import HELDOUT_STARTS, HeldoutGames, heldout_starts, outcome
+from pe_mujoco.study import metrics as stats
+from pe_mujoco.study.pipeline import driver
+from pe_mujoco.study.pipeline import techniques as tech
+from pe_mujoco.study.reports import reproduce as report
+from pe_mujoco.study.studies.seeds import HELDOUT_STARTS, HeldoutGames, heldout_starts, outcome
 
 MATCHUPS = (("qlbgfc", "classical"), ("classical", "qlbgfc"))
 ROLES = ("pursuer", "evader")

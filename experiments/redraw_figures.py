@@ -9,7 +9,8 @@ import numpy as np
 
 from pe_mujoco.core import files as storage
 from pe_mujoco.core.config import ROLES, RunConfig
-from pe_mujoco.study import figures, report
+from pe_mujoco.study.reports import figures
+from pe_mujoco.study.reports import reproduce as report
 
 
 def main() -> None:

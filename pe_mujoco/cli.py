@@ -6,7 +6,7 @@ more `@subcommand(...)`-decorated function.
 Errors a user can cause, and OS errors a user can fix (permission denied, a full disk, a file
 where a folder should be...), print exactly one line on stderr and exit with status 2, from every
 subcommand; no traceback (PE_MUJOCO_DEBUG=1 shows it). Arguments are validated before any work
-(see pe_mujoco.study.validation); `args.given` holds the options given on the command line
+(see pe_mujoco.study.runs.validation); `args.given` holds the options given on the command line
 (not defaulted), so --resume can refuse flags that differ from the saved configuration.
 """
 from __future__ import annotations
@@ -86,7 +86,7 @@ def _video_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _video_settings(args) -> dict:
-    from .study.validation import check_video
+    from .study.runs.validation import check_video
     return check_video(dict(camera=args.camera, quality=args.quality, fps=args.fps, width=args.width,
                             height=args.height, max_seconds=args.video_seconds))
 
@@ -97,7 +97,7 @@ def _log(args):
 
 def _config(args, scale: str):
     from .core.config import preset
-    from .study.validation import apply_overrides
+    from .study.runs.validation import apply_overrides
     return apply_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides))
 
 
@@ -111,9 +111,9 @@ def _reproduce_config(args):
     if not args.resume:
         return _config(args, args.scale)
     from .core.config import ConfigError
-    from .study import outdir
-    from .study.reproduce import resume_config
-    from .study.validation import apply_overrides
+    from .study.runs import outdir
+    from .study.runs.validation import apply_overrides
+    from .study.studies.reproduce import resume_config
     saved = resume_config(Path(args.out))
     given = {flag: getattr(args, name) for flag, name in (("--seed", "seed"), ("--mode", "mode"), ("--scale", "scale"))
              if name in _given(args)}
@@ -153,8 +153,8 @@ def cmd_reproduce(args) -> int:
         raise ValueError("--jobs, --backend and --address go with --seeds")
     config = _reproduce_config(args)                      # validated before any work
     video = _reproduce_video(args)
-    from .study import techniques as tech
-    from .study.reproduce import run
+    from .study.pipeline import techniques as tech
+    from .study.studies.reproduce import run
     results = run(config, Path(args.out), quiet=args.quiet, log=_log(args), video=video, resume=args.resume)
     times = results["learning_time_s"]
     failures = results.get("failures", {})
@@ -181,9 +181,9 @@ def _reproduce_video(args) -> dict | None:
 
 
 def _reproduce_seeds(args) -> int:
-    """reproduce --seeds K: seeds 0 ... K-1 as jobs (pe_mujoco.study.seeds), then the summary."""
-    from .study import seeds
-    from .study.validation import check_jobs, check_seeds
+    """reproduce --seeds K: seeds 0 ... K-1 as jobs (pe_mujoco.study.studies.seeds), then the summary."""
+    from .study.runs.validation import check_jobs, check_seeds
+    from .study.studies import seeds
     check_seeds(args.seeds)
     if args.jobs is not None:
         check_jobs(args.jobs)
@@ -226,7 +226,8 @@ def _play_arguments(parser) -> None:
             arguments=_play_arguments)
 def cmd_play(args) -> int:
     from .core.config import RunConfig
-    from .study import outdir, play, validation
+    from .study.runs import outdir, validation
+    from .study.studies import play
     validation.check_plays("--max-plays", args.max_plays)
     validation.check_start(args.start)
     if args.out:
@@ -293,7 +294,7 @@ def _comma_list(name: str, allowed):
 def _study_arguments(out_default: str):
     def add(parser) -> None:
         from .core.config import MODES
-        from .study.techniques import LEARNED
+        from .study.pipeline.techniques import LEARNED
         _common(parser, out_default=out_default, study=True)
         parser.add_argument("--seeds", type=int, default=5, help="seeds per technique and mode (default 5)")
         parser.add_argument("--techniques", type=_comma_list("--techniques", LEARNED), default=list(LEARNED),
@@ -314,15 +315,15 @@ def _study_arguments(out_default: str):
 
 def cmd_compare(args) -> int:
     from .core.config import ConfigError, preset
-    from .study.compare import run
-    from .study.compare_plots import reading
+    from .study.reports.compare import reading
+    from .study.studies.compare import run
     if args.seed is not None:
         raise ConfigError(f"{args.command} has no --seed: --seeds N runs seeds 0..N-1 (got --seed {args.seed})")
     if args.mode is not None:
         raise ConfigError(f"{args.command} has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
     preset(args.scale)                                    # validates the scale before any work
     if args.dry_run:
-        from .study.compare import dry_run
+        from .study.studies.compare import dry_run
         estimate = dry_run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
                            backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
                            overrides=dict(args.overrides), resume=args.resume)
@@ -371,7 +372,7 @@ def cmd_bench(args) -> int:
         gl.configure("auto")
     except gl.RenderingUnavailable:
         pass                                # bench reports rendering as not measured
-    from .study.bench import run_bench
+    from .study.bench.speed import run_bench
     run_bench(_config(args, args.scale), quiet=args.quiet)
     return 0
 
@@ -379,7 +380,7 @@ def cmd_bench(args) -> int:
 def _bench_first_run(args) -> int:
     """bench --first-run: the README's main command twice, the first time compiling numba's kernels."""
     from .core.config import preset
-    from .study import first_run
+    from .study.bench import first_run
     extra = [flag for flag, name in (("--seed", "seed"), ("--mode", "mode"), ("--set", "overrides"), ("--out", "out"))
              if name in _given(args)]
     if extra:
@@ -405,7 +406,8 @@ def cmd_models(args) -> int:
     import platform
 
     from .core import files as storage
-    from .study import fidelity, outdir
+    from .study.runs import outdir
+    from .study.studies import fidelity
     if not isinstance(args.rounds, int) or not 1 <= args.rounds <= 100:
         raise ValueError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
     out = outdir.check_folder(args.out) if args.out else None
@@ -429,7 +431,7 @@ def cmd_models(args) -> int:
 
 # --- regimes --------------------------------------------------------------------------------------
 def _grid_item(text: str):
-    from .study.regimes import parse_grid_item
+    from .study.studies.regimes import parse_grid_item
     try:
         return parse_grid_item(text)
     except ValueError as error:
@@ -453,8 +455,8 @@ def _regimes_arguments(parser) -> None:
 
 
 def cmd_regimes(args) -> int:
-    from .study import jobs as job_runner
-    from .study.regimes import point_reading, run
+    from .study.runs import jobs as job_runner
+    from .study.studies.regimes import point_reading, run
     if "mode" in _given(args):
         raise ValueError("regimes plays every grid point in both modes (and trains in kinematic mode): drop --mode")
     submit = job_runner.submitter(args.backend, args.address, quiet=args.quiet)

@@ -136,7 +136,7 @@ def test_each_option_changes_what_is_learned():
 
 
 def test_the_curve_shape_of_a_rise_that_levels_off_and_of_an_early_peak():
-    from pe_mujoco.study.report import q_curve_shape
+    from pe_mujoco.study.reports.reproduce import q_curve_shape
     rise = np.concatenate([np.linspace(0.0, 10.0, 11)[1:], np.full(20, 10.0)])    # 1 ... 10, then flat
     shape = q_curve_shape(rise)
     assert shape["rising_share"] == 1.0 and shape["peak_over_final"] == 1.0
@@ -147,7 +147,7 @@ def test_the_curve_shape_of_a_rise_that_levels_off_and_of_an_early_peak():
 
 
 def test_n_eff_is_the_final_l1_norm_over_the_largest_value_over_training():
-    from pe_mujoco.study.report import q_statistics
+    from pe_mujoco.study.reports.reproduce import q_statistics
     q_norm = np.array([[4.0, 1.0], [30.0, 6.0]])
     q_min = np.array([[-3.0, -0.5], [-1.0, -0.2]])
     q_max = np.array([[1.0, 0.1], [2.0, 0.3]])
@@ -158,7 +158,7 @@ def test_n_eff_is_the_final_l1_norm_over_the_largest_value_over_training():
 
 
 def test_the_report_names_this_runs_reading_and_the_measured_comparison():
-    from pe_mujoco.study import report
+    from pe_mujoco.study.reports import reproduce as report
     text = "\n".join(report.q_ablation_lines(preset("paper")))
     assert "This run's reading: **episode/paper** (the paper's, the default)" in text
     for alpha_schedule, reward in report.Q_READINGS:

@@ -10,8 +10,11 @@ import numpy as np
 import pytest
 
 from pe_mujoco.core.files import jsonable
-from pe_mujoco.study import compare, driver, jobs, stats
-from pe_mujoco.study import techniques as tech
+from pe_mujoco.study import metrics as stats
+from pe_mujoco.study.pipeline import driver
+from pe_mujoco.study.pipeline import techniques as tech
+from pe_mujoco.study.runs import jobs
+from pe_mujoco.study.studies import compare
 
 TINY = {"qlambda.episodes": 6, "qlambda.max_plays": 200, "stage1.iterations": 4, "stage1.population": 8, "stage1.plays": 80,
         "stage2.iterations": 2, "stage2.population": 6, "stage2.plays": 80, "reward_ga.iterations": 2,
@@ -187,7 +190,7 @@ def test_cli_compare_in_both_modes_at_a_tiny_scale(tmp_path):
 
 
 def test_a_capture_rate_comes_with_its_interval_over_the_seeds():
-    from pe_mujoco.study.compare import _capture_summary
+    from pe_mujoco.study.studies.compare import _capture_summary
     nan = float("nan")
     runs = [{"self_play": {"qlbgfc@kinematic": [1.0, nan, 2.0]}},                    # seed 0: 2 of 3 captured
             {"self_play": {"qlbgfc@kinematic": [nan, nan, nan, 3.0]},                # seed 1: 1 of 3 (one failed)

@@ -9,9 +9,9 @@ import pytest
 from pe_mujoco import preset
 from pe_mujoco.core.config import EVADER, PURSUER, ConfigError, with_overrides
 from pe_mujoco.learn import qlambda, qlbgfc, reward_ga
-from pe_mujoco.study import driver
-from pe_mujoco.study import techniques as tech
-from pe_mujoco.study.checkpoint import Checkpoint, CheckpointMismatch
+from pe_mujoco.study.pipeline import driver
+from pe_mujoco.study.pipeline import techniques as tech
+from pe_mujoco.study.runs.checkpoint import Checkpoint, CheckpointMismatch
 
 TINY = {"qlambda.episodes": 6, "qlambda.max_plays": 200, "stage1.iterations": 4, "stage1.population": 8, "stage1.plays": 60,
         "stage2.iterations": 25, "stage2.population": 6, "stage2.plays": 60, "reward_ga.iterations": 12,

@@ -310,7 +310,7 @@ def test_the_aec_env_is_pettingzoos_generic_wrapper_step_for_step(ending):
 
 # -- the bench figures --------------------------------------------------------------------------------
 def test_env_rates_reports_every_figure_and_runs_without_gymnasium(monkeypatch):
-    from pe_mujoco.study.bench_envs import env_rates, format_env_rates
+    from pe_mujoco.study.bench.envs import env_rates, format_env_rates
     result = env_rates(rounds=1, steps=5)
     for mode in ("kinematic", "physics"):
         rates = result[mode]

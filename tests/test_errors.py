@@ -64,8 +64,8 @@ def test_step_before_reset_and_bad_starts():
         game.reset(np.ones((2, 2)), max_plays=0)
 
 
-# --- bounds the study checks before any work (pe_mujoco.study.validation) ----------------------------
-from pe_mujoco.study import validation  # noqa: E402
+# --- bounds the study checks before any work (pe_mujoco.study.runs.validation) ----------------------------
+from pe_mujoco.study.runs import validation  # noqa: E402
 
 
 @pytest.mark.parametrize("overrides, message", [

@@ -10,9 +10,10 @@ import pytest
 
 from pe_mujoco import cli
 from pe_mujoco.core.config import preset
-from pe_mujoco.study import compare, estimate
-from pe_mujoco.study import jobs as job_runner
-from pe_mujoco.study.validation import apply_overrides
+from pe_mujoco.study.bench.speed import estimate
+from pe_mujoco.study.runs import jobs as job_runner
+from pe_mujoco.study.runs.validation import apply_overrides
+from pe_mujoco.study.studies import compare
 
 TINY = {"qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 3, "stage1.population": 6, "stage1.plays": 60,
         "stage2.iterations": 2, "stage2.population": 4, "stage2.plays": 60, "reward_ga.iterations": 2,

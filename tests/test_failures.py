@@ -11,8 +11,8 @@ from pe_mujoco.control.policies import ClassicalPolicy
 from pe_mujoco.control.rollout import play_games
 from pe_mujoco.core.config import EVADER, PURSUER, RunConfig
 from pe_mujoco.learn.coevolution import capture_time_fitness, reward_fitness
-from pe_mujoco.study import stats
-from pe_mujoco.study.play import evaluate_pair
+from pe_mujoco.study import metrics as stats
+from pe_mujoco.study.studies.play import evaluate_pair
 
 FAST = GameConfig(pursuer_speed=1000.0)               # the drive servo cannot hold it: MuJoCo blows up
 
@@ -135,7 +135,7 @@ def test_one_failed_game_does_not_stop_the_others():
 
 
 def test_a_study_entry_whose_every_game_failed_is_shown_without_a_rate():
-    from pe_mujoco.study import compare_plots
+    from pe_mujoco.study.reports import compare as compare_plots
     entry = {**stats.capture_rate([math.nan, math.nan], failed=[True, True]), "capture_time_s": stats.mean_ci([])}
     assert entry["rate"] is None and entry["failed"] == 2
     assert compare_plots._fmt_rate(entry) == "–" and math.isnan(compare_plots._rate(entry))

@@ -1,4 +1,4 @@
-"""The model's fidelity bounds (pe_mujoco.study.fidelity, `pe-mujoco models`): the default model keeps
+"""The model's fidelity bounds (pe_mujoco.study.studies.fidelity, `pe-mujoco models`): the default model keeps
 every bound at the paper's speeds, and the bounds can fail."""
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco.core.config import PHYSICS_PRESETS, GameConfig, PhysicsConfig
-from pe_mujoco.study import fidelity
+from pe_mujoco.study.studies import fidelity
 
 
 def test_the_circle_fit_recovers_a_known_circle():

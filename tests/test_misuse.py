@@ -17,9 +17,11 @@ from pe_mujoco import cli
 from pe_mujoco.control.fuzzy import N_PARAMS
 from pe_mujoco.control.policy_files import save_controller, save_lookup_table
 from pe_mujoco.core.config import EVADER, PURSUER, GameConfig, QLambdaConfig, preset, with_overrides
-from pe_mujoco.study import compare, driver, outdir
-from pe_mujoco.study import jobs as job_runner
-from pe_mujoco.study import play as play_module
+from pe_mujoco.study.pipeline import driver
+from pe_mujoco.study.runs import jobs as job_runner
+from pe_mujoco.study.runs import outdir
+from pe_mujoco.study.studies import compare
+from pe_mujoco.study.studies import play as play_module
 
 TINY = {"qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 3, "stage1.population": 6, "stage1.plays": 60,
         "stage2.iterations": 2, "stage2.population": 4, "stage2.plays": 60, "reward_ga.iterations": 2,
@@ -326,7 +328,7 @@ def tiny(seed=1):
 
 
 def test_a_rerun_moves_the_earlier_outputs_aside_and_an_interrupted_one_mixes_nothing(tmp_path, monkeypatch):
-    from pe_mujoco.study.reproduce import run
+    from pe_mujoco.study.studies.reproduce import run
     run(tiny(1), tmp_path, log=lambda *a: None)
     (tmp_path / "notes.txt").write_text("mine")
     first = json.loads((tmp_path / "results.json").read_text())
@@ -348,7 +350,7 @@ def test_a_rerun_moves_the_earlier_outputs_aside_and_an_interrupted_one_mixes_no
 
 
 def test_resume_refuses_a_config_that_differs_from_the_saved_one(tmp_path):
-    from pe_mujoco.study.reproduce import run
+    from pe_mujoco.study.studies.reproduce import run
     (tmp_path / "config.json").write_text(json.dumps(tiny(1).to_dict()))
     with pytest.raises(outdir.ResumeMismatch, match=r"differs in seed, stage2\.population"):
         run(with_overrides(tiny(1), {"seed": 5, "stage2.population": 8}), tmp_path, resume=True, log=lambda *a: None)

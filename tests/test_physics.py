@@ -72,7 +72,7 @@ def test_classical_capture_in_physics_is_within_one_second_of_kinematic():
 
 
 def test_same_open_loop_steering_keeps_both_modes_within_the_documented_bound():
-    from pe_mujoco.study.fidelity import BOUNDS, open_loop_gaps
+    from pe_mujoco.study.studies.fidelity import BOUNDS, open_loop_gaps
     gaps = open_loop_gaps(GameConfig(), PhysicsConfig(), sequences=64)   # 20 s of random steering each, both modes
     assert np.isfinite(gaps).all()
     assert np.median(gaps) < BOUNDS["open_loop"]     # measured 0.34 m (the preset "exact": 0.34 m, 2 ms steps: 0.31 m)

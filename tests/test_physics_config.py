@@ -152,8 +152,8 @@ def test_kinematic_mode_ignores_physics_options():
 
 
 def test_the_command_lines_set_takes_a_preset_and_resume_sees_no_conflict_with_the_same_flags():
-    from pe_mujoco.study import outdir
-    from pe_mujoco.study.validation import apply_overrides
+    from pe_mujoco.study.runs import outdir
+    from pe_mujoco.study.runs.validation import apply_overrides
     given = {"physics.friction": 0.5, "physics.preset": "exact"}
     config = apply_overrides(RunConfig(), given)                      # what every subcommand's --set goes through
     assert (config.physics.timestep, config.physics.friction, config.physics.impratio) == (0.01, 0.5, 10.0)

@@ -10,7 +10,7 @@ from pe_mujoco.control.policies import FuzzyPolicy
 from pe_mujoco.control.rollout import play_games
 from pe_mujoco.core.config import GAConfig, QLambdaConfig, with_overrides
 from pe_mujoco.learn import qlambda, qlbgfc, reward_ga
-from pe_mujoco.study.reproduce import run
+from pe_mujoco.study.studies.reproduce import run
 
 
 def random_population(rng, size, config):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco.core.config import ConfigError
-from pe_mujoco.study import regimes
+from pe_mujoco.study.studies import regimes
 
 
 def test_grid_items_parse_as_json_values():
@@ -106,8 +106,8 @@ def test_without_policies_the_learned_pairs_are_trained_once_in_kinematic_mode_a
     from pe_mujoco.cli import main
     from pe_mujoco.control import policy_files
     from pe_mujoco.core.config import MODES, RunConfig, preset, with_overrides
-    from pe_mujoco.study import driver
-    from pe_mujoco.study.play import evaluate_pair
+    from pe_mujoco.study.pipeline import driver
+    from pe_mujoco.study.studies.play import evaluate_pair
     monkeypatch.setattr(regimes, "PROBE_PERIODS", 60)
     monkeypatch.setattr(regimes, "PROBE_SETTLE", 20)
     out = tmp_path / "study"

@@ -13,8 +13,8 @@ import pytest
 from pe_mujoco import preset
 from pe_mujoco.core.config import with_overrides
 from pe_mujoco.core.files import CorruptFileError, read_npz, write_npz
-from pe_mujoco.study.checkpoint import Checkpoint
-from pe_mujoco.study.reproduce import run
+from pe_mujoco.study.runs.checkpoint import Checkpoint
+from pe_mujoco.study.studies.reproduce import run
 
 SETTINGS = {"qlambda.episodes": 40, "qlambda.max_plays": 500, "stage1.iterations": 30, "stage1.population": 30, "stage1.plays": 60,
             "stage2.iterations": 60, "stage2.population": 20, "stage2.plays": 300,
@@ -131,7 +131,7 @@ def test_checkpoints_are_written_during_a_run_and_every_file_honours_the_umask(t
 
 
 def test_every_checkpoint_carries_the_fingerprint_of_its_configuration(tmp_path):
-    from pe_mujoco.study import driver
+    from pe_mujoco.study.pipeline import driver
     config = tiny("kinematic")
     run(config, tmp_path, log=lambda *a: None)
     for stage, trainer in (("phase1", "qlbgfc"), ("stage1", "qlbgfc"), ("stage2", "qlbgfc"), ("reward_ga", "reward_ga")):

@@ -1,4 +1,4 @@
-"""`reproduce --seeds K` (pe_mujoco.study.seeds) and the GA stages' controller selection
+"""`reproduce --seeds K` (pe_mujoco.study.studies.seeds) and the GA stages' controller selection
 (GAConfig.select): the held-out evaluation against independent recomputation, summary.json's
 layout, resume of a multi-seed run, validation selection, and a quick-scale regression over seeds."""
 import dataclasses
@@ -14,7 +14,7 @@ from pe_mujoco.control.rollout import play_games
 from pe_mujoco.core.config import EVADER, PURSUER, ConfigError, GAConfig, with_overrides
 from pe_mujoco.learn import qlbgfc, reward_ga
 from pe_mujoco.learn.coevolution import VALIDATION_SEED, capture_time_fitness, select_controllers, validation_starts
-from pe_mujoco.study import seeds
+from pe_mujoco.study.studies import seeds
 
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
 
@@ -278,7 +278,7 @@ REGRESSION = {"qlambda.episodes": 1000, "qlambda.max_plays": 6000, "stage1.itera
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_learned_pursuer_captures_the_classical_evader_from_held_out_starts_in_every_seed(seed):
-    from pe_mujoco.study import driver
+    from pe_mujoco.study.pipeline import driver
     config = with_overrides(preset("quick", seed=seed), REGRESSION)
     trained = {"qlbgfc": driver.train("qlbgfc", config)}
     pursuer, _ = driver.policies_of("qlbgfc", trained, config)

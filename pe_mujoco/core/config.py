@@ -195,7 +195,7 @@ class PhysicsConfig:
     and set by ``--set physics.NAME=VALUE`` (``--set physics.preset=exact`` starts from a preset).
 
     The defaults are the cheapest model measured to keep every fidelity bound of
-    :mod:`pe_mujoco.study.fidelity` at the paper's speeds (`pe-mujoco models` measures the table):
+    :mod:`pe_mujoco.study.studies.fidelity` at the paper's speeds (`pe-mujoco models` measures the table):
     a 20 ms step (5 per control period), impratio 1 and softer steering servos. The model of
     earlier releases (10 ms, impratio 10, stiffer servos), as exact at twice the cost, is the
     preset "exact" (:data:`PHYSICS_PRESETS`). The car geometry (wheelbase) and speed come from

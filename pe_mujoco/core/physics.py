@@ -41,7 +41,7 @@ ROLES = ("pursuer", "evader")
 
 class StepCount:
     """MuJoCo's work in this process, for a benchmark to read before and after a run (see
-    :func:`pe_mujoco.study.bench.physics_pipeline_time`): the steps of one world stepped by a
+    :func:`pe_mujoco.study.bench.speed.physics_pipeline_time`): the steps of one world stepped by a
     SingleWorldSimulator (`single`, sequential, one core) and of the worlds of PhysicsSimulator
     batches (`batched`, on their thread pool), and the wall seconds spent in those calls
     (`single_s`: the substep loop of `mj_step` calls; `batched_s`: ``mujoco.batch``'s rollouts)."""

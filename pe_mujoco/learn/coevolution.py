@@ -118,7 +118,7 @@ def reward_fitness(rollout: Rollout):
 
 
 # The validation starts' own stream (training draws from default_rng(seed) or [seed, 1]; the
-# held-out evaluation of pe_mujoco.study.seeds from its own constant).
+# held-out evaluation of pe_mujoco.study.studies.seeds from its own constant).
 VALIDATION_SEED = 51_2009
 
 

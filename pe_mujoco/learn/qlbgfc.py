@@ -2,7 +2,7 @@
 lookup table (stage 1, MSE of eq. 20), then a GA fine-tunes both controllers in closed-loop
 games with the capture time as fitness (stage 2). Phase 1 is :mod:`pe_mujoco.learn.qlambda`; the
 whole pipeline (phase 1, stage 1, stage 2, timed and checkpointed) is run by
-:func:`pe_mujoco.study.driver.train`."""
+:func:`pe_mujoco.study.pipeline.driver.train`."""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -23,7 +23,7 @@ import dataclasses
 import math
 import os
 
-from ..core.config import PHYSICS_PRESETS, ConfigError, RunConfig, with_overrides
+from ...core.config import PHYSICS_PRESETS, ConfigError, RunConfig, with_overrides
 
 MAX_SEEDS = 1000
 MAX_PLAYS = 1_000_000
@@ -86,14 +86,14 @@ def check_start(start) -> tuple[float, float] | None:
 
 
 def camera_names() -> list[str]:
-    from ..core import scene
+    from ...core import scene
     model = scene.compile_model()
     return sorted(model.camera(i).name for i in range(model.ncam))
 
 
 def check_video(settings: dict) -> dict:
     """The video settings (width, height, fps, quality, camera, max_seconds), each checked."""
-    from ..envs.render import QUALITIES
+    from ...envs.render import QUALITIES
     settings = dict(settings)
     check_int("--width", settings.get("width", 640), *WIDTH_RANGE)
     check_int("--height", settings.get("height", 480), *HEIGHT_RANGE)

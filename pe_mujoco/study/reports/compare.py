@@ -1,6 +1,6 @@
 """Figures and report of a comparison study, drawn from its results.json and paths.npz alone
 (`python experiments/compare_figures.py DIR` redraws them without retraining). Keys as in
-:mod:`pe_mujoco.study.techniques`: `summary[eval_mode]["qlbgfc@kinematic"]`,
+:mod:`pe_mujoco.study.pipeline.techniques`: `summary[eval_mode]["qlbgfc@kinematic"]`,
 `cross_play[eval_mode]["qlbgfc_vs_classical"]`."""
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..core.files import read_npz  # noqa: E402
-from . import techniques as tech  # noqa: E402
+from ...core.files import read_npz  # noqa: E402
+from ..pipeline import techniques as tech  # noqa: E402
 from .figures import LABELS, save  # noqa: E402
 
 

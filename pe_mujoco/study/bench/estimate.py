@@ -69,7 +69,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.config import MODES, RunConfig
+from ...core.config import MODES, RunConfig
 
 PATHS = ("phase1", "fused", "stepped", "fit", "generation")
 FUZZY_TECHNIQUES = ("reward_ga", "qlbgfc")       # their controllers are fuzzy: kinematic games of two of them are compiled
@@ -138,7 +138,7 @@ def _rollout_path(mode: str) -> str:
 
 def _selection(stage: str, config: RunConfig, ga, ranked_rows: int | None) -> list[Block]:
     """The round robin on validation starts that picks the reported controller (GAConfig.select)."""
-    from ..learn.coevolution import candidate_count
+    from ...learn.coevolution import candidate_count
     if ga.select == "last":
         return []
     k = candidate_count(ga, [ga.population, ga.population], ranked_rows)
@@ -147,7 +147,7 @@ def _selection(stage: str, config: RunConfig, ga, ranked_rows: int | None) -> li
 
 
 def _coevolution(stage: str, config: RunConfig, ga) -> list[Block]:
-    from ..learn.coevolution import parents_kept
+    from ...learn.coevolution import parents_kept
     mode, substeps = config.mode, _substeps(config)
     return [Block(stage, _rollout_path(mode), mode, ga.iterations, ga.population, ga.plays, substeps),
             Block(stage, "generation", mode, 2 * ga.iterations, ga.population, 0),
@@ -155,9 +155,9 @@ def _coevolution(stage: str, config: RunConfig, ga) -> list[Block]:
 
 
 def train_work(trainer: str, config: RunConfig) -> list[Block]:
-    """The work of :func:`pe_mujoco.study.driver.train` (trainer, config), at its upper bound."""
-    from ..control.tabular import states_per_axis
-    from . import techniques as tech
+    """The work of :func:`pe_mujoco.study.pipeline.driver.train` (trainer, config), at its upper bound."""
+    from ...control.tabular import states_per_axis
+    from ..pipeline import techniques as tech
     if trainer not in tech.TRAINERS:
         raise ValueError(f"technique to train must be one of {list(tech.TRAINERS)}, got {trainer!r}")
     mode, blocks = config.mode, []
@@ -176,7 +176,7 @@ def train_work(trainer: str, config: RunConfig) -> list[Block]:
 
 
 def eval_work(config: RunConfig, train_modes=MODES, techniques=("classical", "qlambda", "reward_ga", "qlbgfc")) -> list[Block]:
-    """The work of :func:`pe_mujoco.study.compare.eval_job`: every pair from the 25 starts for
+    """The work of :func:`pe_mujoco.study.studies.compare.eval_job`: every pair from the 25 starts for
     eval_plays periods, recorded (self-play: the batched game's loop), then the cross-play."""
     mode, horizon, substeps = config.mode, config.eval_plays, _substeps(config)
     train_modes, techniques = list(dict.fromkeys(train_modes)), list(techniques)
@@ -190,7 +190,7 @@ def eval_work(config: RunConfig, train_modes=MODES, techniques=("classical", "ql
 
 
 def job_work(job) -> list[Block]:
-    """The work of one of compare's jobs (see :func:`pe_mujoco.study.compare.study_jobs`)."""
+    """The work of one of compare's jobs (see :func:`pe_mujoco.study.studies.compare.study_jobs`)."""
     name = job.function.rpartition(":")[2]
     config = RunConfig.from_dict(job.kwargs["config"])
     if name == "train_job":
@@ -260,15 +260,15 @@ def _best_seconds(run, repeats: int = 3) -> float:
 
 
 def _far_players(game_config, population: int, seed: int = 1):
-    from ..control.policies import random_fuzzy_players
+    from ...control.policies import random_fuzzy_players
     return random_fuzzy_players(game_config, population, seed)
 
 
 def _batched(config: RunConfig, mode: str, batch: int, plays: int, repeats: int) -> tuple[float, float, float]:
     """(s per period of the batched game's loop, s of that loop's call beyond its periods (the reset),
     s of one play as the GA calls it: compiled in kinematic mode) for `batch` fuzzy games in play."""
-    from ..control.rollout import play_games
-    from ..core.game import BatchedGame
+    from ...control.rollout import play_games
+    from ...core.game import BatchedGame
     game = BatchedGame(config.game, batch, mode, config.physics)
     try:
         pursuer, evader = _far_players(config.game, batch)
@@ -289,7 +289,7 @@ def _open_loop(config: RunConfig, worlds: int, substeps: int, periods: int = 10)
     controller's changing steering makes MuJoCo's solver work more, so this is the cheap end."""
     from mujoco import batch as mujoco_batch
 
-    from ..core.scene import compile_model
+    from ...core.scene import compile_model
     batch = mujoco_batch.Batch(compile_model(config.physics, config.game), nsim=worlds, nthread=config.physics.threads)
     batch.step(nstep=substeps)                                                      # warm-up
     seconds = _best_seconds(lambda: [batch.step(nstep=substeps) for _ in range(periods)])
@@ -300,7 +300,7 @@ def _phase1(config: RunConfig, plays: int = 20_000, episodes: int = 100) -> tupl
     """(plays per second, seconds per episode beyond its plays) of Q(lambda)'s episodes in
     config.mode (compiled in kinematic mode, the plain loop in physics): episodes that do not end
     (the evader 10 km away), and episodes captured at their start."""
-    from ..learn import qlambda
+    from ...learn import qlambda
     q, game = config.qlambda, config.game
     far = dataclasses.replace(game, train_start_distance=(FAR_START[0], FAR_START[0]))
     near = dataclasses.replace(game, train_start_distance=(game.capture_radius / 2, game.capture_radius / 2))
@@ -323,12 +323,12 @@ def calibrate(config: RunConfig, modes=MODES, *, threads: int = 1) -> Rates:
     mode, a few more in physics. Each figure is the best of three short runs after a warm-up."""
     import numba
 
-    from ..control.rollout import play_games
-    from ..control.tabular import action_values, state_centers
-    from ..core.config import with_overrides
-    from ..core.game import BatchedGame
-    from ..learn import qlbgfc
-    from ..learn.ga import next_generation
+    from ...control.rollout import play_games
+    from ...control.tabular import action_values, state_centers
+    from ...core.config import with_overrides
+    from ...core.game import BatchedGame
+    from ...learn import qlbgfc
+    from ...learn.ga import next_generation
     start_all = time.perf_counter()
     modes = list(dict.fromkeys(modes))
     threads = max(1, int(threads))
@@ -571,7 +571,7 @@ class Estimate:
                 "work (upper bound): " + "; ".join(work),
                 f"rates measured here ({_threads(r.threads)} a job): " + "; ".join(measured),
                 f"games end at capture; the estimate plays this share of the upper bound's plays (PLAY_FRACTION"
-                f"['{self.scale}'] in pe_mujoco/study/estimate.py, measured in whole kinematic studies): {shares}",
+                f"['{self.scale}'] in pe_mujoco/study/bench/estimate.py, measured in whole kinematic studies): {shares}",
                 f"per job: {per_job or 'none left'}; plus " + " and ".join(overhead)]
 
     def to_dict(self) -> dict:
@@ -603,7 +603,7 @@ def study_estimate(train, evaluate, *, workers: int, threads: int, cores: int | 
     nothing (a resume); rates: measured ones (default: :func:`calibrate` now, on the first job's
     configuration); fractions: the share of plays played per stage (default PLAY_FRACTION of the
     jobs' scale)."""
-    from . import jobs as job_runner
+    from ..runs import jobs as job_runner
     cores = cores or os.cpu_count() or 1
     every = list(train) + list(evaluate)
     if not every:

@@ -45,9 +45,9 @@ def _actions(steps: int, game_config, steering: str = "classical", seed: int = 0
     limits = np.asarray(game_config.steer_limits)
     if steering == "random":
         return np.random.default_rng(seed).uniform(-1.0, 1.0, (steps, 2)) * limits
-    from ..control.policies import ClassicalPolicy
-    from ..core.config import EVADER, PURSUER
-    from ..core.game import BatchedGame
+    from ...control.policies import ClassicalPolicy
+    from ...core.config import EVADER, PURSUER
+    from ...core.game import BatchedGame
     game = BatchedGame(game_config, 1, "kinematic")
     observation = game.reset(np.array([FAR_START]), max_plays=steps, pursuer_starts=np.array([game_config.pursuer_start]))
     pursuer, evader = ClassicalPolicy(PURSUER, game_config), ClassicalPolicy(EVADER, game_config)
@@ -93,9 +93,9 @@ def _limit_controls(simulator, steering: np.ndarray, ctrl0: np.ndarray) -> np.nd
 def _mode_workloads(mode: str, physics, steps: int, steering_kind: str, notes: list[str]) -> tuple[list[_Timed], list, dict]:
     import mujoco
 
-    from ..control.policies import ClassicalPolicy
-    from ..core.config import EVADER
-    from ..envs.chase import load as load_chase
+    from ...control.policies import ClassicalPolicy
+    from ...core.config import EVADER
+    from ...envs.chase import load as load_chase
 
     options = dict(evader_start=FAR_START, time_limit=TIME_LIMIT, physics=physics)
     closers = []
@@ -174,7 +174,7 @@ def _mode_workloads(mode: str, physics, steps: int, steering_kind: str, notes: l
     try:
         import pettingzoo  # noqa: F401
 
-        from .. import pettingzoo as chase_pettingzoo
+        from ... import pettingzoo as chase_pettingzoo
     except ImportError:
         notes.append("pettingzoo is not installed: no PettingZoo figures")
     else:
@@ -274,5 +274,5 @@ def format_env_rates(result: dict) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":      # python -m pe_mujoco.study.bench_envs
+if __name__ == "__main__":      # python -m pe_mujoco.study.bench.envs
     print(format_env_rates(env_rates()))

@@ -26,10 +26,10 @@ import warnings
 
 import numpy as np
 
-from ..control.policies import ClassicalPolicy, random_fuzzy_players
-from ..control.rollout import play_games
-from ..core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
-from ..core.game import BatchedGame
+from ...control.policies import ClassicalPolicy, random_fuzzy_players
+from ...control.rollout import play_games
+from ...core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
+from ...core.game import BatchedGame
 
 BOUNDS = {"radius": 0.01, "full_lock": 0.02, "open_loop": 0.4, "capture": 1.0}
 UNITS = {"radius": "", "full_lock": "", "open_loop": "m", "capture": "s"}

@@ -10,10 +10,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..control.fuzzy import membership_functions  # noqa: E402
-from ..core.config import ROLES  # noqa: E402
-from ..core.files import read_json, read_npz, save_figure  # noqa: E402
-from . import techniques as tech  # noqa: E402
+from ...control.fuzzy import membership_functions  # noqa: E402
+from ...core.config import ROLES  # noqa: E402
+from ...core.files import read_json, read_npz, save_figure  # noqa: E402
+from ..pipeline import techniques as tech  # noqa: E402
 
 SHARP_TURN = tech.matchup_key("classical", "sharp_turn")          # the classical pursuer against the sharp-turn evader
 LABELS = {**tech.LABELS, SHARP_TURN: "classical vs sharp-turn evader"}

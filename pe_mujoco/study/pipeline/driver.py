@@ -5,7 +5,7 @@ resumable and timed stage by stage. `reproduce`, `compare`/`sweep` jobs and `ben
     result.learning_time_s          # {"phase1": s, "stage1": s, "stage1_validation": s, "stage2": s}
     result.policies("qlambda", config)   # (pursuer, evader) policy objects; qlbgfc also yields qlambda
 
-Trainers (see :mod:`pe_mujoco.study.techniques`):
+Trainers (see :mod:`pe_mujoco.study.pipeline.techniques`):
     qlambda     phase 1, Algorithm 1 (Q(lambda) lookup tables)
     qlbgfc      phase 1, then Algorithm 2 stage 1 (GA on the tables' MSE) and stage 2 (closed-loop GA)
     reward_ga   the reward-based GA
@@ -36,13 +36,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..control import policy_files
-from ..control.policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy
-from ..core.config import EVADER, PURSUER, ROLES, RunConfig
-from ..learn import qlambda, qlbgfc, reward_ga
-from ..learn.coevolution import CoevolutionResult
+from ...control import policy_files
+from ...control.policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy
+from ...core.config import EVADER, PURSUER, ROLES, RunConfig
+from ...learn import qlambda, qlbgfc, reward_ga
+from ...learn.coevolution import CoevolutionResult
+from ..runs.checkpoint import Checkpoint, fingerprint
 from . import techniques as tech
-from .checkpoint import Checkpoint, fingerprint
 
 STAGES = {"qlambda": ("phase1",), "qlbgfc": ("phase1", "stage1", "stage2"), "reward_ga": ("reward_ga",)}
 # the configuration sections each stage's result depends on (besides mode, seed and physics)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.files import CorruptFileError, jsonable, read_npz, write_npz
+from ...core.files import CorruptFileError, jsonable, read_npz, write_npz
 
 META = "__meta__"
 

@@ -47,7 +47,7 @@ def measure(scale: str = "paper", *, extra: tuple[str, ...] = (), command=None, 
     line of stderr. Returns {"first_s", "second_s", "ratio", "target_ratio", "scale", "command",
     "kernels_cached"} (kernels_cached: the *.nbi index files the first run left in the fresh cache).
     """
-    from ..core.config import preset
+    from ...core.config import preset
     preset(scale)                                           # validates the scale before any work
     make = command or (lambda out: reproduce_command(out, scale, extra))
     times, shown = [], None

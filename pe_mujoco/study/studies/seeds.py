@@ -1,8 +1,8 @@
 """`pe-mujoco reproduce --out DIR --seeds K`: the paper pipeline for seeds 0 ... K-1, as jobs
-(in parallel, resumable, on the local pool or Ray, by :mod:`pe_mujoco.study.jobs`), and the
+(in parallel, resumable, on the local pool or Ray, by :mod:`pe_mujoco.study.runs.jobs`), and the
 figures over seeds.
 
-    DIR/seed_N/          one `reproduce` run (:func:`pe_mujoco.study.reproduce.run`), unchanged,
+    DIR/seed_N/          one `reproduce` run (:func:`pe_mujoco.study.studies.reproduce.run`), unchanged,
                          plus heldout.json (every held-out game's capture time)
     DIR/summary.json     per seed and over seeds (mean with a 95% Student-t interval)
     DIR/summary.md       the same in words and tables, the across-seeds figures first
@@ -35,15 +35,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control.policies import FuzzyPolicy
-from ..control.rollout import play_games
-from ..core import files as storage
-from ..core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
-from ..core.game import BatchedGame
-from ..learn.coevolution import capture_time_fitness, parents_kept, reward_fitness, select_controllers
-from . import driver, figures, outdir, stats
-from . import jobs as job_runner
-from . import techniques as tech
+from ...control.policies import FuzzyPolicy
+from ...control.rollout import play_games
+from ...core import files as storage
+from ...core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
+from ...core.game import BatchedGame
+from ...learn.coevolution import capture_time_fitness, parents_kept, reward_fitness, select_controllers
+from .. import metrics as stats
+from ..pipeline import driver
+from ..pipeline import techniques as tech
+from ..reports import figures
+from ..runs import jobs as job_runner
+from ..runs import outdir
 
 HELDOUT_SEED = 2009_0611            # the held-out starts' own stream (training: seed / [seed, 1]; GA validation: its own)
 HELDOUT_STARTS = 200
@@ -414,7 +417,7 @@ def seed_jobs(out: Path, settings: dict, seeds: int, *, resume: bool, video: dic
         if threads and "physics.threads" not in settings.get("overrides", {}):
             config = with_overrides(config, {"physics.threads": threads})
         folder = Path(out) / seed_name(seed)
-        jobs.append(job_runner.Job(seed_name(seed), "pe_mujoco.study.seeds:seed_job",
+        jobs.append(job_runner.Job(seed_name(seed), "pe_mujoco.study.studies.seeds:seed_job",
                                    dict(config=config.to_dict(), out=str(folder), resume=bool(resume), video=video),
                                    fingerprint=outdir.config_fingerprint(config)))
     return jobs
@@ -465,7 +468,7 @@ def run(out: Path, *, seeds: int, scale: str = "paper", mode: str = "kinematic",
 
 def rewrite_seed_reports(out: Path, summary: dict) -> None:
     """Each seed's report.md again, led by the figures over all seeds."""
-    from . import report
+    from ..reports import reproduce as report
     for seed in summary["seeds"]:
         folder = Path(out) / seed_name(seed)
         results = storage.read_json(folder / "results.json")

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from ..control.fuzzy import decision_table
-from ..core.config import EVADER, PURSUER, RunConfig
-from . import techniques as tech
+from ...control.fuzzy import decision_table
+from ...core.config import EVADER, PURSUER, RunConfig
+from ..pipeline import techniques as tech
 
 # What the paper reports (section VII, Table I, Fig. 8-10).
 PAPER = {
@@ -63,7 +63,7 @@ def tables_markdown(results: dict, config: RunConfig, controllers) -> str:
 def across_seeds_lead(results: dict, config: RunConfig, summary: dict | None) -> list[str]:
     """The opening of report.md: the figures over seeds (when this run is one seed of a
     `--seeds K` study), else a note that one seed is one sample; and the geometry caveat."""
-    from .seeds import caveat, headline, seed_name
+    from ..studies.seeds import caveat, headline, seed_name
     if summary is None:
         return ["## One seed", "",
                 f"This report is one training run (seed {results['seed']}). The learned controllers, the evader's "

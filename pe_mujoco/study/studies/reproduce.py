@@ -12,8 +12,8 @@ Output folder layout (each file written atomically as soon as its phase finishes
     qlbgfc_<mode>.mp4           QLBGFC's pursuer and evader from the evaluation start (first 60 s)
 
 Before any work the configuration, the video settings and `out` are validated (see
-:mod:`pe_mujoco.study.validation`); the run then holds out's lock (see
-:mod:`pe_mujoco.study.outdir`). A fresh run moves the earlier outputs of a run in `out` aside
+:mod:`pe_mujoco.study.runs.validation`); the run then holds out's lock (see
+:mod:`pe_mujoco.study.runs.outdir`). A fresh run moves the earlier outputs of a run in `out` aside
 into out/previous-<UTC time>/; resume=True continues the run of out/config.json and refuses a
 `config` that differs from it (physics.threads aside), naming the parameters.
 """
@@ -21,12 +21,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..control.fuzzy import decision_table
-from ..control.policies import ClassicalPolicy, SharpTurnEvader
-from ..core import files as storage
-from ..core.config import EVADER, PURSUER, ROLES, RunConfig
-from . import driver, figures, outdir, play, report, validation
-from . import techniques as tech
+from ...control.fuzzy import decision_table
+from ...control.policies import ClassicalPolicy, SharpTurnEvader
+from ...core import files as storage
+from ...core.config import EVADER, PURSUER, ROLES, RunConfig
+from ..pipeline import driver
+from ..pipeline import techniques as tech
+from ..reports import figures
+from ..reports import reproduce as report
+from ..runs import outdir, validation
+from . import play
 from .play import evaluate_pair  # noqa: F401  (re-exported; called through `play` so a patched one is seen)
 
 TECHNIQUES = tech.NAMES
@@ -128,7 +132,7 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:
-        from ..envs.render import write_chase_video
+        from ...envs.render import write_chase_video
         seconds = video.pop("max_seconds", None) or 60.0
         name = f"qlbgfc_{config.mode}.mp4"
         write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)], labels=("QLBGFC", "QLBGFC"),

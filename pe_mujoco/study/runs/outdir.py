@@ -9,8 +9,8 @@ takes it over and says so on stderr. Where the filesystem has no `flock` (some n
 filesystems), the pid in the file decides: alive on this host means busy.
 
 Fingerprints. :func:`config_fingerprint` hashes a RunConfig without `physics.threads` (the thread
-count never changes results). Checkpoints (see :mod:`pe_mujoco.study.driver`) and the results of
-compare's jobs (see :mod:`pe_mujoco.study.jobs`) carry one; `--resume` refuses any that does not
+count never changes results). Checkpoints (see :mod:`pe_mujoco.study.pipeline.driver`) and the results of
+compare's jobs (see :mod:`pe_mujoco.study.runs.jobs`) carry one; `--resume` refuses any that does not
 match, and a resume whose flags differ from the saved configuration is refused naming the flags.
 
 A rerun without --resume: the earlier outputs are MOVED ASIDE into `out/previous-<UTC time>/`
@@ -32,7 +32,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..core.config import ConfigError, RunConfig
+from ...core.config import ConfigError, RunConfig
 from .checkpoint import fingerprint
 
 LOCK_NAME = ".pe-mujoco.lock"
@@ -210,14 +210,14 @@ def config_differences(saved: RunConfig, config: RunConfig) -> list[str]:
             else:
                 items[f"{prefix}{key}"] = value
         return items
-    from ..core.files import jsonable
+    from ...core.files import jsonable
     a, b = flat(jsonable(saved.to_dict())), flat(jsonable(config.to_dict()))
     return sorted(k for k in set(a) | set(b) if k != "physics.threads" and a.get(k) != b.get(k))
 
 
 def load_run_config(path) -> RunConfig:
     """A run's saved config.json, every key checked: ConfigError naming the file and the key."""
-    from ..core.files import read_json
+    from ...core.files import read_json
     from .validation import check_value
     path = Path(path)
     data = read_json(path)
@@ -250,7 +250,7 @@ def load_run_config(path) -> RunConfig:
 
 def resume_conflicts(saved: RunConfig, given: dict) -> list[str]:
     """The flags in `given` ({"--seed": 3, "--set": {key: value}, ...}) that would change `saved`."""
-    from ..core.config import with_overrides
+    from ...core.config import with_overrides
     conflicts = []
     for flag, attribute in (("--seed", "seed"), ("--mode", "mode"), ("--scale", "scale")):
         if flag in given and given[flag] != getattr(saved, attribute):

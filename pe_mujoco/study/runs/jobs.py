@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 
-from ..core import files as storage
-from ..core.progress import progress_bar
+from ...core import files as storage
+from ...core.progress import progress_bar
 
 BACKENDS = ("local", "ray")
 

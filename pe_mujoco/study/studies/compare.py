@@ -2,14 +2,14 @@
 starts, with statistics; the one study runner, on a local pool or a Ray cluster.
 
 Each learned technique (Q(lambda) only, reward-based GA, QLBGFC) is trained by
-:func:`pe_mujoco.study.driver.train` in each mode for N seeds (one job per trainer x mode x
+:func:`pe_mujoco.study.pipeline.driver.train` in each mode for N seeds (one job per trainer x mode x
 seed; QLBGFC's job also gives the Q(lambda) tables); every trained pair of controllers, and the
 classical strategy, is then evaluated in every mode from the same starts: the paper's (6, 7)
 and a grid of evader starts at 4, 8 and 12 m on 8 bearings. Jobs are files (see
-:mod:`pe_mujoco.study.jobs`), so a study runs its jobs in parallel and resumes where it stopped;
+:mod:`pe_mujoco.study.runs.jobs`), so a study runs its jobs in parallel and resumes where it stopped;
 a training job also checkpoints, so an interrupted one continues where it was.
 
-Keys (see :mod:`pe_mujoco.study.techniques`): `summary[eval_mode]["qlbgfc@physics"]`,
+Keys (see :mod:`pe_mujoco.study.pipeline.techniques`): `summary[eval_mode]["qlbgfc@physics"]`,
 `cross_play[eval_mode]["qlbgfc_vs_classical"]`, `divergence["qlbgfc@kinematic"]`,
 `learning_curves["qlbgfc@kinematic"]["q_norm"]`, `learning_time_s["qlbgfc@kinematic"]["stage2"]`;
 the same keys in every job file and in paths.npz (`"physics/qlbgfc@kinematic"`).
@@ -17,17 +17,17 @@ the same keys in every job file and in paths.npz (`"physics/qlbgfc@kinematic"`).
 A mode listed twice (e.g. modes=("kinematic", "kinematic")) is evaluated twice, in two separate
 jobs, and the divergence between the two is a check of the evaluation's determinism.
 
-Output: results.json, report.md, paths.npz, figures/ (see :mod:`pe_mujoco.study.compare_plots`),
+Output: results.json, report.md, paths.npz, figures/ (see :mod:`pe_mujoco.study.reports.compare`),
 study.json, jobs/<job>/ (each job's policies, checkpoints, curves and result).
 
-The study owns its folder while it runs (a lock, see :mod:`pe_mujoco.study.outdir`). Every job's
+The study owns its folder while it runs (a lock, see :mod:`pe_mujoco.study.runs.outdir`). Every job's
 result carries a fingerprint of the job's configuration (all but the thread count). resume=True
 continues only the study that study.json describes: other settings (--seeds, --scale, --horizon,
 --modes, --techniques, --set) are refused naming the flags, and so is any finished job whose
 fingerprint differs. resume=False moves the earlier outputs aside into previous-<UTC time>/
 (nothing is deleted), after every argument has been validated.
 
-Before the first job, a run logs its estimated time (one line; :mod:`pe_mujoco.study.estimate`
+Before the first job, a run logs its estimated time (one line; :mod:`pe_mujoco.study.bench.estimate`
 measures the rates here in a second or two), and :func:`dry_run` (`compare --dry-run`) prints that
 estimate with its workings after checking every argument as a run does, running, creating and
 writing nothing.
@@ -40,15 +40,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control import policy_files
-from ..control.policies import ClassicalPolicy
-from ..control.rollout import play_games
-from ..core import files as storage
-from ..core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
-from ..core.game import BatchedGame
-from . import driver, estimate, outdir, stats, validation
-from . import jobs as job_runner
-from . import techniques as tech
+from ...control import policy_files
+from ...control.policies import ClassicalPolicy
+from ...control.rollout import play_games
+from ...core import files as storage
+from ...core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
+from ...core.game import BatchedGame
+from .. import metrics as stats
+from ..bench import estimate
+from ..pipeline import driver
+from ..pipeline import techniques as tech
+from ..runs import jobs as job_runner
+from ..runs import outdir, validation
 
 TECHNIQUES = tech.NAMES
 LEARNED = tech.LEARNED
@@ -171,10 +174,10 @@ def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, override
     """(training jobs, evaluation jobs) of a study, each with its fingerprint."""
     techniques = list(techniques)
     train_modes = list(dict.fromkeys(modes))
-    train = [_job(train_name(t, m, s), "pe_mujoco.study.compare:train_job",
+    train = [_job(train_name(t, m, s), "pe_mujoco.study.studies.compare:train_job",
                   dict(trainer=t, config=study_config(scale, s, m, overrides, threads).to_dict()))
              for s in range(seeds) for m in train_modes for t in tech.trainers_for(techniques)]
-    evaluate = [_job(eval_name(m, s, r), "pe_mujoco.study.compare:eval_job",
+    evaluate = [_job(eval_name(m, s, r), "pe_mujoco.study.studies.compare:eval_job",
                      dict(study=str(study), config=study_config(scale, s, m, overrides, threads, horizon_plays).to_dict(),
                           train_modes=train_modes, techniques=techniques, repeat=r))
                 for s in range(seeds) for m, r in eval_slots(modes)]
@@ -299,7 +302,7 @@ SETTINGS_FLAGS = {"seeds": "--seeds", "scale": "--scale", "horizon_s": "--horizo
 def check_resumable(out: Path, settings: dict) -> None:
     """resume: the study in `out` (study.json, when there) has these settings: else ResumeMismatch
     naming the flags that differ."""
-    from ..core.files import jsonable
+    from ...core.files import jsonable
     path = Path(out) / "study.json"
     if not path.is_file():
         return
@@ -371,7 +374,7 @@ def plan(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED,
 
 
 def plan_estimate(study: Plan, *, resume: bool = False, rates=None) -> estimate.Estimate:
-    """The study's estimated wall time (:mod:`pe_mujoco.study.estimate`, which measures its rates
+    """The study's estimated wall time (:mod:`pe_mujoco.study.bench.estimate`, which measures its rates
     here in a second or two); with resume, the finished jobs in the study's folder cost nothing."""
     return estimate.study_estimate(study.train, study.evaluate, workers=study.workers, threads=study.threads,
                                    backend=study.backend, address=study.address, out=study.out if resume else None,
@@ -396,7 +399,7 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, 
     finished jobs in `out` are kept, if they were made under these settings; without, the earlier
     outputs there are moved aside first. Every argument is checked before anything is touched.
     estimate_first (default: not quiet): log the estimated time (one line, see
-    :mod:`pe_mujoco.study.estimate`) before the first job."""
+    :mod:`pe_mujoco.study.bench.estimate`) before the first job."""
     study = plan(out, seeds=seeds, scale=scale, techniques=techniques, modes=modes, backend=backend, address=address,
                  workers=workers, horizon_s=horizon_s, overrides=overrides)
     out, modes, techniques, workers = study.out, study.modes, study.techniques, study.workers
@@ -425,7 +428,7 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, 
         results.update(scale=scale, overrides=overrides or {})
         storage.write_json(out / "results.json", results)
         save_paths(out, modes)
-        from . import compare_plots
+        from ..reports import compare as compare_plots
         compare_plots.draw_all(out, results)
         storage.write_text(out / "report.md", compare_plots.report_markdown(results))
     return results

@@ -19,7 +19,7 @@ it, are trained once by this study in kinematic mode at the quick scale (the tra
 which also gives Q(lambda), and ``reward_ga``, on the paper's game with the ``--set`` game and
 training overrides, never a grid value), and saved in OUT/policies/; ``--policies none`` plays the
 classical pair only. Every policy is played at every grid point as it is (trained at the paper's
-speeds). Training is two jobs and every grid point one more (:mod:`pe_mujoco.study.jobs`, with a
+speeds). Training is two jobs and every grid point one more (:mod:`pe_mujoco.study.runs.jobs`, with a
 fingerprint of what each was made under), so a study resumes where it stopped, a training job from
 its checkpoints, and refuses a folder made under other settings.
 Output: results.json (a ``points`` list), figures/ (heat maps of the kinematic-physics gap and of
@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import files as storage
-from ..core.config import (
+from ...core import files as storage
+from ...core.config import (
     EVADER,
     MODES,
     PURSUER,
@@ -49,10 +49,11 @@ from ..core.config import (
     preset,
     with_overrides,
 )
-from . import fidelity, stats
-from . import jobs as job_runner
-from .checkpoint import fingerprint
-from .techniques import LABELS
+from .. import metrics as stats
+from ..pipeline.techniques import LABELS
+from ..runs import jobs as job_runner
+from ..runs.checkpoint import fingerprint
+from . import fidelity
 
 G = 9.81
 PAIRS_LEARNED = ("qlbgfc", "reward_ga", "qlambda")
@@ -173,7 +174,7 @@ def train_policies(out: Path, config: RunConfig, *, workers=None, quiet=True, su
     returns what the study records of the training."""
     out = Path(out)
     data = config.to_dict()
-    jobs = [job_runner.Job(f"train_{trainer}", "pe_mujoco.study.regimes:train_job", {"trainer": trainer, "config": data},
+    jobs = [job_runner.Job(f"train_{trainer}", "pe_mujoco.study.studies.regimes:train_job", {"trainer": trainer, "config": data},
                            fingerprint=fingerprint({"trainer": trainer, "config": data})) for trainer in TRAINERS]
     results = job_runner.run_jobs(jobs, out, workers=workers, quiet=quiet, desc="regimes: training", submit=submit)
     folder = out / POLICIES_FOLDER
@@ -201,7 +202,7 @@ def _fitted_radius(xy: np.ndarray) -> float:
 
 def probe(game: GameConfig, physics: PhysicsConfig) -> dict:
     """Each robot alone at full lock in physics mode: radius, speed, slip against the ideal model."""
-    from ..core.game import BatchedGame
+    from ...core.game import BatchedGame
     sim_game = BatchedGame(game, 1, "physics", physics)
     sim_game.reset(np.array([[200.0, 200.0]]), max_plays=PROBE_PERIODS)       # far apart: they never meet
     limits = game.steer_limits
@@ -240,12 +241,12 @@ def probe(game: GameConfig, physics: PhysicsConfig) -> dict:
 
 
 def _players(policies: str | None, game: GameConfig) -> dict:
-    from ..control.policies import ClassicalPolicy
+    from ...control.policies import ClassicalPolicy
     players = {"classical": (ClassicalPolicy(PURSUER, game), ClassicalPolicy(EVADER, game))}
     if policies and policies != NO_POLICIES:
         import warnings
 
-        from ..control import policy_files
+        from ...control import policy_files
         folder = Path(policies)
         folder = folder / "policies" if (folder / "policies").is_dir() else folder
         for name in PAIRS_LEARNED:
@@ -259,7 +260,7 @@ def _players(policies: str | None, game: GameConfig) -> dict:
 
 def _play(game_config: GameConfig, physics: PhysicsConfig, mode: str, pair, starts: np.ndarray, plays: int) -> dict:
     """The pair from every start: capture times, the paths (plays + 1, B, 2, 3), periods played, peak slip."""
-    from ..core.game import BatchedGame
+    from ...core.game import BatchedGame
     game = BatchedGame(game_config, len(starts), mode, physics)
     pursuer, evader = pair
     try:
@@ -355,7 +356,7 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     pairs (see :func:`split_overrides`). `policies`: a reproduce run's folder (or its policies/
     folder), None (train the learned pairs here, in kinematic mode at the quick scale, with
     `seed`) or "none" (the classical pair only). `submit`: a jobs backend other than the local
-    pool (e.g. :func:`pe_mujoco.study.jobs.submitter` for Ray)."""
+    pool (e.g. :func:`pe_mujoco.study.runs.jobs.submitter` for Ray)."""
     base, training_overrides = split_overrides(base)
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {list(PRESETS)}, got {preset!r}")
@@ -396,7 +397,7 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
             kwargs = {"values": values, "policies": played, "starts": start_points.tolist(), "plays": plays, "base": base,
                       "expect_pairs": expect}
             made_under = {k: v for k, v in kwargs.items() if k != "policies"}
-            jobs.append(job_runner.Job(point_name(values), "pe_mujoco.study.regimes:point_job", kwargs,
+            jobs.append(job_runner.Job(point_name(values), "pe_mujoco.study.studies.regimes:point_job", kwargs,
                                        fingerprint=fingerprint({**made_under, "policies": digest,
                                                                 "classical_only": played == NO_POLICIES})))
         names = [job.name for job in jobs]

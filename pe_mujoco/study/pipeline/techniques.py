@@ -1,7 +1,7 @@
 """The four techniques of the paper, written once, and the one key scheme for their results.
 
 A technique is a pair of controllers (pursuer, evader). `classical` is fixed; the three learned
-ones are produced by a *trainer*, one run of :func:`pe_mujoco.study.driver.train`:
+ones are produced by a *trainer*, one run of :func:`pe_mujoco.study.pipeline.driver.train`:
 
 | technique   | label               | produced by the trainer(s)       |
 |-------------|---------------------|----------------------------------|

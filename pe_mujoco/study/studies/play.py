@@ -7,7 +7,7 @@ trajectory.npz (one (plays + 1, 2, 3) path per mode) and paths.png; `video` writ
 (side by side when both modes are played).
 
 Every argument (horizon, start, video settings and path, `out`) is checked before the game is
-played (see :mod:`pe_mujoco.study.validation`); `out` is held locked while its files are
+played (see :mod:`pe_mujoco.study.runs.validation`); `out` is held locked while its files are
 written. Games longer than PROGRESS_PLAYS periods show a progress bar unless quiet.
 """
 from __future__ import annotations
@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..control import policy_files
-from ..control.rollout import play_games
-from ..core import files as storage
-from ..core.config import EVADER, PURSUER, RunConfig
-from ..core.game import BatchedGame
-from ..core.progress import progress_bar
-from . import outdir, validation
+from ...control import policy_files
+from ...control.rollout import play_games
+from ...core import files as storage
+from ...core.config import EVADER, PURSUER, RunConfig
+from ...core.game import BatchedGame
+from ...core.progress import progress_bar
+from ..runs import outdir, validation
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 PROGRESS_PLAYS = 20_000
@@ -127,7 +127,7 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
             written.append(storage.write_npz(out / "trajectory.npz", **{g.mode: g.path for g in games}))
             written.append(draw_paths(out / "paths.png", games, labels))
     if video is not None:
-        from ..envs.render import write_chase_video
+        from ...envs.render import write_chase_video
         path, frames = write_chase_video(video, [(g.path, g.capture_time_s, g.mode) for g in games], labels=labels,
                                          game=config.game, physics=config.physics, **(video_settings or {}))
         written.append(Path(path))
@@ -141,7 +141,7 @@ def draw_paths(path: Path, games: list[Game], labels) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .figures import save
+    from ..reports.figures import save
     fig, ax = plt.subplots(figsize=(6, 5))
     for game in games:
         style = "--" if game.mode == "kinematic" and len(games) > 1 else "-"

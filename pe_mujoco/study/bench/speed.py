@@ -1,6 +1,6 @@
 """`pe-mujoco bench`: each learning stage timed on this machine beside the paper's MATLAB times,
 and the compiled fast paths measured against the plain batched-game loop in the same run.
-The stages are trained and timed by the one driver (:func:`pe_mujoco.study.driver.train`,
+The stages are trained and timed by the one driver (:func:`pe_mujoco.study.pipeline.driver.train`,
 without checkpoints)."""
 from __future__ import annotations
 
@@ -9,15 +9,16 @@ import time
 
 import numpy as np
 
-from ..control.policies import random_fuzzy_players
-from ..control.rollout import play_games
-from ..core.config import PhysicsConfig, RunConfig, with_overrides
-from ..core.game import BatchedGame
-from ..learn import qlambda
-from . import driver, estimate
-from . import techniques as tech
-from .bench_envs import env_rates, format_env_rates
-from .report import PAPER
+from ...control.policies import random_fuzzy_players
+from ...control.rollout import play_games
+from ...core.config import PhysicsConfig, RunConfig, with_overrides
+from ...core.game import BatchedGame
+from ...learn import qlambda
+from ..pipeline import driver
+from ..pipeline import techniques as tech
+from ..reports.reproduce import PAPER
+from . import estimate
+from .envs import env_rates, format_env_rates
 
 
 def _timed(function, *args, **kwargs):
@@ -87,7 +88,7 @@ def render_rates(frames: int = 60, width: int = 640, height: int = 480) -> dict:
     """Frames per second of a top-view chase at each quality, and of writing mp4."""
     import tempfile
 
-    from ..envs.render import QUALITIES, ChaseRenderer, write_video
+    from ...envs.render import QUALITIES, ChaseRenderer, write_video
     trajectory = np.zeros((frames, 2, 3))
     trajectory[:, 0, 0] = np.linspace(0, 6, frames)
     trajectory[:, 1, 0] = np.linspace(8, 11, frames)
@@ -109,7 +110,7 @@ def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> tuple[dic
     """The QLBGFC pipeline (phase 1, stages 1 and 2) in physics mode at the config's scale: its
     learning_time_s, and MuJoCo's work in it (:meth:`StepCount.since`: the steps of one world at a
     time and of the batches, and the seconds spent in those calls)."""
-    from ..core.physics import StepCount
+    from ...core.physics import StepCount
     before = StepCount.now()
     times = driver.train("qlbgfc", dataclasses.replace(config, mode="physics"), quiet=quiet).learning_time_s
     return times, StepCount.since(before)
@@ -180,7 +181,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
              f"MuJoCo steps/s; open loop (mujoco.batch, no controller) {physics['open_loop_mujoco_steps_per_s']:,.0f} "
              f"steps/s; closed/open {physics['closed_over_open_loop']:.0%}")
     try:
-        from ..envs import gl
+        from ...envs import gl
         backend = gl.configure("auto")
         render = render_rates()
         print_fn(f"rendering 640x480 top view ({backend}): " + ", ".join(
@@ -196,7 +197,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
         estimates = physics_training_estimates(config, physics["open_loop_mujoco_steps_per_s"])
         floors = {k: estimate.format_duration(v) for k, v in estimates["mujoco_floor"].items()}
         print_fn(f"physics training at scale {config.scale}, estimated from rates measured now on "
-                 f"{estimates['threads']} thread(s) (pe_mujoco.study.estimate): QLBGFC "
+                 f"{estimates['threads']} thread(s) (pe_mujoco.study.bench.estimate): QLBGFC "
                  f"{estimate.format_duration(estimates['qlbgfc'])} (target <= 8 min at the paper's scale), reward-based "
                  f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min); their MuJoCo steps alone "
                  f"(open-loop mujoco.batch, {estimates['open_loop_steps_per_s']:,.0f} steps/s, Q(lambda) on one core) "
