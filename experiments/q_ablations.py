@@ -8,14 +8,15 @@ differences) -- and each seed, train QLBGFC (phase 1, stages 1 and 2; the same r
     q          per robot: N_eff = final ||Q||_1 / max|Q| over training (and over the final table's
                own max|Q|), the final Q range, the range over training, the final ||Q||_1, and the
                shape of the ||Q||_1 curve (share of rising steps, the episode it levels off at, its
-               peak over its final value, samples) -- pe_mujoco.study.reports.reproduce.q_statistics
+               peak over its final value, samples) -- pe_mujoco.study.metrics.q_statistics
     heldout    on the 200 held-out starts of pe_mujoco.study.studies.seeds (the same for every reading and
                seed): QLBGFC's pursuer against the classical evader and the classical pursuer
                against QLBGFC's evader (capture rate, mean capture time)
 
 Writes OUT/summary.json (per seed and aggregate: mean, 95% interval, min, max over seeds),
 OUT/summary.md (the table and findings of pe_mujoco.study.reports.reproduce.q_ablation_markdown) and
-OUT/digest.json (the figures report.md cites: pe_mujoco.study.reports.reproduce.Q_ABLATIONS, pasted from it).
+OUT/digest.json (the figures report.md cites: copy it over pe_mujoco/study/reports/q_ablations.json,
+the package data that pe_mujoco.study.reports.reproduce.measured_q_ablations reads).
 
     python experiments/q_ablations.py --out runs/q_ablations --seeds 5            # paper scale, kinematic
     python experiments/q_ablations.py --out /tmp/qa --seeds 2 --scale quick
@@ -52,7 +53,7 @@ def one_run(alpha_schedule: str, reward: str, seed: int, scale: str, mode: str) 
             heldout[tech.matchup_key(pursuer, evader)] = outcome(rollout.capture_time, rollout.failed)
     finally:
         games.close()
-    return {"seed": seed, "q": report.q_statistics(phase1.q_norm, phase1.q_min, phase1.q_max),
+    return {"seed": seed, "q": stats.q_statistics(phase1.q_norm, phase1.q_min, phase1.q_max),
             "phase1_capture_rate": float(phase1.episode_captured.mean()), "heldout": heldout,
             "learning_time_s": trained["qlbgfc"].learning_time_s, "train_s": train_s}
 
@@ -110,7 +111,7 @@ def main() -> None:
                "wall_time_s": time.perf_counter() - started,
                "per_seed": per_reading, "aggregate": {name: aggregate(runs) for name, runs in per_reading.items()}}
     storage.write_json(args.out / "summary.json", summary)
-    storage.write_json(args.out / "digest.json", report.q_ablation_digest(summary))     # report.Q_ABLATIONS's form
+    storage.write_json(args.out / "digest.json", report.q_ablation_digest(summary))     # q_ablations.json's form
     lines = ["# Q(λ) ablations: α schedule × reward", "", *report.q_ablation_markdown(summary), "",
              f"Command: `{summary['command']}` ({summary['wall_time_s']:.0f} s)."]
     storage.write_text(args.out / "summary.md", "\n".join(lines) + "\n")

@@ -126,7 +126,7 @@ def main(argv=None) -> int:
     except ImportError:
         print("this example needs the [rl] extra: pip install -e \".[rl]\" (stable-baselines3 and torch)", file=sys.stderr)
         return 2
-    from pe_mujoco.control.sb3_policy import save_sb3_policy
+    from pe_mujoco.control.policy_files import save_sb3_policy
     from pe_mujoco.core.config import ROLES, GameConfig
 
     role = ROLES.index(args.learner)

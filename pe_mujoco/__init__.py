@@ -3,7 +3,11 @@
 Implements Desouky & Schwartz, "A Novel Hybrid Learning Technique Applied to a Self-Learning
 Multi-Robot System" (IEEE SMC 2009) in ideal kinematics and in MuJoCo physics.
 """
-from .core import kernel_cache
+from .envs import gl
+
+gl.set_default()                                 # MUJOCO_GL before anything imports mujoco
+
+from .core import kernel_cache  # noqa: E402
 
 kernel_cache.invalidate_if_sources_changed()     # before any compiled kernel is loaded
 

@@ -19,6 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from .core.errors import ConfigError, UserError
+
 
 @dataclass(frozen=True)
 class Subcommand:
@@ -110,7 +112,6 @@ def _reproduce_config(args):
     --set given that would change it is refused, naming the flags."""
     if not args.resume:
         return _config(args, args.scale)
-    from .core.config import ConfigError
     from .study.runs import outdir
     from .study.runs.validation import apply_overrides
     from .study.studies.reproduce import resume_config
@@ -150,7 +151,7 @@ def cmd_reproduce(args) -> int:
     if args.seeds is not None:
         return _reproduce_seeds(args)
     if args.jobs is not None or args.backend is not None or args.address is not None:
-        raise ValueError("--jobs, --backend and --address go with --seeds")
+        raise ConfigError("--jobs, --backend and --address go with --seeds")
     config = _reproduce_config(args)                      # validated before any work
     video = _reproduce_video(args)
     from .study.pipeline import techniques as tech
@@ -182,17 +183,18 @@ def _reproduce_video(args) -> dict | None:
 
 def _reproduce_seeds(args) -> int:
     """reproduce --seeds K: seeds 0 ... K-1 as jobs (pe_mujoco.study.studies.seeds), then the summary."""
+    from .study.reports.seeds import headline
     from .study.runs.validation import check_jobs, check_seeds
     from .study.studies import seeds
     check_seeds(args.seeds)
     if args.jobs is not None:
         check_jobs(args.jobs)
     if "seed" in _given(args):
-        raise ValueError("--seeds K runs seeds 0 ... K-1; --seed N is for one run")
+        raise ConfigError("--seeds K runs seeds 0 ... K-1; --seed N is for one run")
     if args.resume:
         given = [flag for flag, name in (("--mode", "mode"), ("--scale", "scale"), ("--set", "overrides")) if name in _given(args)]
         if given:
-            raise ValueError(f"--resume continues the study in {args.out} with its saved seeds.json; drop {', '.join(given)}")
+            raise ConfigError(f"--resume continues the study in {args.out} with its saved seeds.json; drop {', '.join(given)}")
     else:
         _config(args, args.scale)                         # validates scale, mode and --set before any work
     video = _reproduce_video(args)
@@ -200,7 +202,7 @@ def _reproduce_seeds(args) -> int:
                         backend=args.backend or "local", address=args.address, workers=args.jobs, video=video,
                         quiet=args.quiet, log=_log(args), resume=args.resume)
     print(f"reproduce ({summary['mode']}, {summary['scale']}, {len(summary['seeds'])} seeds): "
-          + seeds.headline(summary)[0].lstrip("- ").replace("**", "")
+          + headline(summary)[0].lstrip("- ").replace("**", "")
           + f" Summary: {Path(args.out) / 'summary.md'}")
     return 0
 
@@ -262,7 +264,7 @@ def cmd_play(args) -> int:
 def _play_live(args, config) -> int:
     """`play --viewer`: one live game in MuJoCo's viewer (a missing display is a one-line error)."""
     if args.compare_modes or args.video:
-        raise ValueError("--viewer shows one live game: leave out --compare-modes and --video")
+        raise ConfigError("--viewer shows one live game: leave out --compare-modes and --video")
     from .control.policy_files import load_policy
     from .core.config import EVADER, PURSUER
     from .envs.viewer import run_viewer
@@ -308,13 +310,24 @@ def _study_arguments(out_default: str):
         parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
         parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
         parser.add_argument("--dry-run", action="store_true",
-                            help="print the study's estimated time (rates measured here in a second or two) and exit: "
-                                 "nothing is run or written")
+                            help="print the study's estimated time (rates from a tiny run of each kind of job here, "
+                                 "seconds) and exit: nothing is run or written")
     return add
 
 
+def _log_estimate(log, resume: bool):
+    """compare.run's before_jobs: log the study's estimated time (one line) before its first job."""
+    def before_jobs(study) -> None:
+        from .study.bench.estimate import study_estimate
+        try:
+            log(study_estimate(study, resume=resume).line())
+        except Exception as error:          # an estimate that cannot be made must not stop the study
+            log(f"no time estimate ({type(error).__name__}: {error})")
+    return before_jobs
+
+
 def cmd_compare(args) -> int:
-    from .core.config import ConfigError, preset
+    from .core.config import preset
     from .study.reports.compare import reading
     from .study.studies.compare import run
     if args.seed is not None:
@@ -323,11 +336,12 @@ def cmd_compare(args) -> int:
         raise ConfigError(f"{args.command} has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
     preset(args.scale)                                    # validates the scale before any work
     if args.dry_run:
+        from .study.bench.estimate import study_estimate
         from .study.studies.compare import dry_run
-        estimate = dry_run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
-                           backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
-                           overrides=dict(args.overrides), resume=args.resume)
-        lines = estimate.lines()
+        study = dry_run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
+                        backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
+                        overrides=dict(args.overrides), resume=args.resume)
+        lines = study_estimate(study, resume=args.resume).lines()
         print(f"{args.command} --dry-run ({args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
               f"{', '.join(args.modes)}): {lines[0]}")
         for line in lines[1:]:
@@ -336,7 +350,8 @@ def cmd_compare(args) -> int:
         return 0
     results = run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
                   backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
-                  overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume)
+                  overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume,
+                  before_jobs=None if args.quiet else _log_estimate(_log(args), args.resume))
     print(f"{args.command} ({args.backend}, {args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
           f"{', '.join(args.modes)}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
           + f" Results: {Path(args.out) / 'results.json'}, report: {Path(args.out) / 'report.md'}")
@@ -384,7 +399,7 @@ def _bench_first_run(args) -> int:
     extra = [flag for flag, name in (("--seed", "seed"), ("--mode", "mode"), ("--set", "overrides"), ("--out", "out"))
              if name in _given(args)]
     if extra:
-        raise ValueError(f"--first-run times the README's command `pe-mujoco reproduce --out DIR` as it is (--scale "
+        raise ConfigError(f"--first-run times the README's command `pe-mujoco reproduce --out DIR` as it is (--scale "
                          f"aside): drop {', '.join(extra)}")
     preset(args.scale)                                    # validates the scale before any work
     print(first_run.summary_line(first_run.measure(args.scale, log=_log(args))))
@@ -406,13 +421,14 @@ def cmd_models(args) -> int:
     import platform
 
     from .core import files as storage
+    from .study.reports.models import table_markdown
     from .study.runs import outdir
     from .study.studies import fidelity
     if not isinstance(args.rounds, int) or not 1 <= args.rounds <= 100:
-        raise ValueError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
+        raise ConfigError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
     out = outdir.check_folder(args.out) if args.out else None
     table = fidelity.model_table(rounds=args.rounds, log=_log(args))
-    text = fidelity.table_markdown(table)
+    text = table_markdown(table)
     print(text, end="")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -455,10 +471,11 @@ def _regimes_arguments(parser) -> None:
 
 
 def cmd_regimes(args) -> int:
+    from .study.reports.regimes import point_reading
     from .study.runs import jobs as job_runner
-    from .study.studies.regimes import point_reading, run
+    from .study.studies.regimes import run
     if "mode" in _given(args):
-        raise ValueError("regimes plays every grid point in both modes (and trains in kinematic mode): drop --mode")
+        raise ConfigError("regimes plays every grid point in both modes (and trains in kinematic mode): drop --mode")
     submit = job_runner.submitter(args.backend, args.address, quiet=args.quiet)
     try:
         study = run(Path(args.out), grid=dict(args.grid) or None, policies=args.policies, preset=args.preset,
@@ -525,17 +542,15 @@ def error_line(error: BaseException) -> str:
         text = _os_error_text(error)
     elif isinstance(error, MemoryError):
         text = "out of memory" + (f" ({error})" if str(error) else "") + "; ask for less (--seeds, --max-plays, --set sizes)"
-    elif isinstance(error, (TypeError, KeyError, AttributeError)):
-        text = f"malformed input ({type(error).__name__}: {error}); PE_MUJOCO_DEBUG=1 shows where"
-    elif isinstance(error, (OverflowError, ZeroDivisionError)):
-        text = f"a value out of range ({type(error).__name__}: {error}); check the --set values and options"
     else:
         text = str(error) or type(error).__name__
     return " ".join(text.split())
 
 
-USER_ERRORS = (ValueError, RuntimeError, OSError, TypeError, KeyError, AttributeError, OverflowError,
-               ZeroDivisionError, MemoryError)          # ConfigError, PolicyFileError, CorruptFileError are ValueErrors
+# The project's own errors (a bad option, file or folder: core.errors.UserError and its kinds), the
+# machine's (OSError: a full disk, a folder that cannot be written) and MemoryError are a user's to
+# act on: one line, exit 2. Anything else is a bug and keeps its traceback.
+USER_ERRORS = (UserError, OSError, MemoryError)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -136,7 +136,7 @@ def test_each_option_changes_what_is_learned():
 
 
 def test_the_curve_shape_of_a_rise_that_levels_off_and_of_an_early_peak():
-    from pe_mujoco.study.reports.reproduce import q_curve_shape
+    from pe_mujoco.study.metrics import q_curve_shape
     rise = np.concatenate([np.linspace(0.0, 10.0, 11)[1:], np.full(20, 10.0)])    # 1 ... 10, then flat
     shape = q_curve_shape(rise)
     assert shape["rising_share"] == 1.0 and shape["peak_over_final"] == 1.0
@@ -147,7 +147,7 @@ def test_the_curve_shape_of_a_rise_that_levels_off_and_of_an_early_peak():
 
 
 def test_n_eff_is_the_final_l1_norm_over_the_largest_value_over_training():
-    from pe_mujoco.study.reports.reproduce import q_statistics
+    from pe_mujoco.study.metrics import q_statistics
     q_norm = np.array([[4.0, 1.0], [30.0, 6.0]])
     q_min = np.array([[-3.0, -0.5], [-1.0, -0.2]])
     q_max = np.array([[1.0, 0.1], [2.0, 0.3]])
@@ -165,6 +165,22 @@ def test_the_report_names_this_runs_reading_and_the_measured_comparison():
         assert f"| {alpha_schedule}/{reward} |" in text
     assert report.Q_ABLATIONS_COMMAND in text
     # the documented verdict is the one its figures give
-    assert f"**{report.closest_reading(report.Q_ABLATIONS['aggregate'])}** comes closest" in text
+    assert f"**{report.closest_reading(report.measured_q_ablations()['aggregate'])}** comes closest" in text
     played = "\n".join(report.q_ablation_lines(with_overrides(preset("paper"), {"game.reward": "difference"})))
     assert "This run's reading: **episode/difference** (an ablation" in played
+
+
+def test_the_measured_comparison_is_package_data_in_the_digests_form():
+    """report.md's four readings come from q_ablations.json beside the module (shipped by
+    pyproject's package-data), in the form experiments/q_ablations.py writes as digest.json."""
+    from pathlib import Path
+
+    from pe_mujoco.study.reports import reproduce as report
+    tomllib = pytest.importorskip("tomllib")              # Python 3.11+
+    data = report.measured_q_ablations()
+    assert (Path(report.__file__).parent / report.Q_ABLATIONS_FILE).is_file()
+    assert set(data["aggregate"]) == {report.reading_name(*r) for r in report.Q_READINGS}
+    assert data["command"] == report.Q_ABLATIONS_COMMAND and data["seeds"] == [0, 1, 2, 3, 4]
+    assert report.q_ablation_digest(data) == data         # already 4 significant digits: the digest of itself
+    pyproject = tomllib.loads((Path(report.__file__).parents[3] / "pyproject.toml").read_text())
+    assert report.Q_ABLATIONS_FILE in pyproject["tool"]["setuptools"]["package-data"]["pe_mujoco.study.reports"]

@@ -111,6 +111,63 @@ def test_corrupt_or_foreign_policy_files_give_clear_errors(tmp_path):
         load_policy(str(tmp_path / "p.json"), PURSUER, GameConfig(pursuer_speed=2.0))
 
 
+def _sb3_file(tmp_path, **changes) -> str:
+    """A hand-made policy file of kind sb3: one tanh hidden layer of 3 units on the 4 relative inputs."""
+    rng = np.random.default_rng(0)
+    data = {"format": "pe-mujoco-policy", "format_version": 1, "kind": "sb3", "role": "pursuer",
+            "game": json.loads(json.dumps(GameConfig().__dict__)), "technique": "ppo", "observation": "relative",
+            "normalize_actions": True, "activation": "tanh",
+            "layers": [{"weight": rng.normal(size=(3, 4)).tolist(), "bias": [0.1, -0.2, 0.3]},
+                       {"weight": rng.normal(size=(1, 3)).tolist(), "bias": [0.05]}],
+            "obs_normalization": {"mean": [0.0, 0.0, 5.0, 0.0], "var": [1.0, 4.0, 9.0, 1.0], "epsilon": 1e-8, "clip": 10.0}}
+    for key, value in changes.items():
+        node, *path = key.split(".")
+        if not path:
+            data[node] = value
+        else:
+            data[node][int(path[0]) if path[0].isdigit() else path[0]] = value
+    write_json(tmp_path / "sb3.json", data)
+    return str(tmp_path / "sb3.json")
+
+
+def test_an_sb3_policy_file_plays_its_actor_by_hand(tmp_path):
+    """The loaded actor is the MLP of the file, evaluated here by hand on one observation."""
+    from pe_mujoco.core.game import BatchedGame
+    path = _sb3_file(tmp_path)
+    data = read_json(tmp_path / "sb3.json")
+    game = BatchedGame(GameConfig(), 1, "kinematic")
+    obs = game.reset(np.array([[4.0, 3.0, 0.5]]), max_plays=5)
+    x = np.array([obs.delta[0, 0], obs.delta_rate[0, 0], obs.distance[0],
+                  (obs.poses[0, 1, 2] - obs.poses[0, 0, 2] + np.pi) % (2 * np.pi) - np.pi])
+    norm = data["obs_normalization"]
+    x = np.clip((x - np.array(norm["mean"])) / np.sqrt(np.array(norm["var"]) + 1e-8), -10, 10)
+    hidden = np.tanh(np.array(data["layers"][0]["weight"]) @ x + data["layers"][0]["bias"])
+    action = float(np.clip(np.array(data["layers"][1]["weight"]) @ hidden + data["layers"][1]["bias"], -1, 1)[0])
+    assert load_policy(path, PURSUER, GameConfig())(obs)[0] == pytest.approx(action * GameConfig().pursuer_steer_limit, abs=1e-12)
+
+
+@pytest.mark.parametrize("change, field", [
+    ({"layers": "none"}, "'layers'"),
+    ({"layers": []}, "'layers'"),
+    ({"layers.0": {"weight": [[1.0]]}}, r"layers\[0\]"),
+    ({"layers.0": {"weight": "w", "bias": [0.0, 0.0, 0.0]}}, r"layers\[0\]\.weight"),
+    ({"layers.1": {"weight": [[1.0, 2.0, float("nan")]], "bias": [0.0]}}, r"layers\[1\]\.weight"),
+    ({"layers.1": {"weight": [[1.0, 2.0]], "bias": [0.0]}}, "'layers'"),             # does not chain onto 3 units
+    ({"activation": "sigmoid"}, "'activation'"),
+    ({"observation": None}, "'observation'"),
+    ({"normalize_actions": "yes"}, "'normalize_actions'"),
+    ({"obs_normalization": [1, 2]}, "'obs_normalization'"),
+    ({"obs_normalization.mean": [0.0, 0.0]}, r"obs_normalization\.mean"),             # 2 means for 4 inputs
+    ({"obs_normalization.var": {"a": 1}}, r"obs_normalization\.var"),
+    ({"obs_normalization.clip": -1}, r"obs_normalization\.clip"),
+])
+def test_a_malformed_sb3_policy_file_is_a_policy_file_error_naming_the_file_and_field(tmp_path, change, field):
+    path = _sb3_file(tmp_path, **change)
+    with pytest.raises(PolicyFileError, match=field) as raised:
+        load_policy(path, PURSUER, GameConfig())
+    assert "sb3.json" in str(raised.value)
+
+
 class WriteFailed(Exception):
     pass
 

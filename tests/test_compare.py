@@ -50,11 +50,11 @@ def test_evaluation_starts_are_the_paper_start_and_a_grid():
 
 def test_divergence_of_identical_trajectories_is_zero(rng):
     trajectory = rng.normal(size=(11, 3, 2, 3))
-    means, maxima = compare.trajectory_divergence(trajectory, np.array([10, 4, 7]), trajectory.copy(), np.array([10, 4, 7]))
+    means, maxima = stats.path_distance_while_both_play(trajectory, np.array([10, 4, 7]), trajectory.copy(), np.array([10, 4, 7]))
     assert np.all(means == 0) and np.all(maxima == 0)
     shifted = trajectory.copy()
     shifted[..., 0] += 0.5
-    means, maxima = compare.trajectory_divergence(trajectory, np.array([10, 4, 7]), shifted, np.array([10, 4, 7]))
+    means, maxima = stats.path_distance_while_both_play(trajectory, np.array([10, 4, 7]), shifted, np.array([10, 4, 7]))
     np.testing.assert_allclose(means, 0.5)
     np.testing.assert_allclose(maxima, 0.5)
 

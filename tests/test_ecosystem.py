@@ -472,7 +472,7 @@ def test_sb3_exported_policy_acts_as_the_model(tmp_path):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from pe_mujoco import GameConfig
-    from pe_mujoco.control.sb3_policy import load_sb3_policy, save_sb3_policy
+    from pe_mujoco.control.policy_files import load_policy, save_sb3_policy
     make = lambda: pe_mujoco.gym.ChaseEnv(learner="evader", normalize_actions=True, observation="relative",   # noqa: E731
                                           dtype=np.float32, time_limit=2.0)
     venv = VecNormalize(DummyVecEnv([make, make]), norm_obs=True, norm_reward=True)
@@ -480,7 +480,7 @@ def test_sb3_exported_policy_acts_as_the_model(tmp_path):
     model.learn(total_timesteps=64)
     path = save_sb3_policy(tmp_path / "ppo_evader.json", 1, model, GameConfig(), observation="relative",
                            normalize_actions=True, vec_normalize=venv)
-    policy = load_sb3_policy(path, 1, GameConfig())
+    policy = load_policy(str(path), 1, GameConfig())
     env = make()
     observation, _ = env.reset(seed=5)
     for _ in range(10):
@@ -490,7 +490,7 @@ def test_sb3_exported_policy_acts_as_the_model(tmp_path):
         observation, *_ = env.step(expected[0])
     from pe_mujoco.control.policy_files import PolicyFileError
     with pytest.raises(PolicyFileError, match="steers the evader"):
-        load_sb3_policy(path, 0, GameConfig())
+        load_policy(str(path), 0, GameConfig())
 
 
 def test_sb3_ppo_script_at_a_tiny_scale(tmp_path):
@@ -504,9 +504,9 @@ def test_sb3_ppo_script_at_a_tiny_scale(tmp_path):
     assert "held-out (kinematic, 2 random starts, opponent classical): ppo: captured" in result.stdout and out.exists()
     assert "same starts: classical: captured" in result.stdout
     from pe_mujoco import GameConfig
-    from pe_mujoco.control.sb3_policy import load_sb3_policy
+    from pe_mujoco.control.policy_files import load_policy
     from pe_mujoco.core.game import BatchedGame
-    policy = load_sb3_policy(out, 0, GameConfig())
+    policy = load_policy(str(out), 0, GameConfig())
     game = BatchedGame(GameConfig(), 3, "kinematic")
     game.reset(np.array([[5.0, 1.0, 0.0], [-3.0, 4.0, 0.0], [2.0, -6.0, 0.0]]), max_plays=5)
     steering = policy(game.observation())                       # batched, within the pursuer's limit

@@ -6,13 +6,30 @@ import numpy as np
 import pytest
 
 from pe_mujoco.core.config import PHYSICS_PRESETS, GameConfig, PhysicsConfig
+from pe_mujoco.study import metrics
+from pe_mujoco.study.reports.models import table_markdown
 from pe_mujoco.study.studies import fidelity
 
 
 def test_the_circle_fit_recovers_a_known_circle():
     angle = np.linspace(0.0, 4.0, 50)
     xy = np.c_[3.0 + 2.5 * np.cos(angle), -1.0 + 2.5 * np.sin(angle)]
-    assert fidelity.fitted_radius(xy) == pytest.approx(2.5, rel=1e-12)
+    assert metrics.fitted_circle_radius(xy) == pytest.approx(2.5, rel=1e-12)
+
+
+def test_a_car_that_hardly_moves_gets_a_tiny_radius_rather_than_an_error():
+    """r^2 of the fit is the mean squared distance from the fitted centre, k + cx^2 + cy^2: 200 m
+    from the origin (where the regimes probe drives) and 1 micrometre across, rounding takes it below
+    0 for some tracks, which the fit clamps to 0 (an unclamped square root raised a math domain error)."""
+    below_zero = 0
+    for seed in range(20):
+        angle = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, 40)
+        xy = np.c_[200.0 + 1e-6 * np.cos(angle), 200.0 + 1e-6 * np.sin(angle)]
+        a = np.c_[2 * xy[:, 0], 2 * xy[:, 1], np.ones(len(xy))]
+        cx, cy, k = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
+        below_zero += k + cx * cx + cy * cy < 0
+        assert 0.0 <= metrics.fitted_circle_radius(xy) < 1e-3
+    assert below_zero > 0                                   # the case the clamp is for does occur
 
 
 def test_the_default_model_keeps_every_bound_at_the_papers_speeds():
@@ -93,7 +110,7 @@ def test_a_model_whose_worlds_fail_has_no_cost_and_a_failure_is_not_an_escape():
              "bounds": {**failed, "capture_outcomes": {"kinematic": "captured", "physics": "failed"}, "holds": holds}},
             {"name": "escaping", "substeps": 10, "game_plays_per_s": 5000.0, "cost_ratio": 1.2, "holds": False,
              "bounds": {**failed, "capture_outcomes": {"kinematic": "captured", "physics": "escaped"}, "holds": holds}}]
-    lines = fidelity.table_markdown({"rows": rows, "reference": "exact"}).splitlines()
+    lines = table_markdown({"rows": rows, "reference": "exact"}).splitlines()
     assert lines[2].startswith("| diverging | 10 | – (worlds failed) | – | failed ✗")
     assert lines[2].endswith("| failed ✗ | no |")
     assert lines[3].startswith("| escaping | 10 | 5,000 | 1.20 | failed ✗") and lines[3].endswith("| no capture ✗ | no |")

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from pe_mujoco import cli
-from pe_mujoco.study.bench.speed import first_run
+from pe_mujoco.study.bench import first_run
 
 # The stub stands for `reproduce`: it checks that it gets a fresh --out and the one shared, fresh
 # NUMBA_CACHE_DIR (empty the first time, holding what the first run compiled the second time).
@@ -70,7 +70,7 @@ def test_bench_first_run_measures_only_that(monkeypatch, capsys):
     calls = []
     monkeypatch.setattr(first_run, "measure", lambda scale, **kw: calls.append(scale) or {
         "first_s": 3.0, "second_s": 2.0, "ratio": 1.5, "target_ratio": 2.0, "scale": scale, "kernels_cached": 5})
-    from pe_mujoco.study.bench.speed import speed as bench
+    from pe_mujoco.study.bench import speed as bench
     monkeypatch.setattr(bench, "run_bench", lambda *a, **k: pytest.fail("the whole bench ran"))
     assert cli.main(["bench", "--first-run", "--scale", "quick", "--quiet"]) == 0
     assert calls == ["quick"]

@@ -15,8 +15,9 @@ import pytest
 
 from pe_mujoco import cli
 from pe_mujoco.control.fuzzy import N_PARAMS
-from pe_mujoco.control.policy_files import save_controller, save_lookup_table
+from pe_mujoco.control.policy_files import PolicyFileError, save_controller, save_lookup_table
 from pe_mujoco.core.config import EVADER, PURSUER, GameConfig, QLambdaConfig, preset, with_overrides
+from pe_mujoco.core.errors import ConfigError, RunFailed
 from pe_mujoco.study.pipeline import driver
 from pe_mujoco.study.runs import jobs as job_runner
 from pe_mujoco.study.runs import outdir
@@ -173,13 +174,10 @@ def test_every_misuse_is_one_line_and_status_2_before_any_work(tmp_path, capsys,
     (PermissionError(13, "Permission denied", "/root/x"), "Permission denied: /root/x"),
     (IsADirectoryError(21, "Is a directory", "/tmp"), "Is a directory: /tmp"),
     (FileExistsError(17, "File exists", "/tmp/x"), "File exists: /tmp/x"),
-    (TypeError("'NoneType' object is not subscriptable"), "malformed input (TypeError"),
-    (KeyError("game"), "malformed input (KeyError: 'game')"),
-    (AttributeError("'str' object has no attribute 'items'"), "malformed input (AttributeError"),
-    (OverflowError("cannot convert float infinity to integer"), "out of range (OverflowError"),
-    (ZeroDivisionError("float division by zero"), "out of range (ZeroDivisionError"),
     (MemoryError("Unable to allocate 33.0 GiB"), "out of memory (Unable to allocate 33.0 GiB)"),
-    (RuntimeError("first line\nsecond line"), "first line second line"),
+    (ConfigError("first line\nsecond line"), "first line second line"),
+    (PolicyFileError("policy.npz: field 'kind' is missing"), "policy.npz: field 'kind' is missing"),
+    (RunFailed("the first run failed (status 1)"), "the first run failed (status 1)"),
 ])
 def test_main_turns_each_error_type_into_one_line(monkeypatch, capsys, error, message):
     def fails(*_args, **_kwargs):
@@ -189,6 +187,21 @@ def test_main_turns_each_error_type_into_one_line(monkeypatch, capsys, error, me
     assert cli.main(["play"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("bug", [TypeError("'NoneType' object is not subscriptable"), KeyError("game"),
+                                 AttributeError("'str' object has no attribute 'items'"), ZeroDivisionError("division"),
+                                 OverflowError("cannot convert float infinity to integer"), ValueError("a bug"),
+                                 RuntimeError("a bug")])
+def test_a_bug_in_the_code_keeps_its_traceback(monkeypatch, bug):
+    """Only the project's own errors (core.errors.UserError), OSError and MemoryError are a user's
+    to act on; anything else is a bug and is not dressed up as "malformed input"."""
+    def fails(*_args, **_kwargs):
+        raise bug
+    monkeypatch.setattr(play_module, "play", fails)
+    monkeypatch.delenv("PE_MUJOCO_DEBUG", raising=False)
+    with pytest.raises(type(bug)):
+        cli.main(["play"])
 
 
 def test_debug_shows_the_traceback(monkeypatch):
@@ -298,7 +311,7 @@ def test_a_second_run_into_a_busy_folder_is_refused(tmp_path, capsys):
 
 
 def test_a_busy_folder_is_refused_across_processes(tmp_path):
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pe_mujoco.study import outdir\n"
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from pe_mujoco.study.runs import outdir\n"
                                f"with outdir.owned({str(tmp_path)!r}, 'compare'):\n print('held', flush=True); time.sleep(60)"],
                               stdout=subprocess.PIPE, text=True)
     try:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pe_mujoco.core.config import ConfigError
+from pe_mujoco.study import metrics
 from pe_mujoco.study.studies import regimes
 
 
@@ -50,7 +51,22 @@ def test_path_gap_is_the_mean_of_the_larger_robot_distance():
     other[:, 0, 0, 0] = [0.0, 1.0, 2.0, 3.0]            # the pursuer drifts off, the evader does not
     a = {"paths": paths, "plays": np.array([3])}
     b = {"paths": other, "plays": np.array([2])}        # compared over the periods both ran: 0..2
-    assert regimes.path_gap(a, b)[0] == pytest.approx(1.0)
+    assert metrics.mean_larger_robot_distance_while_both_play(a, b)[0] == pytest.approx(1.0)
+
+
+def test_the_path_measures_are_four_different_figures():
+    """One pair of games, four answers: the shorter game held at its end or cut off there, both
+    robots averaged or the farther one taken."""
+    paths = np.zeros((5, 1, 2, 3))                      # 4 plays; game b stops after 2
+    other = paths.copy()
+    other[:, 0, 0, 0] = [0.0, 1.0, 2.0, 2.0, 2.0]       # b's pursuer drifts 1 m a period, then holds (its end)
+    a, b = {"paths": paths, "plays": np.array([4])}, {"paths": other, "plays": np.array([2])}
+    pursuer = np.array([0.0, 1.0, 2.0, 2.0, 2.0])       # the pursuers' distance at each period; the evaders' is 0
+    held = metrics.mean_path_distance(paths[:, 0], other[:3, 0])          # b's path as recorded: 3 poses
+    assert held == pytest.approx(pursuer.mean() / 2)                       # both robots, 5 periods: 0.7
+    means, maxima = metrics.path_distance_while_both_play(paths, a["plays"], other, b["plays"])
+    assert means[0] == pytest.approx(pursuer[:3].mean() / 2) and maxima[0] == pytest.approx(2.0)   # 0.5 and 2
+    assert metrics.mean_larger_robot_distance_while_both_play(a, b)[0] == pytest.approx(pursuer[:3].mean())   # 1.0
 
 
 def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path, monkeypatch):

@@ -20,8 +20,7 @@ def test_saved_sb3_policy_is_the_models_deterministic_action(tmp_path, observati
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from pe_mujoco.control.policy_files import load_policy
-    from pe_mujoco.control.sb3_policy import save_sb3_policy
+    from pe_mujoco.control.policy_files import load_policy, save_sb3_policy
 
     def make():
         return pe_mujoco.gym.ChaseEnv(learner="pursuer", normalize_actions=True, observation=observation,

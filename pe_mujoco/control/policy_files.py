@@ -1,9 +1,18 @@
-"""Saved policies (lookup tables, fuzzy controllers) that `play`, `compare` and the adapters load.
+"""Saved policies (lookup tables, fuzzy controllers, Stable-Baselines3 actors) that `play`,
+`compare` and the adapters load: every policy file is written and read here, through one header
+(:func:`_policy_header`) and one loader (:func:`load_policy`).
 
 A saved policy is one JSON file carrying a format version and the game parameters it was
 trained with; loading one trained under other parameters warns. Every field is checked on
 loading: a malformed file (a "game" that is not an object, a sigma that is not > 0, a table of
-the wrong length, non-finite numbers...) is a PolicyFileError naming the file and the field.
+the wrong length, non-finite numbers, an sb3 layer that is not a weight/bias pair...) is a
+PolicyFileError naming the file and the field.
+
+    kind            fields (besides the header's format, format_version, kind, role, game)
+    lookup_table    qlambda, greedy_steering, q_table
+    fuzzy           technique, params
+    sb3             technique, observation, normalize_actions, activation, layers [{weight, bias}],
+                    obs_normalization {mean, var, epsilon, clip} (optional)
 """
 from __future__ import annotations
 
@@ -14,16 +23,19 @@ from pathlib import Path
 import numpy as np
 
 from ..core.config import EVADER, ROLES, ConfigError, GameConfig, QLambdaConfig
+from ..core.errors import UserError
 from ..core.files import CorruptFileError, jsonable, read_json, write_json
 from .fuzzy import N_PARAMS, SIGMAS
 from .policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy, SharpTurnEvader
+from .sb3_policy import ACTIVATIONS, OBSERVATION_SIZES, OBSERVATIONS, SB3Policy, export_actor
+from .tabular import states_per_axis
 
 POLICY_FORMAT = "pe-mujoco-policy"
 POLICY_FORMAT_VERSION = 1
 BUILTIN_POLICIES = ("classical", "sharp-turn")
 
 
-class PolicyFileError(ValueError):
+class PolicyFileError(UserError, ValueError):
     """A saved policy cannot be used: missing, corrupt, of another format, or for the other robot."""
 
 
@@ -42,6 +54,20 @@ def save_lookup_table(path, role: int, greedy_steering: np.ndarray, q_table: np.
 def save_controller(path, role: int, params: np.ndarray, game: GameConfig, technique: str) -> Path:
     data = _policy_header("fuzzy", role, game)
     data.update(technique=technique, params=np.asarray(params).reshape(N_PARAMS))
+    return write_json(path, data)
+
+
+def save_sb3_policy(path, role: int, model, game: GameConfig, *, observation: str, normalize_actions: bool,
+                    vec_normalize=None, technique: str = "ppo") -> Path:
+    """Write an SB3 model's actor (and the VecNormalize observation statistics) as a policy file of kind "sb3"."""
+    layers, activation = export_actor(model)
+    data = _policy_header("sb3", role, game)
+    data.update(technique=technique, observation=observation, normalize_actions=bool(normalize_actions),
+                activation=activation, layers=[{"weight": w, "bias": b} for w, b in layers])
+    if vec_normalize is not None and vec_normalize.norm_obs:
+        rms = vec_normalize.obs_rms
+        data["obs_normalization"] = {"mean": rms.mean, "var": rms.var, "epsilon": float(vec_normalize.epsilon),
+                                     "clip": float(vec_normalize.clip_obs)}
     return write_json(path, data)
 
 
@@ -80,8 +106,7 @@ def load_policy(spec: str, role: int, game: GameConfig):
     if kind == "fuzzy":
         return FuzzyPolicy(role, _fuzzy_params(path, data), game)
     if kind == "sb3":                              # a Stable-Baselines3 actor exported by experiments/sb3_ppo.py
-        from .sb3_policy import sb3_policy_from_data
-        return sb3_policy_from_data(data, role, game)
+        return _sb3_policy(path, data, role, game)
     raise PolicyFileError(f"{path} has unknown policy kind {kind!r}")
 
 
@@ -117,7 +142,6 @@ def _qlambda(path: Path, data: dict) -> QLambdaConfig:
 def _steering_table(path: Path, data: dict, steer_limit: float) -> np.ndarray:
     """greedy_steering: one finite steering angle per state, within the robot's steering range."""
     steering = _numbers(path, data, "greedy_steering")
-    from .tabular import states_per_axis
     expected = states_per_axis(_qlambda(path, data)) ** 2
     if steering.shape != (expected,):
         raise PolicyFileError(f"{path}: 'greedy_steering' must have one entry per state ({expected}), got {steering.size}")
@@ -135,6 +159,64 @@ def _fuzzy_params(path: Path, data: dict) -> np.ndarray:
     if not (sigmas > 1e-6).all():
         raise PolicyFileError(f"{path}: the membership widths (sigma, params[6:12]) must be > 0, got {sigmas.tolist()}")
     return params
+
+
+def _choice(path: Path, data: dict, name: str, allowed) -> str:
+    value = data.get(name)
+    if value not in allowed:
+        raise PolicyFileError(f"{path}: {name!r} must be one of {list(allowed)}, got {value!r}")
+    return value
+
+
+def _matrix(path: Path, value, field: str, ndim: int) -> np.ndarray:
+    """A nested list of finite numbers of `ndim` dimensions (a layer's weight or bias)."""
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        array = None
+    if array is None or array.ndim != ndim or not np.isfinite(array).all():
+        raise PolicyFileError(f"{path}: {field} must be {'a matrix' if ndim == 2 else 'a list'} of finite numbers")
+    return array
+
+
+def _sb3_policy(path: Path, data: dict, role: int, game: GameConfig) -> SB3Policy:
+    """The SB3Policy of a policy file of kind "sb3", every field checked."""
+    observation = _choice(path, data, "observation", OBSERVATIONS)
+    activation = _choice(path, data, "activation", tuple(ACTIVATIONS))
+    normalize_actions = data.get("normalize_actions")
+    if not isinstance(normalize_actions, bool):
+        raise PolicyFileError(f"{path}: 'normalize_actions' must be true or false, got {normalize_actions!r}")
+    layers = data.get("layers")
+    if not isinstance(layers, list) or not layers:
+        raise PolicyFileError(f"{path}: 'layers' must be a non-empty list of {{weight, bias}} objects")
+    pairs = []
+    for i, layer in enumerate(layers):
+        if not isinstance(layer, dict) or set(layer) != {"weight", "bias"}:
+            raise PolicyFileError(f"{path}: layers[{i}] must be an object with 'weight' and 'bias'")
+        pairs.append((_matrix(path, layer["weight"], f"layers[{i}].weight", 2), _matrix(path, layer["bias"], f"layers[{i}].bias", 1)))
+    norm = data.get("obs_normalization") or {}
+    if not isinstance(norm, dict) or not set(norm) <= {"mean", "var", "epsilon", "clip"}:
+        raise PolicyFileError(f"{path}: 'obs_normalization' must be an object of mean, var, epsilon, clip")
+    statistics = {name: _matrix(path, norm[name], f"obs_normalization.{name}", 1) for name in ("mean", "var") if name in norm}
+    if len(statistics) == 1:
+        raise PolicyFileError(f"{path}: 'obs_normalization' needs both mean and var")
+    inputs = OBSERVATION_SIZES[observation]
+    for name, statistic in statistics.items():
+        if statistic.shape != (inputs,):
+            raise PolicyFileError(f"{path}: 'obs_normalization.{name}' must have one entry per observation ({inputs}), "
+                                  f"got {statistic.size}")
+    scalars = {}
+    for name, default in (("epsilon", 1e-8), ("clip", 10.0)):
+        value = norm.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+            raise PolicyFileError(f"{path}: 'obs_normalization.{name}' must be a positive number, got {value!r}")
+        scalars[name] = float(value)
+    try:
+        return SB3Policy(role, pairs, activation, game, observation=observation, normalize_actions=normalize_actions,
+                         obs_mean=statistics.get("mean"), obs_var=statistics.get("var"),
+                         obs_epsilon=scalars["epsilon"], obs_clip=scalars["clip"])
+    except ValueError as error:                  # shapes that do not chain, the wrong observation size
+        raise PolicyFileError(f"{path}: {error}") from None
 
 
 def policy_label(spec: str) -> str:

@@ -1,4 +1,6 @@
-"""Policies trained with Stable-Baselines3 (``experiments/sb3_ppo.py``), as saved policy files of kind "sb3".
+"""Policies trained with Stable-Baselines3 (``experiments/sb3_ppo.py``), played with numpy.
+
+Saved as policy files of kind "sb3" (written and read by :mod:`pe_mujoco.control.policy_files`).
 
 The file carries the actor of an SB3 MLP policy (its layers' weights, the activation), the
 VecNormalize observation statistics and the adapter options it was trained with (observation
@@ -12,11 +14,11 @@ import math
 
 import numpy as np
 
-from ..core.config import ROLES, GameConfig
-from ..core.files import write_json
+from ..core.config import GameConfig
 
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0), "identity": lambda x: x}
-OBSERVATIONS = ("absolute", "relative")
+OBSERVATION_SIZES = {"absolute": 8, "relative": 4}       # inputs of the learner's observation vector
+OBSERVATIONS = tuple(OBSERVATION_SIZES)
 
 
 def observation_vectors(obs, role: int, observation: str = "absolute") -> np.ndarray:
@@ -48,16 +50,19 @@ class SB3Policy:
             raise ValueError(f"observation must be one of {list(OBSERVATIONS)}, got {observation!r}")
         self.role, self.observation, self.normalize_actions = role, observation, bool(normalize_actions)
         self.layers = [(np.asarray(w, dtype=np.float64), np.asarray(b, dtype=np.float64)) for w, b in layers]
-        size = 8 if observation == "absolute" else 4
+        size = OBSERVATION_SIZES[observation]
         for i, (w, b) in enumerate(self.layers):
             if w.ndim != 2 or b.shape != (w.shape[0],) or (i == 0 and w.shape[1] != size) or \
                     (i > 0 and w.shape[1] != self.layers[i - 1][0].shape[0]) or not np.isfinite(w).all():
-                raise ValueError(f"layer {i} has inconsistent shapes {w.shape}, {b.shape} (observation size {size})")
+                raise ValueError(f"'layers'[{i}] has inconsistent shapes {w.shape}, {b.shape} (observation size {size})")
         if self.layers[-1][0].shape[0] != 1:
-            raise ValueError("the last layer must give one action (the steering)")
+            raise ValueError("the last of 'layers' must give one action (the steering)")
         self.activation = activation
         self.obs_mean = None if obs_mean is None else np.asarray(obs_mean, dtype=np.float64)
         self.obs_var = None if obs_var is None else np.asarray(obs_var, dtype=np.float64)
+        for name, statistic in (("obs_mean", self.obs_mean), ("obs_var", self.obs_var)):
+            if statistic is not None and statistic.shape != (size,):
+                raise ValueError(f"{name} must have one entry per observation ({size}), got shape {statistic.shape}")
         self.obs_epsilon, self.obs_clip = float(obs_epsilon), float(obs_clip)
         self.steer_limit = game.steer_limits[role]
 
@@ -98,49 +103,4 @@ def export_actor(model) -> tuple[list, str]:
     return layers, activation
 
 
-def save_sb3_policy(path, role: int, model, game: GameConfig, *, observation: str, normalize_actions: bool,
-                    vec_normalize=None, technique: str = "ppo"):
-    """Write an SB3 model's actor (and the VecNormalize observation statistics) as a policy file of kind "sb3"."""
-    import dataclasses
-
-    from .policy_files import POLICY_FORMAT, POLICY_FORMAT_VERSION
-    layers, activation = export_actor(model)
-    data = {"format": POLICY_FORMAT, "format_version": POLICY_FORMAT_VERSION, "kind": "sb3", "role": ROLES[role],
-            "game": dataclasses.asdict(game), "technique": technique, "observation": observation,
-            "normalize_actions": bool(normalize_actions), "activation": activation,
-            "layers": [{"weight": w, "bias": b} for w, b in layers]}
-    if vec_normalize is not None and vec_normalize.norm_obs:
-        rms = vec_normalize.obs_rms
-        data["obs_normalization"] = {"mean": rms.mean, "var": rms.var, "epsilon": float(vec_normalize.epsilon),
-                                     "clip": float(vec_normalize.clip_obs)}
-    return write_json(path, data)
-
-
-def sb3_policy_from_data(data: dict, role: int, game: GameConfig) -> SB3Policy:
-    """The SB3Policy of a loaded policy file's dict (kind "sb3"); KeyError/TypeError/ValueError when malformed."""
-    norm = data.get("obs_normalization") or {}
-    layers = [(layer["weight"], layer["bias"]) for layer in data["layers"]]
-    return SB3Policy(role, layers, data["activation"], game, observation=data["observation"],
-                     normalize_actions=data["normalize_actions"], obs_mean=norm.get("mean"), obs_var=norm.get("var"),
-                     obs_epsilon=norm.get("epsilon", 1e-8), obs_clip=norm.get("clip", 10.0))
-
-
-def load_sb3_policy(path, role: int, game: GameConfig) -> SB3Policy:
-    """An SB3Policy from a policy file of kind "sb3" (``load_policy`` reads these too)."""
-    from ..core.files import CorruptFileError, read_json
-    from .policy_files import POLICY_FORMAT, PolicyFileError
-    try:
-        data = read_json(path)
-    except CorruptFileError as error:
-        raise PolicyFileError(str(error)) from None
-    if not isinstance(data, dict) or data.get("format") != POLICY_FORMAT or data.get("kind") != "sb3":
-        raise PolicyFileError(f"{path} is not a pe-mujoco policy file of kind 'sb3'")
-    if data.get("role") != ROLES[role]:
-        raise PolicyFileError(f"{path} steers the {data.get('role')}, not the {ROLES[role]}")
-    try:
-        return sb3_policy_from_data(data, role, game)
-    except (KeyError, TypeError, ValueError) as error:
-        raise PolicyFileError(f"{path} is incomplete or corrupt: {error}") from None
-
-
-__all__ = ["load_sb3_policy", "SB3Policy", "observation_vectors", "save_sb3_policy", "sb3_policy_from_data"]
+__all__ = ["ACTIVATIONS", "OBSERVATION_SIZES", "OBSERVATIONS", "SB3Policy", "export_actor", "observation_vectors"]

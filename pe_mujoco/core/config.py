@@ -10,12 +10,12 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from .errors import ConfigError
+
 PURSUER, EVADER = 0, 1
 ROLES = ("pursuer", "evader")
 
 
-class ConfigError(ValueError):
-    """A configuration value is outside what is allowed."""
 
 
 def _check_positive(name: str, value: Any) -> None:

@@ -10,9 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-class CorruptFileError(ValueError):
-    """A result, checkpoint or policy file is truncated or corrupt."""
+from .errors import CorruptFileError
 
 
 def _umask() -> int:

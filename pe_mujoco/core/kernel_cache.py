@@ -4,8 +4,8 @@ numba checks a cached kernel against the file that defines it only, not against 
 kernels it calls: after an edit to `core/period.py` alone, the cached kernels of
 `control/fused.py` and `learn/qlambda.py` would keep the old rules. So the package hashes the
 source of every file that defines a compiled kernel, and drops the package's cached kernels when
-that hash changes (one stamp file per cache). An installed package never changes, so this costs
-one hash of a few files per import.
+that hash changes (one stamp file per cache). Each import reads the package's source files and
+hashes the dozen that define kernels (a decorator line starting ``@njit``), a few milliseconds.
 
 numba keeps the kernels of a source file in one of two places:
 
@@ -22,18 +22,21 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1]
 STAMP = PACKAGE / "__pycache__" / "numba_sources.sha256"
+KERNEL_DECORATOR = re.compile(rb"^[ \t]*@njit\b", re.MULTILINE)
 
 
 def sources_digest() -> str:
+    """sha256 of the path and text of every package file that defines a compiled kernel."""
     digest = hashlib.sha256()
     for path in sorted(PACKAGE.rglob("*.py")):
         text = path.read_bytes()
-        if b"@njit" in text:
+        if KERNEL_DECORATOR.search(text):
             digest.update(str(path.relative_to(PACKAGE)).encode() + b"\0" + text)
     return digest.hexdigest()
 

@@ -14,8 +14,7 @@ from numba import njit
 from .config import GameConfig
 from .geometry import segment_first_hit, wrap_angle
 
-# params layout for the numba kernels: [V_p, V_e, R_p, R_e, T, capture_radius]
-REFINE_SUBSTEPS = 16
+REFINE_SUBSTEPS = 16        # exact sub-arcs of a period whose chord comes near the capture circle
 
 
 @njit(cache=True)
@@ -36,6 +35,7 @@ def arc_pose(x, y, heading, speed, turn_rate, duration):
 @njit(cache=True)
 def advance_game(poses, b, steer_p, steer_e, params):
     """Advance game b of poses (B, 2, 3) by one period in place; return the capture fraction.
+    params (6,): [V_p, V_e, R_p, R_e, T, capture_radius].
 
     The fraction in [0, 1] is when, within the period, the distance first falls to the capture
     radius; -1.0 if it does not. The relative position is checked on its chord first: each arc

@@ -140,6 +140,23 @@ class _CarWorlds:
             ctrl[..., car.actuator_steer[1]] = right
             ctrl[..., car.actuator_drive] = self.speeds[r]
 
+    def servo_targets(self, steering: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """(steps, substeps, nu) the servo targets this simulator writes on each substep when one
+        world, from rest (no steering yet), is given `steering` (steps, 2) period by period; `ctrl`
+        (nu,) fills the columns it does not write. Its own ramp state is left as it was."""
+        saved = self.steer_now
+        self.steer_now = np.zeros((1, 2))
+        try:
+            steps, rows = len(steering), np.zeros(1, dtype=np.intp)
+            out = np.repeat(np.repeat(np.asarray(ctrl, dtype=float)[None, None], steps, axis=0), self.substeps, axis=1)
+            for k in range(steps):
+                ramp = self._steering_ramp(steering[k][None], rows)
+                held = np.broadcast_to(steering[k], (self.substeps, 2)) if ramp is None else ramp[0].T
+                self._write_controls(out[k], held)
+            return out
+        finally:
+            self.steer_now = saved
+
     def _poses_from_qpos(self, qpos: np.ndarray) -> np.ndarray:
         """(..., 2, 3) reference-point poses from qpos (..., nq): the site sits at (0, 0, CHASSIS_HEIGHT)
         in the free body's frame, so it follows from the free joint's position and quaternion exactly."""

@@ -9,20 +9,12 @@ the dm_control task's `Physics` and the renderer all compile `arena_mjcf(...)`.
 from __future__ import annotations
 
 import math
-import os
 from importlib import resources
 from pathlib import Path
 
+import mujoco  # the GL back-end was chosen before this, by `import pe_mujoco` (envs/gl.py)
 import numpy as np
-
-# The GL back-end must be chosen before mujoco or dm_control is imported anywhere (see gl.py);
-# PyOpenGL's platform must agree with MuJoCo's.
-os.environ.setdefault("MUJOCO_GL", "egl")
-if os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
-    os.environ["PYOPENGL_PLATFORM"] = os.environ["MUJOCO_GL"]
-
-import mujoco  # noqa: E402
-from dm_control import mjcf  # noqa: E402
+from dm_control import mjcf
 
 from .config import ConfigError, GameConfig, PhysicsConfig
 

@@ -40,7 +40,7 @@ import dm_env
 import numpy as np
 from numba import njit
 
-from ..core import scene as car_model  # sets MUJOCO_GL before dm_control is imported
+from ..core import scene as car_model
 from dm_control import mujoco  # noqa: E402
 from dm_control.rl import control  # noqa: E402
 from dm_control.suite import base  # noqa: E402
@@ -173,7 +173,8 @@ class Chase(base.Task):
         self.game = BatchedGame(self.game_config, 1, mode, self.physics_config, simulator=simulator)
         self.pursuer_start = self._check_start("pursuer_start", pursuer_start)
         self.evader_start = None if evader_start is None else self._check_start("evader_start", evader_start)
-        self._steering = np.zeros(2)
+        self._steering = np.zeros(2)                   # this step's clipped steering, as the scene shows it
+        self._game_steering = np.zeros((1, 2))         # what the game's one row is given (0 once it is over)
         self._limits = tuple(float(limit) for limit in self.game_config.steer_limits)
         self._scene = None                 # kinematic mode: the _KinematicScene of the Physics' model
         self.failed = False
@@ -216,7 +217,7 @@ class Chase(base.Task):
         game = self.game
         if self.mode == "physics" and physics.data is not self._bound:
             self._bind(physics)
-        rows = game._steering                 # (1, 2), clipped (a finished game's is ignored)
+        rows = self._game_steering            # (1, 2), clipped (a finished game's is ignored)
         if game.done[0]:
             rows[0] = 0.0
         else:

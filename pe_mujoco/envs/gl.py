@@ -10,14 +10,31 @@ import os
 import subprocess
 import sys
 
+from ..core.errors import ConfigError, Unavailable
+
 BACKENDS = ("egl", "osmesa")
 _PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
 INSTALL_HINT = ("no headless OpenGL back-end works: install Mesa's EGL (Debian: libegl1 libegl-mesa0) "
                 "or OSMesa (Debian: libosmesa6), or set MUJOCO_GL to a back-end that works here")
 
 
-class RenderingUnavailable(RuntimeError):
+class RenderingUnavailable(Unavailable):
     """Neither EGL nor OSMesa can start."""
+
+
+_defaulted = False           # MUJOCO_GL is set_default()'s, not the user's: configure("auto") may still probe
+
+
+def set_default() -> str:
+    """The default before anything imports mujoco (called first thing by ``import pe_mujoco``):
+    MUJOCO_GL=egl unless the user set it, and PyOpenGL's platform agreeing with it. Returns MUJOCO_GL.
+    Until mujoco is imported, :func:`configure` may still replace this default by its probe."""
+    global _defaulted
+    if "MUJOCO_GL" not in os.environ:
+        os.environ["MUJOCO_GL"], _defaulted = "egl", True
+    if os.environ["MUJOCO_GL"] in BACKENDS:
+        os.environ["PYOPENGL_PLATFORM"] = os.environ["MUJOCO_GL"]
+    return os.environ["MUJOCO_GL"]
 
 
 def _works(backend: str) -> bool:
@@ -36,8 +53,8 @@ def _already_imported() -> bool:
 def configure(backend: str = "auto") -> str:
     """Set MUJOCO_GL and PYOPENGL_PLATFORM; returns the back-end chosen."""
     if backend not in ("auto",) + BACKENDS:
-        raise ValueError(f"gl must be one of {['auto', *BACKENDS]}, got {backend!r}")
-    current = os.environ.get("MUJOCO_GL")
+        raise ConfigError(f"gl must be one of {['auto', *BACKENDS]}, got {backend!r}")
+    current = None if _defaulted and not _already_imported() else os.environ.get("MUJOCO_GL")
     if backend == "auto":
         if current:
             backend = current
@@ -51,7 +68,7 @@ def configure(backend: str = "auto") -> str:
             else:
                 raise RenderingUnavailable(INSTALL_HINT)
     if _already_imported() and current and current != backend:
-        raise RuntimeError(f"mujoco was already imported with MUJOCO_GL={current}; set MUJOCO_GL={backend} "
+        raise ConfigError(f"mujoco was already imported with MUJOCO_GL={current}; set MUJOCO_GL={backend} "
                            "before importing mujoco or dm_control (or pass --gl first thing)")
     os.environ["MUJOCO_GL"] = backend
     if backend in BACKENDS:

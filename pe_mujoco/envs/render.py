@@ -35,7 +35,7 @@ FIELD_OF_VIEW = 45.0
 
 
 def _mujoco():
-    from ..core import scene as car_model  # sets the GL variables first
+    from ..core import scene as car_model
     return car_model
 
 

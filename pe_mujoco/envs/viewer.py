@@ -15,10 +15,11 @@ import warnings
 
 import numpy as np
 
+from ..core.errors import Unavailable
 from .render import follow_camera_target
 
 
-class ViewerUnavailable(RuntimeError):
+class ViewerUnavailable(Unavailable):
     """MuJoCo's viewer cannot open here (no display)."""
 
 
@@ -105,7 +106,9 @@ def run_viewer(pursuer, evader, *, mode: str = "kinematic", evader_start=(6.0, 7
     """Play one game of two policies (pe_mujoco policy objects) live in MuJoCo's viewer.
 
     Ends at capture, after `max_plays` control periods (default: the task's time limit), or when
-    the viewer window is closed. Returns {"captured": bool, "time": s, "plays": n, "closed": bool}."""
+    the viewer window is closed. Returns {"captured": bool, "time": simulated seconds, "plays": n,
+    "closed": bool (the window was closed first), "failed": bool (a diverged world: neither capture
+    nor escape), "failure_reason": str ("" unless failed)}."""
     check_display()
     from .chase import load
     if game is not None:
@@ -136,8 +139,8 @@ def run_viewer(pursuer, evader, *, mode: str = "kinematic", evader_start=(6.0, 7
                     on_step(viewer, plays)
                 if max_plays is not None and plays >= max_plays:
                     break
-        captured = bool(step.last() and step.discount == 0.0)
         failed = bool(env.task.failed)                     # a diverged world: neither capture nor escape
+        captured = bool(step.last() and step.discount == 0.0 and not failed)
         return {"captured": captured, "time": float(env.physics.data.time), "plays": plays, "closed": closed,
                 "failed": failed, "failure_reason": str(env.task.game.failure_reason[0]) if failed else ""}
     finally:

@@ -76,20 +76,6 @@ class _Timed:
         self.seconds.append(time.perf_counter() - start)
 
 
-def _limit_controls(simulator, steering: np.ndarray, ctrl0: np.ndarray) -> np.ndarray:
-    """(steps, substeps, nu) the servo targets the simulator sets on each substep for `steering`."""
-    import copy
-    scratch = copy.copy(simulator)                      # its own steering ramp state, the same model
-    scratch.steer_now = np.zeros((1, 2))
-    steps, substeps = len(steering), simulator.substeps
-    ctrl = np.repeat(np.repeat(ctrl0[None, None], steps, axis=0), substeps, axis=1)
-    rows = np.zeros(1, dtype=np.intp)
-    for k in range(steps):
-        ramp = scratch._steering_ramp(steering[k][None], rows)
-        scratch._write_controls(ctrl[k], np.broadcast_to(steering[k], (substeps, 2)) if ramp is None else ramp[0].T)
-    return ctrl
-
-
 def _mode_workloads(mode: str, physics, steps: int, steering_kind: str, notes: list[str]) -> tuple[list[_Timed], list, dict]:
     import mujoco
 
@@ -120,7 +106,7 @@ def _mode_workloads(mode: str, physics, steps: int, steering_kind: str, notes: l
         simulator = env.task.game.simulator
         substeps = simulator.substeps
         info.update(substeps=substeps, timestep=float(model.opt.timestep))
-        ctrl = _limit_controls(simulator, steering, np.array(env.physics.data.ctrl))
+        ctrl = simulator.servo_targets(steering, np.array(env.physics.data.ctrl))
         held = simulator.physics.steer_rate_limit is None         # one servo target per period
         if not held:
             notes.append("physics.steer_rate_limit is set: the limit writes ctrl before each substep")

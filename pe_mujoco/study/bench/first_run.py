@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from ...core.errors import RunFailed
+
 TARGET_RATIO = 2.0          # the first run should take at most twice the second
 
 
@@ -67,15 +69,15 @@ def measure(scale: str = "paper", *, extra: tuple[str, ...] = (), command=None, 
             try:
                 result = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=timeout_s)
             except subprocess.TimeoutExpired:
-                raise RuntimeError(f"the {run} run took longer than {timeout_s:g} s") from None
+                raise RunFailed(f"the {run} run took longer than {timeout_s:g} s") from None
             seconds = time.perf_counter() - start
             if result.returncode != 0:
-                raise RuntimeError(f"the {run} run failed (status {result.returncode}): {_tail(result.stderr)}")
+                raise RunFailed(f"the {run} run failed (status {result.returncode}): {_tail(result.stderr)}")
             times.append(seconds)
             if run == "first":
                 kernels = sum(1 for _ in cache.rglob("*.nbi"))
                 if kernels == 0:      # nothing compiled into the empty cache: the ratio would not be a first run's
-                    raise RuntimeError(f"the first run wrote no compiled kernel into NUMBA_CACHE_DIR ({cache}): "
+                    raise RunFailed(f"the first run wrote no compiled kernel into NUMBA_CACHE_DIR ({cache}): "
                                        "numba did not use it, so the two runs cannot be told apart")
     first, second = times
     return {"first_s": first, "second_s": second, "ratio": first / second, "target_ratio": TARGET_RATIO,

@@ -116,22 +116,29 @@ def physics_pipeline_time(config: RunConfig, *, quiet: bool = True) -> tuple[dic
     return times, StepCount.since(before)
 
 
-def physics_training_estimates(config: RunConfig, open_loop_steps_per_s: float | None = None) -> dict:
-    """Estimated seconds of each trainer in physics mode at the config's scale on every core (the
-    work of its configuration at the rates measured now, games ending as measured in whole studies),
-    and their MuJoCo floors; `open_loop_steps_per_s`: the open-loop rate measured already (by
-    :func:`physics_rates`, on the same threads), else calibrated here."""
+def physics_training_estimates(config: RunConfig) -> dict:
+    """Estimated seconds of each trainer in physics mode at the config's scale, one job on every
+    core (:mod:`pe_mujoco.study.bench.estimate`: its work counted from the config, at the rates of
+    a tiny run of it), and their MuJoCo floors (the part of it inside MuJoCo's own calls)."""
     import os
-    physics = dataclasses.replace(config, mode="physics")
+
+    from ..studies.compare import TRAIN_JOB, study_job, train_name
     threads = config.physics.threads or os.cpu_count() or 1
-    rates = estimate.calibrate(physics, ("physics",), threads=threads)
-    if open_loop_steps_per_s is not None:
-        rates.open_loop_steps_per_s = float(open_loop_steps_per_s)
-    fractions = estimate.PLAY_FRACTION.get(config.scale)
-    work = {trainer: estimate.train_work(trainer, physics) for trainer in ("qlbgfc", "reward_ga")}
-    return {"threads": threads, **{trainer: estimate.work_seconds(blocks, rates, fractions) for trainer, blocks in work.items()},
-            "mujoco_floor": {trainer: estimate.mujoco_floor_seconds(blocks, rates, fractions) for trainer, blocks in work.items()},
-            "open_loop_steps_per_s": rates.open_loop_steps_per_s, "rates": rates}
+    physics = with_overrides(config, {"mode": "physics", "physics.threads": threads})
+    jobs = {trainer: study_job(train_name(trainer, "physics", config.seed), TRAIN_JOB,
+                               {"trainer": trainer, "config": physics.to_dict()}) for trainer in ("qlbgfc", "reward_ga")}
+    rates = estimate.calibrate(list(jobs.values()), threads=threads)
+    return {"threads": threads, **{trainer: estimate.job_seconds(job, rates) for trainer, job in jobs.items()},
+            "mujoco_floor": {trainer: estimate.floor_seconds([job], rates, cores=threads, threads=threads)
+                             for trainer, job in jobs.items()}, "calibration_s": rates.seconds}
+
+
+def open_loop_seconds(single: float, batched: float, physics: dict) -> float:
+    """Seconds of `single` MuJoCo steps of one world (on one core) and `batched` ones (on
+    physics["threads"]) at the open-loop rate :func:`physics_rates` measured: a run's MuJoCo floor
+    had its learners steered as cheaply as a constant steering."""
+    rate = physics["open_loop_mujoco_steps_per_s"]
+    return single * max(1, physics["threads"]) / rate + batched / rate
 
 
 def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
@@ -194,19 +201,18 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
                "stage1_validation_s": t_choice, "stage2_s": t_stage2, "reward_ga_s": t_reward,
                "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates, "physics": physics, "envs": envs}
     if config.mode == "physics":
-        estimates = physics_training_estimates(config, physics["open_loop_mujoco_steps_per_s"])
+        estimates = physics_training_estimates(config)
         floors = {k: estimate.format_duration(v) for k, v in estimates["mujoco_floor"].items()}
-        print_fn(f"physics training at scale {config.scale}, estimated from rates measured now on "
-                 f"{estimates['threads']} thread(s) (pe_mujoco.study.bench.estimate): QLBGFC "
-                 f"{estimate.format_duration(estimates['qlbgfc'])} (target <= 8 min at the paper's scale), reward-based "
-                 f"GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min); their MuJoCo steps alone "
-                 f"(open-loop mujoco.batch, {estimates['open_loop_steps_per_s']:,.0f} steps/s, Q(lambda) on one core) "
-                 f"take {floors['qlbgfc']} and {floors['reward_ga']}")
-        figures["physics_training_estimate_s"] = {k: v for k, v in estimates.items() if k != "rates"}
+        print_fn(f"physics training at scale {config.scale}, estimated from a tiny run of each on "
+                 f"{estimates['threads']} thread(s) (pe_mujoco.study.bench.estimate, {estimates['calibration_s']:.0f} s): "
+                 f"QLBGFC {estimate.format_duration(estimates['qlbgfc'])} (target <= 8 min at the paper's scale), "
+                 f"reward-based GA {estimate.format_duration(estimates['reward_ga'])} (target <= 30 min); of which inside "
+                 f"MuJoCo's own calls (their MuJoCo floor) {floors['qlbgfc']} and {floors['reward_ga']}")
+        figures["physics_training_estimate_s"] = estimates
         times, steps = physics_pipeline_time(config, quiet=quiet)
         choice = times.get("stage1_validation", 0.0)
         total = tech.qlbgfc_wall_s(times)
-        floor = estimate.steps_seconds(steps["single"], steps["batched"], estimates["rates"])    # its own steps
+        floor = open_loop_seconds(steps["single"], steps["batched"], physics)                  # its own steps
         in_mujoco = steps["single_s"] + steps["batched_s"]
         print_fn(f"QLBGFC in physics mode, scale {config.scale}: phase 1 {times['phase1']:.1f} s, stage 1 "
                  f"{times['stage1']:.1f} s (+ {choice:.1f} s validation choice), stage 2 {times['stage2']:.1f} s, "

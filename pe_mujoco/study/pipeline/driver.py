@@ -39,6 +39,7 @@ from pathlib import Path
 from ...control import policy_files
 from ...control.policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy
 from ...core.config import EVADER, PURSUER, ROLES, RunConfig
+from ...core.errors import ConfigError
 from ...learn import qlambda, qlbgfc, reward_ga
 from ...learn.coevolution import CoevolutionResult
 from ..runs.checkpoint import Checkpoint, fingerprint
@@ -141,7 +142,7 @@ def train(trainer: str, config: RunConfig, checkpoint: Path | None = None, *, qu
           resume: bool = False) -> TrainedTechnique:
     """Train one technique (`qlambda`, `qlbgfc` or `reward_ga`) in config.mode; see the module doc."""
     if trainer not in tech.TRAINERS:
-        raise ValueError(f"technique to train must be one of {list(tech.TRAINERS)}, got {trainer!r}")
+        raise ConfigError(f"technique to train must be one of {list(tech.TRAINERS)}, got {trainer!r}")
     log = log or _quiet_log
     store = None if checkpoint is None else Checkpoint(checkpoint)
     if store is not None and not resume:

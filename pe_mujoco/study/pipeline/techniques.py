@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...core.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Technique:
@@ -59,7 +61,7 @@ def check(names, allowed=NAMES) -> list[str]:
     names = list(names)
     unknown = [name for name in names if name not in allowed]
     if unknown:
-        raise ValueError(f"unknown technique(s) {unknown}; allowed: {list(allowed)}")
+        raise ConfigError(f"unknown technique(s) {unknown}; allowed: {list(allowed)}")
     return names
 
 

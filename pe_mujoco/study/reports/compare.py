@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 from ...core.files import read_npz  # noqa: E402
 from ..pipeline import techniques as tech  # noqa: E402
 from .figures import LABELS, save  # noqa: E402
+from .format import percent, plus_minus  # noqa: E402
 
 
 def _techniques(results) -> tuple:
@@ -40,7 +41,7 @@ def _rate(entry) -> float:
 
 
 def _fmt_rate(entry) -> str:
-    return "–" if entry["rate"] is None else f"{entry['rate']:.0%}"
+    return percent(entry["rate"])
 
 
 def _fmt_seed_rate(entry) -> str:
@@ -49,8 +50,7 @@ def _fmt_seed_rate(entry) -> str:
     over = entry.get("rate_over_seeds")
     if not over or over["mean"] is None:
         return "–"
-    text = f"{over['mean']:.0%}" + ("" if over["half_width"] is None else f" ± {over['half_width']:.0%}")
-    return text + f" ({', '.join(str(c) for c in entry['captured_per_seed'])})"
+    return plus_minus(over, percent) + f" ({', '.join(str(c) for c in entry['captured_per_seed'])})"
 
 
 def _per_seed(entry) -> str:
@@ -60,12 +60,7 @@ def _per_seed(entry) -> str:
 
 
 def _fmt_time(entry) -> str:
-    ct = entry["capture_time_s"]
-    if ct["mean"] is None:
-        return "–"
-    if ct["half_width"] is None:
-        return f"{ct['mean']:.1f}"
-    return f"{ct['mean']:.1f} ± {ct['half_width']:.1f}"
+    return plus_minus(entry["capture_time_s"], lambda v: f"{v:.1f}")
 
 
 def draw_all(out: Path, results: dict) -> list[Path]:

@@ -20,14 +20,6 @@ LABELS = {**tech.LABELS, SHARP_TURN: "classical vs sharp-turn evader"}
 COLORS = {**tech.COLORS, SHARP_TURN: "tab:purple"}
 
 
-def path_gap(path: np.ndarray, reference: np.ndarray) -> float:
-    """Mean distance (m) between two games' robot positions at equal times; the shorter game
-    holds its last pose. Paths are (plays + 1, 2, 3)."""
-    length = max(len(path), len(reference))
-    pad = lambda p: np.concatenate([p, np.repeat(p[-1:], length - len(p), axis=0)])   # noqa: E731
-    return float(np.linalg.norm(pad(path)[..., :2] - pad(reference)[..., :2], axis=-1).mean())
-
-
 def plot_paths(ax, paths: dict, names, *, title: str, max_samples: int = 601) -> None:
     """Pursuer solid, evader dashed; a game longer than max_samples (60 s at T = 0.1 s) is cut there."""
     for name in names:

@@ -1,14 +1,18 @@
 """report.md and tables.md: the paper's reported figures beside this run's, said plainly."""
 from __future__ import annotations
 
+import functools
 import json
 import math
+from importlib import resources
 
 import numpy as np
 
 from ...control.fuzzy import decision_table
 from ...core.config import EVADER, PURSUER, RunConfig
 from ..pipeline import techniques as tech
+from .format import capture_time, mean_and_range, percent
+from .seeds import caveat, headline, seed_name
 
 # What the paper reports (section VII, Table I, Fig. 8-10).
 PAPER = {
@@ -20,9 +24,7 @@ PAPER = {
 
 
 def _seconds(value, outcome: str | None = None) -> str:
-    if outcome == "failed":
-        return "FAILED (diverged physics: not a result)"
-    return "escape (no capture)" if value is None else f"{value:.2f} s"
+    return capture_time(value, outcome, failed="FAILED (diverged physics: not a result)", escape="escape (no capture)")
 
 
 def _table_rows(table: dict) -> list[str]:
@@ -63,7 +65,6 @@ def tables_markdown(results: dict, config: RunConfig, controllers) -> str:
 def across_seeds_lead(results: dict, config: RunConfig, summary: dict | None) -> list[str]:
     """The opening of report.md: the figures over seeds (when this run is one seed of a
     `--seeds K` study), else a note that one seed is one sample; and the geometry caveat."""
-    from ..studies.seeds import caveat, headline, seed_name
     if summary is None:
         return ["## One seed", "",
                 f"This report is one training run (seed {results['seed']}). The learned controllers, the evader's "
@@ -76,8 +77,8 @@ def across_seeds_lead(results: dict, config: RunConfig, summary: dict | None) ->
     if mine is not None:
         h = mine["heldout"]
         lines.append(f"- This seed: the QLBGFC pursuer captures the classical evader from "
-                     f"{100 * h['qlbgfc_vs_classical']['capture_rate']:.0f}% of the held-out starts; the classical "
-                     f"pursuer catches the QLBGFC evader from {100 * h['classical_vs_qlbgfc']['capture_rate']:.0f}%.")
+                     f"{percent(h['qlbgfc_vs_classical']['capture_rate'])} of the held-out starts; the classical "
+                     f"pursuer catches the QLBGFC evader from {percent(h['classical_vs_qlbgfc']['capture_rate'])}.")
     lines += [f"- {caveat(config.game)}", "",
               f"Figures over seeds: `../summary.md`; the held-out games of this seed: `heldout.json` "
               f"(`../{seed_name(results['seed'])}`).", ""]
@@ -163,36 +164,6 @@ def reading_name(alpha_schedule: str, reward: str) -> str:
     return f"{alpha_schedule}/{reward}"
 
 
-def q_curve_shape(q_norm, tolerance: float = 0.05) -> dict:
-    """The shape of a ||Q||_1 curve (episodes,): the share of episode-to-episode steps that do not
-    fall (1 = monotone), the first episode (1-based) after which it stays within `tolerance` of its
-    final value (levels off), and its peak over its final value (1 = no overshoot)."""
-    curve = np.asarray(q_norm, dtype=float)
-    final = curve[-1]
-    steps = np.diff(curve)
-    outside = np.flatnonzero(np.abs(curve - final) > tolerance * abs(final))
-    return {"rising_share": float(np.mean(steps >= 0)) if steps.size else 1.0,
-            "levels_off_episode": int(outside[-1] + 2) if outside.size else 1,
-            "peak_over_final": float(curve.max() / final) if final else None,
-            "at_episode": {str(e): float(curve[e - 1]) for e in (1, 10, 100, len(curve) // 2, len(curve)) if e <= len(curve)}}
-
-
-def q_statistics(q_norm, q_min, q_max) -> dict:
-    """Per robot, from phase 1's history (episodes, 2): N_eff = final ||Q||_1 / max|Q| over training
-    (the paper's reading of Fig. 9 / Fig. 10) and over the final table's own max|Q|, the final
-    range, the range over training, the final ||Q||_1 and the curve's shape."""
-    stats = {}
-    for r, role in enumerate(("pursuer", "evader")):
-        norm = float(q_norm[-1, r])
-        train = [float(q_min[:, r].min()), float(q_max[:, r].max())]
-        final = [float(q_min[-1, r]), float(q_max[-1, r])]
-        stats[role] = {"n_eff": norm / max(abs(train[0]), abs(train[1]), 1e-300),
-                       "n_eff_final": norm / max(abs(final[0]), abs(final[1]), 1e-300),
-                       "q_range_final": final, "q_range": train, "q_norm_final": norm,
-                       "curve": q_curve_shape(q_norm[:, r])}
-    return stats
-
-
 def paper_n_eff() -> dict:
     return {role: PAPER["q_norm_final"][role] / max(abs(v) for v in PAPER["q_range"][role]) for role in ("pursuer", "evader")}
 
@@ -204,19 +175,11 @@ def closest_reading(aggregate: dict) -> str:
                                                 for role in paper))
 
 
-def _span(entry: dict, fmt="{:.0f}") -> str:
-    if entry["mean"] is None:
-        return "–"
-    if entry["min"] == entry["max"]:
-        return fmt.format(entry["mean"])
-    return f"{fmt.format(entry['mean'])} ({fmt.format(entry['min'])}–{fmt.format(entry['max'])})"
-
-
 def q_ablation_markdown(summary: dict) -> list[str]:
     """The comparison table of experiments/q_ablations.py (its summary.json: mean over seeds,
     min–max in brackets) and which reading comes closest to Fig. 9/10."""
     agg, paper = summary["aggregate"], paper_n_eff()
-    pct = lambda e: _span({k: (None if e[k] is None else 100 * e[k]) for k in ("mean", "min", "max")}, "{:.0f}%")  # noqa: E731
+    pct = lambda e: mean_and_range(e, "{:.0%}")                                                  # noqa: E731
     rng = lambda e: f"[{e['low']['mean']:.2f}, {e['high']['mean']:.2f}]"                                        # noqa: E731
     lines = [f"{len(summary['seeds'])} seeds ({summary['seeds'][0]}–{summary['seeds'][-1]}), scale `{summary['scale']}`, "
              f"mode `{summary['mode']}`; mean over seeds (min–max). N_eff = final ‖Q‖₁ / max|Q| over training; "
@@ -232,13 +195,13 @@ def q_ablation_markdown(summary: dict) -> list[str]:
              f"| {PAPER['q_norm_final']['pursuer']:g} / {PAPER['q_norm_final']['evader']:g} | rises, levels off | – | ≈ 1 | – | – |"]
     for name, entry in agg.items():
         q = entry["q"]
-        both = lambda key, fmt="{:.0f}", q=q: " / ".join(_span(q[r][key], fmt) for r in ("pursuer", "evader"))  # noqa: E731
-        lines.append(f"| {name} | {_span(q['pursuer']['n_eff'])} | {_span(q['evader']['n_eff'])} | {both('n_eff_final')} "
+        both = lambda key, fmt="{:.0f}", q=q: " / ".join(mean_and_range(q[r][key], fmt) for r in ("pursuer", "evader"))  # noqa: E731
+        lines.append(f"| {name} | {mean_and_range(q['pursuer']['n_eff'])} | {mean_and_range(q['evader']['n_eff'])} | {both('n_eff_final')} "
                      f"| {rng(q['pursuer']['q_range_final'])} | {rng(q['evader']['q_range_final'])} "
                      f"| {rng(q['pursuer']['q_range'])} | {rng(q['evader']['q_range'])} | {both('q_norm_final', '{:.1f}')} "
                      f"| {both('rising_share', '{:.2f}')} | {both('levels_off_episode')} | {both('peak_over_final', '{:.2f}')} "
                      f"| {pct(entry['heldout']['qlbgfc_vs_classical'])}, "
-                     f"{_span(entry['heldout_capture_time_mean_s']['qlbgfc_vs_classical'], '{:.1f} s')} "
+                     f"{mean_and_range(entry['heldout_capture_time_mean_s']['qlbgfc_vs_classical'], '{:.1f} s')} "
                      f"| {pct(entry['heldout']['classical_vs_qlbgfc'])} |")
     return lines + [""] + q_ablation_findings(summary)
 
@@ -276,16 +239,16 @@ def q_ablation_findings(summary: dict) -> list[str]:
             continue
         h = entry["heldout"]
         lines.append(f"- {name} on QLBGFC: its pursuer catches the classical evader from "
-                     f"{100 * mean(h['qlbgfc_vs_classical']):.0f}% of the held-out starts (default "
-                     f"{100 * mean(base['qlbgfc_vs_classical']):.0f}%, worst seed {100 * h['qlbgfc_vs_classical']['min']:.0f}%); "
-                     f"the classical pursuer catches its evader from {100 * mean(h['classical_vs_qlbgfc']):.0f}% "
-                     f"(default {100 * mean(base['classical_vs_qlbgfc']):.0f}%; lower is a better evader).")
+                     f"{percent(mean(h['qlbgfc_vs_classical']))} of the held-out starts (default "
+                     f"{percent(mean(base['qlbgfc_vs_classical']))}, worst seed {percent(h['qlbgfc_vs_classical']['min'])}); "
+                     f"the classical pursuer catches its evader from {percent(mean(h['classical_vs_qlbgfc']))} "
+                     f"(default {percent(mean(base['classical_vs_qlbgfc']))}; lower is a better evader).")
     return lines
 
 
 def q_ablation_digest(summary: dict) -> dict:
     """What q_ablation_markdown reads of an ablation summary, each figure {mean, min, max} to 4
-    significant digits: the form of Q_ABLATIONS (experiments/q_ablations.py writes it as digest.json)."""
+    significant digits: the form of q_ablations.json (experiments/q_ablations.py writes it as digest.json)."""
     def keep(value):
         if isinstance(value, dict):
             if "mean" in value:
@@ -298,68 +261,16 @@ def q_ablation_digest(summary: dict) -> dict:
             "aggregate": aggregate}
 
 
-# The measured finding, a documented constant (a reproduce run trains one reading only): the
-# digest.json of Q_ABLATIONS_COMMAND (paper scale, kinematic, seeds 0-4). Regenerate it with that
-# command and paste OUT/digest.json here.
-Q_ABLATIONS = json.loads(
-    '{"seeds": [0, 1, 2, 3, 4], "scale": "paper", "mode": "kinematic", "heldout_starts": 200, "horizon_s": 600.0,'
-    ' "command": "python experiments/q_ablations.py --out runs/q_ablations --seeds 5", "wall_time_s": 222, "aggregate": {'
-    '"episode/paper":{"q":{"pursuer":{"n_eff":{"mean":297.6,"min":228.8,"max":343.4},"n_eff_final":{"mean":353.6,'
-    '"min":294.2,"max":406.1},"q_norm_final":{"mean":1195.0,"min":1020.0,"max":1367.0},"q_range_final":{"low":{"m'
-    'ean":-3.419,"min":-4.306,"max":-3.018},"high":{"mean":2.097,"min":1.955,"max":2.308}},"q_range":{"low":{"mea'
-    'n":-4.052,"min":-4.47,"max":-3.413},"high":{"mean":3.252,"min":2.769,"max":4.336}},"rising_share":{"mean":0.'
-    '3395,"min":0.3053,"max":0.3864},"levels_off_episode":{"mean":19.2,"min":3.0,"max":45.0},"peak_over_final":{"'
-    'mean":1.087,"min":1.025,"max":1.198}},"evader":{"n_eff":{"mean":134.6,"min":107.6,"max":193.0},"n_eff_final"'
-    ':{"mean":494.2,"min":332.1,"max":679.4},"q_norm_final":{"mean":652.9,"min":564.2,"max":716.8},"q_range_final'
-    '":{"low":{"mean":-0.8678,"min":-1.246,"max":-0.6937},"high":{"mean":1.406,"min":1.034,"max":1.894}},"q_range'
-    '":{"low":{"mean":-1.151,"min":-1.593,"max":-0.7534},"high":{"mean":5.092,"min":3.26,"max":6.601}},"rising_sh'
-    'are":{"mean":0.7209,"min":0.6396,"max":0.8098},"levels_off_episode":{"mean":350.0,"min":248.0,"max":419.0},"'
-    'peak_over_final":{"mean":1.258,"min":1.001,"max":1.646}}},"heldout":{"qlbgfc_vs_classical":{"mean":1.0,"min"'
-    ':1.0,"max":1.0},"classical_vs_qlbgfc":{"mean":0.351,"min":0.0,"max":1.0}},"heldout_capture_time_mean_s":{"ql'
-    'bgfc_vs_classical":{"mean":15.27,"min":14.77,"max":16.0},"classical_vs_qlbgfc":{"mean":17.7,"min":9.974,"max'
-    '":26.82}}},'
-    '"play/paper":{"q":{"pursuer":{"n_eff":{"mean":39.71,"min":18.66,"max":71.1},"n_eff_final":{"mean":39.8,"min"'
-    ':18.66,"max":71.15},"q_norm_final":{"mean":9.143,"min":5.618,"max":12.16},"q_range_final":{"low":{"mean":-0.'
-    '1779,"min":-0.3669,"max":-0.03675},"high":{"mean":0.1501,"min":0.005312,"max":0.3787}},"q_range":{"low":{"me'
-    'an":-0.1779,"min":-0.3669,"max":-0.03675},"high":{"mean":0.1506,"min":0.005312,"max":0.3787}},"rising_share"'
-    ':{"mean":0.9946,"min":0.984,"max":1.0},"levels_off_episode":{"mean":199.2,"min":22.0,"max":434.0},"peak_over'
-    '_final":{"mean":1.0,"min":1.0,"max":1.0}},"evader":{"n_eff":{"mean":14.27,"min":10.65,"max":17.16},"n_eff_fi'
-    'nal":{"mean":14.7,"min":12.76,"max":17.17},"q_norm_final":{"mean":8.902,"min":5.516,"max":12.53},"q_range_fi'
-    'nal":{"low":{"mean":-0.1324,"min":-0.3754,"max":-6.569e-05},"high":{"mean":0.5616,"min":0.163,"max":0.8831}}'
-    ',"q_range":{"low":{"mean":-0.1336,"min":-0.3769,"max":-7.265e-05},"high":{"mean":0.581,"min":0.167,"max":0.8'
-    '831}},"rising_share":{"mean":0.5746,"min":0.1732,"max":0.9289},"levels_off_episode":{"mean":109.4,"min":7.0,'
-    '"max":417.0},"peak_over_final":{"mean":1.001,"min":1.0,"max":1.005}}},"heldout":{"qlbgfc_vs_classical":{"mea'
-    'n":0.8,"min":0.0,"max":1.0},"classical_vs_qlbgfc":{"mean":0.58,"min":0.14,"max":1.0}},"heldout_capture_time_'
-    'mean_s":{"qlbgfc_vs_classical":{"mean":19.7,"min":15.18,"max":25.28},"classical_vs_qlbgfc":{"mean":26.96,"mi'
-    'n":10.02,"max":61.01}}},'
-    '"episode/difference":{"q":{"pursuer":{"n_eff":{"mean":40.97,"min":30.07,"max":59.12},"n_eff_final":{"mean":6'
-    '5.2,"min":35.11,"max":88.78},"q_norm_final":{"mean":9.122,"min":7.924,"max":11.38},"q_range_final":{"low":{"'
-    'mean":-0.1534,"min":-0.2326,"max":-0.08925},"high":{"mean":0.08032,"min":0.07348,"max":0.08466}},"q_range":{'
-    '"low":{"mean":-0.2308,"min":-0.2727,"max":-0.168},"high":{"mean":0.1225,"min":0.1109,"max":0.1465}},"rising_'
-    'share":{"mean":0.7822,"min":0.7397,"max":0.8178},"levels_off_episode":{"mean":229.2,"min":140.0,"max":371.0}'
-    ',"peak_over_final":{"mean":1.001,"min":1.0,"max":1.003}},"evader":{"n_eff":{"mean":34.78,"min":23.87,"max":5'
-    '4.27},"n_eff_final":{"mean":60.21,"min":37.07,"max":80.19},"q_norm_final":{"mean":8.3,"min":5.774,"max":11.3'
-    '3},"q_range_final":{"low":{"mean":-0.1271,"min":-0.2219,"max":-0.05116},"high":{"mean":0.1271,"min":0.07845,'
-    '"max":0.1488}},"q_range":{"low":{"mean":-0.1707,"min":-0.3305,"max":-0.06836},"high":{"mean":0.2247,"min":0.'
-    '1491,"max":0.3277}},"rising_share":{"mean":0.4735,"min":0.4134,"max":0.6446},"levels_off_episode":{"mean":61'
-    '.6,"min":1.0,"max":163.0},"peak_over_final":{"mean":1.02,"min":1.0,"max":1.041}}},"heldout":{"qlbgfc_vs_clas'
-    'sical":{"mean":1.0,"min":1.0,"max":1.0},"classical_vs_qlbgfc":{"mean":0.985,"min":0.955,"max":1.0}},"heldout'
-    '_capture_time_mean_s":{"qlbgfc_vs_classical":{"mean":14.77,"min":14.77,"max":14.77},"classical_vs_qlbgfc":{"'
-    'mean":15.51,"min":15.33,"max":15.65}}},'
-    '"play/difference":{"q":{"pursuer":{"n_eff":{"mean":2.357,"min":1.281,"max":5.487},"n_eff_final":{"mean":2.76'
-    ',"min":1.284,"max":6.409},"q_norm_final":{"mean":0.3168,"min":0.09539,"max":0.3884},"q_range_final":{"low":{'
-    '"mean":-0.1148,"min":-0.298,"max":-0.0007436},"high":{"mean":0.07255,"min":0.01425,"max":0.1591}},"q_range":'
-    '{"low":{"mean":-0.115,"min":-0.2986,"max":-0.0007436},"high":{"mean":0.09504,"min":0.01425,"max":0.2488}},"r'
-    'ising_share":{"mean":0.8388,"min":0.4545,"max":0.962},"levels_off_episode":{"mean":78.2,"min":4.0,"max":275.'
-    '0},"peak_over_final":{"mean":1.001,"min":1.0,"max":1.003}},"evader":{"n_eff":{"mean":1.975,"min":1.083,"max"'
-    ':3.173},"n_eff_final":{"mean":2.057,"min":1.087,"max":3.176},"q_norm_final":{"mean":0.3105,"min":0.1022,"max'
-    '":0.4418},"q_range_final":{"low":{"mean":-0.1172,"min":-0.3297,"max":-0.0007462},"high":{"mean":0.07091,"min'
-    '":0.001138,"max":0.193}},"q_range":{"low":{"mean":-0.1174,"min":-0.331,"max":-0.0007463},"high":{"mean":0.07'
-    '722,"min":0.001138,"max":0.2085}},"rising_share":{"mean":0.811,"min":0.7417,"max":0.8679},"levels_off_episod'
-    'e":{"mean":41.4,"min":1.0,"max":200.0},"peak_over_final":{"mean":1.0,"min":1.0,"max":1.0}}},"heldout":{"qlbg'
-    'fc_vs_classical":{"mean":1.0,"min":1.0,"max":1.0},"classical_vs_qlbgfc":{"mean":0.965,"min":0.9,"max":1.0}},'
-    '"heldout_capture_time_mean_s":{"qlbgfc_vs_classical":{"mean":14.82,"min":14.77,"max":15.01},"classical_vs_ql'
-    'bgfc":{"mean":15.87,"min":15.6,"max":16.23}}}}}')
+# The measured finding (a reproduce run trains one reading only): the digest.json of
+# Q_ABLATIONS_COMMAND (paper scale, kinematic, seeds 0-4), shipped beside this module. Regenerate it
+# with that command and copy OUT/digest.json over q_ablations.json.
+Q_ABLATIONS_FILE = "q_ablations.json"
+
+
+@functools.cache
+def measured_q_ablations() -> dict:
+    """The documented finding of the four readings: q_ablations.json, the package's data."""
+    return json.loads(resources.files(__package__).joinpath(Q_ABLATIONS_FILE).read_text(encoding="utf-8"))
 
 
 def q_ablation_lines(config: RunConfig, summary: dict | None = None) -> list[str]:
@@ -378,10 +289,7 @@ def q_ablation_lines(config: RunConfig, summary: dict | None = None) -> list[str
              "is eq. (8)'s.",
              f"- This run's reading: **{reading}**" + (" (the paper's, the default)." if default else
                                                          " (an ablation: the N_eff and ranges above are this reading's).")]
-    summary = summary if summary is not None else Q_ABLATIONS
-    if summary is None:
-        lines.append(f"- The four readings compared over seeds: `{Q_ABLATIONS_COMMAND}` (writes summary.md).")
-        return lines
+    summary = summary if summary is not None else measured_q_ablations()
     lines += ["", *q_ablation_markdown(summary), "", f"Measured by `{Q_ABLATIONS_COMMAND}`."]
     lines += summary.get("findings", [])
     return lines

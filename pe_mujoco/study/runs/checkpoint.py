@@ -15,12 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.errors import UserError
 from ...core.files import CorruptFileError, jsonable, read_npz, write_npz
 
 META = "__meta__"
 
 
-class CheckpointMismatch(ValueError):
+class CheckpointMismatch(UserError, ValueError):
     """A checkpoint was made under another configuration than the run that tries to continue it."""
 
 

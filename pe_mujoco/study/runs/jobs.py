@@ -16,10 +16,17 @@ The result file is written last, atomically, after everything else the job write
 dies part way has no result and is rerun. Local pool workers die with their parent: each one
 asks the kernel for SIGKILL when the parent goes (PR_SET_PDEATHSIG, Linux) and also watches its
 parent's pid, so a SIGKILLed `compare` leaves no worker running on, writing jobs.
+
+A job may also carry its `kind` ("train qlbgfc in physics": jobs of a kind do the same work but
+for the seed) and its `work`, counted from its configuration before it runs ({stage: units},
+:mod:`pe_mujoco.study.pipeline.work`). While jobs run, :class:`Eta` says the time left from the
+finished ones alone: each kind's measured wall seconds per unit of counted work, times the units
+left, shared over the workers (in the progress bar's postfix, and in one `log` line per finished job).
 """
 from __future__ import annotations
 
 import importlib
+import math
 import os
 import signal
 import sys
@@ -31,6 +38,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from ...core import files as storage
+from ...core.errors import ConfigError, Unavailable, UserError
 from ...core.progress import progress_bar
 
 BACKENDS = ("local", "ray")
@@ -42,6 +50,71 @@ class Job:
     function: str                    # "package.module:function", called as function(job_dir, **kwargs)
     kwargs: dict = field(default_factory=dict)
     fingerprint: str | None = None   # of the configuration it runs under; recorded in its result
+    kind: str = ""                   # what it does, seed aside: jobs of one kind share a rate (see Eta)
+    work: dict = field(default_factory=dict)    # {stage: units} counted from its configuration
+
+    @property
+    def units(self) -> int:
+        """Its counted work, all stages together; 1 for a job that counts none (then the ETA of its
+        kind is the mean wall time of the finished ones)."""
+        return sum(self.work.values()) or 1
+
+
+def format_duration(seconds: float) -> str:
+    """"4.2 s", "45 s", "12 min 30 s", "1 h 40 min", "3 d 4 h": two units at most, rounded."""
+    if not math.isfinite(seconds):
+        return "unknown"
+    seconds = max(0.0, seconds)
+    if seconds < 60:
+        return f"{seconds:.0f} s" if seconds >= 10 else f"{seconds:.1f} s"
+    if seconds < 3600:
+        minutes, rest = divmod(int(round(seconds / 10.0) * 10), 60)
+        return f"{minutes} min" + (f" {rest} s" if rest else "")
+    if seconds < 86400:
+        hours, minutes = divmod(int(round(seconds / 600.0) * 10), 60)
+        return f"{hours} h" + (f" {minutes} min" if minutes else "")
+    days, hours = divmod(int(round(seconds / 3600.0)), 24)
+    return f"{days} d" + (f" {hours} h" if hours else "")
+
+
+class Eta:
+    """The time left to `jobs` run `workers` at a time, from the finished ones alone (no calibration):
+
+        left = sum over unfinished jobs of units x (wall s / units of the finished jobs of its kind)
+               - what the busy workers did on the jobs in flight, (workers x elapsed - finished wall s),
+        shared over min(workers, unfinished jobs); None while an unfinished job's kind has no finished job.
+    """
+
+    def __init__(self, jobs: list[Job], workers: int):
+        self.jobs, self.workers = list(jobs), max(1, int(workers))
+        self.wall_s: dict[str, float] = {}           # finished job name -> its wall seconds
+
+    def finished(self, job: Job, wall_s: float) -> None:
+        self.wall_s[job.name] = float(wall_s)
+
+    def seconds_per_unit(self, kind: str) -> float | None:
+        done = [job for job in self.jobs if job.kind == kind and job.name in self.wall_s]
+        return sum(self.wall_s[job.name] for job in done) / sum(job.units for job in done) if done else None
+
+    def remaining_s(self, elapsed_s: float) -> float | None:
+        """Seconds left, `elapsed_s` after the jobs started; 0 when all are finished."""
+        left = [job for job in self.jobs if job.name not in self.wall_s]
+        if not left:
+            return 0.0
+        rates = [self.seconds_per_unit(job.kind) for job in left]
+        if None in rates:
+            return None
+        in_flight = max(0.0, min(self.workers, len(self.jobs)) * elapsed_s - sum(self.wall_s.values()))
+        return max(0.0, sum(r * job.units for r, job in zip(rates, left)) - in_flight) / min(self.workers, len(left))
+
+    def text(self, elapsed_s: float) -> str:
+        """"ETA 4 min 10 s", or what it waits for."""
+        seconds = self.remaining_s(elapsed_s)
+        if seconds is not None:
+            return f"ETA {format_duration(seconds)}"
+        waiting = next(job.kind for job in self.jobs if job.name not in self.wall_s
+                       and self.seconds_per_unit(job.kind) is None)
+        return f"ETA after the first {waiting or 'job'}"
 
 
 def job_dir(out: Path, job: Job) -> Path:
@@ -79,7 +152,7 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
-class JobMismatch(ValueError):
+class JobMismatch(UserError, ValueError):
     """A finished job in the output folder was made under another configuration."""
 
 
@@ -124,11 +197,13 @@ def _worker_init(parent: int) -> None:
 
 
 def run_jobs(jobs: list[Job], out: Path, *, workers: int | None = None, quiet: bool = True, desc: str = "jobs",
-             submit=None) -> list[dict]:
+             submit=None, log=None) -> list[dict]:
     """Run the jobs not yet done (in parallel), then return every job's result, in order.
 
-    submit: a backend other than the local pool (a callable taking the pending jobs and out and
-    returning when they are all done), e.g. the Ray backend.
+    submit: a backend other than the local pool (a callable taking the pending jobs, out and a
+    function to call with each finished job and its result, returning when they are all done),
+    e.g. the Ray backend. log: called with one line per finished job, its wall time and the ETA
+    (:class:`Eta`), which the progress bar also shows.
     """
     out = Path(out)
     workers = default_workers() if workers is None else workers
@@ -137,53 +212,59 @@ def run_jobs(jobs: list[Job], out: Path, *, workers: int | None = None, quiet: b
     check_results(jobs, out)
     pending = [job for job in jobs if not is_done(out, job)]
     if pending:
-        if submit is not None:
-            submit(pending, out)
-        elif workers == 1 or len(pending) == 1:
-            for job in progress_bar(pending, desc=desc, quiet=quiet):
-                execute(job, str(out))
-        else:
-            with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=get_context("spawn"),
-                                     initializer=_worker_init, initargs=(os.getpid(),)) as pool:
-                futures = {pool.submit(execute, job, str(out)) for job in pending}
-                bar = progress_bar(None, desc=desc, quiet=quiet, total=len(pending))
-                try:
-                    while futures:
-                        done, futures = wait(futures, return_when=FIRST_COMPLETED)
+        eta, start = Eta(pending, 1 if submit is None and len(pending) == 1 else workers), time.perf_counter()
+        bar = progress_bar(None, desc=desc, quiet=quiet, total=len(pending))
+
+        def on_finish(job: Job, result: dict) -> None:
+            eta.finished(job, result["wall_time_s"])
+            bar.update(1)
+            bar.set_postfix_str(eta.text(time.perf_counter() - start))
+            if log is not None:
+                log(f"{desc}: {job.name} done in {format_duration(result['wall_time_s'])} "
+                    f"({len(eta.wall_s)} of {len(pending)}); {eta.text(time.perf_counter() - start)}")
+        try:
+            if submit is not None:
+                submit(pending, out, on_finish)
+            elif workers == 1 or len(pending) == 1:
+                for job in pending:
+                    on_finish(job, execute(job, str(out)))
+            else:
+                with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=get_context("spawn"),
+                                         initializer=_worker_init, initargs=(os.getpid(),)) as pool:
+                    futures = {pool.submit(execute, job, str(out)): job for job in pending}
+                    waiting = set(futures)
+                    while waiting:
+                        done, waiting = wait(waiting, return_when=FIRST_COMPLETED)
                         for future in done:
-                            future.result()          # re-raise a job's error here
-                            bar.update(1)
-                finally:
-                    bar.close()
+                            on_finish(futures[future], future.result())     # re-raises a job's error here
+        finally:
+            bar.close()
     return [read_result(out, job) for job in jobs]
 
 
 def check_backend(backend: str, address: str | None) -> None:
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+        raise ConfigError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
     if address is not None and backend != "ray":
-        raise ValueError("--address goes with --backend ray")
+        raise ConfigError("--address goes with --backend ray")
 
 
 def ray_submitter(address: str | None, *, quiet: bool = True, desc: str = "jobs (ray)"):
     """A job backend that runs each job as a Ray task (a local Ray when address is None)."""
-    def submit(pending: list[Job], out: Path) -> None:
+    def submit(pending: list[Job], out: Path, on_finish) -> None:
         try:
             import ray
         except ImportError:
-            raise RuntimeError('the ray backend needs Ray: pip install "pe-mujoco[ray]"') from None
+            raise Unavailable('the ray backend needs Ray: pip install "pe-mujoco[ray]"') from None
         if not ray.is_initialized():
             ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
         task = ray.remote(num_cpus=1)(execute)
-        waiting = [task.remote(job, str(out)) for job in pending]
-        bar = progress_bar(None, desc=desc, quiet=quiet, total=len(waiting))
-        try:
-            while waiting:
-                done, waiting = ray.wait(waiting, num_returns=1)
-                ray.get(done)                        # re-raise a job's error here
-                bar.update(len(done))
-        finally:
-            bar.close()
+        jobs = {task.remote(job, str(out)): job for job in pending}
+        waiting = list(jobs)
+        while waiting:
+            done, waiting = ray.wait(waiting, num_returns=1)
+            for ref, result in zip(done, ray.get(done)):     # re-raises a job's error here
+                on_finish(jobs[ref], result)
     return submit
 
 

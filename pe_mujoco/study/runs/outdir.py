@@ -33,6 +33,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from ...core.config import ConfigError, RunConfig
+from ...core.errors import UserError
 from .checkpoint import fingerprint
 
 LOCK_NAME = ".pe-mujoco.lock"
@@ -42,11 +43,11 @@ REPRODUCE_OUTPUTS = ("config.json", "results.json", "report.md", "tables.md", "f
 COMPARE_OUTPUTS = ("study.json", "results.json", "report.md", "paths.npz", "figures", "jobs")
 
 
-class OutputFolderError(ValueError):
+class OutputFolderError(UserError, ValueError):
     """The output folder cannot be used: busy (locked by a running run), a file, or not writable."""
 
 
-class ResumeMismatch(ValueError):
+class ResumeMismatch(UserError, ValueError):
     """--resume was asked to continue outputs made under another configuration."""
 
 

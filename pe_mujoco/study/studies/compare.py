@@ -27,10 +27,12 @@ continues only the study that study.json describes: other settings (--seeds, --s
 fingerprint differs. resume=False moves the earlier outputs aside into previous-<UTC time>/
 (nothing is deleted), after every argument has been validated.
 
-Before the first job, a run logs its estimated time (one line; :mod:`pe_mujoco.study.bench.estimate`
-measures the rates here in a second or two), and :func:`dry_run` (`compare --dry-run`) prints that
-estimate with its workings after checking every argument as a run does, running, creating and
-writing nothing.
+Every job carries its kind and its work, counted from its configuration (:func:`job_work`:
+:func:`pe_mujoco.study.pipeline.work.train_work` for a training, :func:`eval_work` for an
+evaluation), so the job runner shows the time left as jobs finish. Before the first job, `run`
+calls `before_jobs(plan)` (the CLI prints the estimated time there, from
+:mod:`pe_mujoco.study.bench.estimate`); :func:`dry_run` (`compare --dry-run`) checks every argument
+as a run does and returns the plan, running, creating and writing nothing.
 """
 from __future__ import annotations
 
@@ -45,11 +47,12 @@ from ...control.policies import ClassicalPolicy
 from ...control.rollout import play_games
 from ...core import files as storage
 from ...core.config import EVADER, MODES, PURSUER, ROLES, RunConfig, preset, with_overrides
+from ...core.errors import ConfigError
 from ...core.game import BatchedGame
 from .. import metrics as stats
-from ..bench import estimate
 from ..pipeline import driver
 from ..pipeline import techniques as tech
+from ..pipeline.work import train_work
 from ..runs import jobs as job_runner
 from ..runs import outdir, validation
 
@@ -146,6 +149,25 @@ def eval_job(folder: Path, *, study: str, config: dict, train_modes=MODES, techn
             "self_play": self_play, "cross_play": cross_play, "failed": failed}
 
 
+def eval_work(config: RunConfig, train_modes=MODES, techniques=TECHNIQUES) -> dict[str, int]:
+    """{"evaluation": game-plays} of eval_job at most: every self-play pair (:func:`controller_keys`)
+    and every cross-play matchup, from each evaluation start, for config.eval_plays periods."""
+    rollouts = len(controller_keys(list(techniques), list(dict.fromkeys(train_modes)))) + len(list(techniques)) ** 2
+    return {"evaluation": rollouts * len(evaluation_starts(config.game.eval_evader_start)) * config.eval_plays}
+
+
+def job_work(function: str, kwargs: dict) -> tuple[str, dict]:
+    """(kind, {stage: units}) of a train_job or eval_job with these arguments: "train qlbgfc in
+    physics" or "evaluate in kinematic", and its work counted from its configuration."""
+    config, name = RunConfig.from_dict(kwargs["config"]), function.rpartition(":")[2]
+    if name == "train_job":
+        return f"train {kwargs['trainer']} in {config.mode}", train_work(kwargs["trainer"], config)
+    if name == "eval_job":
+        return (f"evaluate in {config.mode}",
+                eval_work(config, kwargs.get("train_modes", MODES), kwargs.get("techniques", TECHNIQUES)))
+    raise ValueError(f"function must be this module's train_job or eval_job, got {function!r}")
+
+
 def eval_name(mode: str, seed: int, repeat: int = 0) -> str:
     return f"eval_{mode}_s{seed}" + (f"_r{repeat}" if repeat else "")
 
@@ -165,38 +187,30 @@ def job_fingerprint(function: str, kwargs: dict) -> str:
     return outdir.fingerprint({"function": function, "kwargs": data})
 
 
-def _job(name: str, function: str, kwargs: dict) -> job_runner.Job:
-    return job_runner.Job(name, function, kwargs, fingerprint=job_fingerprint(function, kwargs))
+TRAIN_JOB, EVAL_JOB = f"{__name__}:train_job", f"{__name__}:eval_job"       # a study's job functions
+
+
+def study_job(name: str, function: str, kwargs: dict) -> job_runner.Job:
+    """One of a study's jobs: with its fingerprint, kind and counted work."""
+    kind, work = job_work(function, kwargs)
+    return job_runner.Job(name, function, kwargs, fingerprint=job_fingerprint(function, kwargs), kind=kind, work=work)
 
 
 def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, overrides: dict | None = None,
                threads: int | None = None, modes=MODES, techniques=TECHNIQUES) -> tuple[list, list]:
-    """(training jobs, evaluation jobs) of a study, each with its fingerprint."""
+    """(training jobs, evaluation jobs) of a study, each with its fingerprint, kind and counted work."""
     techniques = list(techniques)
     train_modes = list(dict.fromkeys(modes))
-    train = [_job(train_name(t, m, s), "pe_mujoco.study.studies.compare:train_job",
-                  dict(trainer=t, config=study_config(scale, s, m, overrides, threads).to_dict()))
+    train = [study_job(train_name(t, m, s), TRAIN_JOB, dict(trainer=t, config=study_config(scale, s, m, overrides, threads).to_dict()))
              for s in range(seeds) for m in train_modes for t in tech.trainers_for(techniques)]
-    evaluate = [_job(eval_name(m, s, r), "pe_mujoco.study.studies.compare:eval_job",
-                     dict(study=str(study), config=study_config(scale, s, m, overrides, threads, horizon_plays).to_dict(),
-                          train_modes=train_modes, techniques=techniques, repeat=r))
+    evaluate = [study_job(eval_name(m, s, r), EVAL_JOB,
+                          dict(study=str(study), config=study_config(scale, s, m, overrides, threads, horizon_plays).to_dict(),
+                               train_modes=train_modes, techniques=techniques, repeat=r))
                 for s in range(seeds) for m, r in eval_slots(modes)]
     return train, evaluate
 
 
 # --- aggregation ----------------------------------------------------------------------------------
-def trajectory_divergence(first: np.ndarray, first_plays: np.ndarray, second: np.ndarray, second_plays: np.ndarray):
-    """Per game: (mean, max) distance between the two runs' reference points (both robots) over
-    the time both are still playing. Trajectories are (T + 1, B, 2, 3)."""
-    means, maxima = [], []
-    for b in range(first.shape[1]):
-        length = int(min(first_plays[b], second_plays[b])) + 1
-        gap = np.linalg.norm(first[:length, b, :, :2] - second[:length, b, :, :2], axis=-1)
-        means.append(float(gap.mean()))
-        maxima.append(float(gap.max()))
-    return np.array(means), np.array(maxima)
-
-
 def divergence_between(first_files, second_files, keys) -> dict:
     """{key: {"mean_m": mean_ci, "max_m": max}} between the trajectories of two lists of evaluation
     files (one per seed, paired in order), for each controller key."""
@@ -205,7 +219,7 @@ def divergence_between(first_files, second_files, keys) -> dict:
     for key in keys:
         means, maxima = [], []
         for a, b in pairs:
-            m, x = trajectory_divergence(a[key], a[tech.plays_key(key)], b[key], b[tech.plays_key(key)])
+            m, x = stats.path_distance_while_both_play(a[key], a[tech.plays_key(key)], b[key], b[tech.plays_key(key)])
             means.append(m)
             maxima.append(x)
         divergence[key] = {"mean_m": stats.mean_ci(np.concatenate(means)), "max_m": float(np.max(np.concatenate(maxima)))}
@@ -356,12 +370,12 @@ def plan(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED,
     workers = validation.check_jobs(min(job_runner.default_workers(), validation.max_jobs()) if workers is None else workers)
     learned = [t for t in tech.check(techniques) if t != "classical"]
     if not learned:
-        raise ValueError(f"a study needs at least one learned technique of {list(LEARNED)}")
+        raise ConfigError(f"a study needs at least one learned technique of {list(LEARNED)}")
     techniques = ["classical", *[t for t in LEARNED if t in learned]]
     modes = tuple(modes)
     unknown = [m for m in modes if m not in MODES]
     if not modes or unknown:
-        raise ValueError(f"modes must be some of {list(MODES)}, got {list(modes)}")
+        raise ConfigError(f"modes must be some of {list(MODES)}, got {list(modes)}")
     config = study_config(scale, 0, "kinematic", overrides)
     horizon_plays = validation.check_horizon(horizon_s, config.game.control_period)
     out = outdir.check_folder(out)
@@ -373,33 +387,25 @@ def plan(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED,
                 config, settings, train, evaluate)
 
 
-def plan_estimate(study: Plan, *, resume: bool = False, rates=None) -> estimate.Estimate:
-    """The study's estimated wall time (:mod:`pe_mujoco.study.bench.estimate`, which measures its rates
-    here in a second or two); with resume, the finished jobs in the study's folder cost nothing."""
-    return estimate.study_estimate(study.train, study.evaluate, workers=study.workers, threads=study.threads,
-                                   backend=study.backend, address=study.address, out=study.out if resume else None,
-                                   rates=rates)
-
-
-def dry_run(out: Path, *, resume: bool = False, **arguments) -> estimate.Estimate:
+def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
     """`compare --dry-run`: every argument checked as by a real run (and, with resume, the study in
-    `out` and its finished jobs, as a real resume checks them), then the estimate; nothing is run,
-    created or written, and no lock is taken."""
+    `out` and its finished jobs, as a real resume checks them); returns the plan, whose estimate
+    the CLI prints. Nothing is run, created or written, and no lock is taken."""
     study = plan(out, **arguments)
     if resume:
         check_resumable(study.out, study.settings)
         job_runner.check_results(study.train + study.evaluate, study.out)
-    return plan_estimate(study, resume=resume)
+    return study
 
 
 def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
         address: str | None = None, workers: int | None = None, horizon_s: float = 60.0, overrides: dict | None = None,
-        quiet: bool = True, resume: bool = True, log=print, estimate_first: bool | None = None) -> dict:
+        quiet: bool = True, resume: bool = True, log=print, before_jobs=None) -> dict:
     """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
     finished jobs in `out` are kept, if they were made under these settings; without, the earlier
     outputs there are moved aside first. Every argument is checked before anything is touched.
-    estimate_first (default: not quiet): log the estimated time (one line, see
-    :mod:`pe_mujoco.study.bench.estimate`) before the first job."""
+    before_jobs: called with the Plan once the folder is the study's, before the first job (the
+    CLI prints the estimated time there). `log` also gets a line per finished job with the ETA."""
     study = plan(out, seeds=seeds, scale=scale, techniques=techniques, modes=modes, backend=backend, address=address,
                  workers=workers, horizon_s=horizon_s, overrides=overrides)
     out, modes, techniques, workers = study.out, study.modes, study.techniques, study.workers
@@ -410,17 +416,16 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, 
             job_runner.check_results(train + evaluate, out)
         else:
             outdir.move_aside(out, outdir.COMPARE_OUTPUTS, log)
-        if (not quiet) if estimate_first is None else estimate_first:
-            try:
-                log(plan_estimate(study, resume=resume).line())
-            except Exception as error:          # an estimate that cannot be made must not stop the study
-                log(f"no time estimate ({type(error).__name__}: {error})")
+        if before_jobs is not None:
+            before_jobs(study)
         storage.write_json(out / "study.json", {**settings, "backend": backend, "config": config.to_dict()})
         submit = job_runner.submitter(backend, address, quiet=quiet)
         try:
-            train_results = job_runner.run_jobs(train, out, workers=workers, quiet=quiet, desc="study: training", submit=submit)
+            train_results = job_runner.run_jobs(train, out, workers=workers, quiet=quiet, desc="study: training",
+                                                submit=submit, log=log)
             log(f"training done ({len(train)} jobs)")
-            eval_results = job_runner.run_jobs(evaluate, out, workers=workers, quiet=quiet, desc="study: evaluation", submit=submit)
+            eval_results = job_runner.run_jobs(evaluate, out, workers=workers, quiet=quiet, desc="study: evaluation",
+                                               submit=submit, log=log)
             log(f"evaluation done ({len(evaluate)} jobs)")
         finally:
             job_runner.shutdown(backend, address)
@@ -435,5 +440,5 @@ def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, 
 
 
 __all__ = ["BACKENDS", "LEARNED", "TECHNIQUES", "Plan", "aggregate", "check_resumable", "divergence_between", "dry_run",
-           "eval_job", "evaluation_starts", "job_fingerprint", "plan", "plan_estimate", "run", "study_jobs", "train_job",
-           "trajectory_divergence"]
+           "EVAL_JOB", "TRAIN_JOB", "eval_job", "eval_work", "evaluation_starts", "job_fingerprint", "job_work", "plan", "run",
+           "study_job", "study_jobs", "train_job"]

@@ -15,7 +15,8 @@ Four bounds, each measured against an independent expectation at the game's spee
 
 The cost of a model is the closed-loop throughput of a batch of games (fuzzy controllers playing
 from far apart, so no world stops early), in game-plays per second and in simulated seconds per
-second of wall time, measured alternately with the reference model in one run.
+second of wall time, measured alternately with the reference model in one run. The table's
+markdown is :mod:`pe_mujoco.study.reports.models`'s.
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ from ...control.policies import ClassicalPolicy, random_fuzzy_players
 from ...control.rollout import play_games
 from ...core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
 from ...core.game import BatchedGame
+from ..metrics import fitted_circle_radius
 
 BOUNDS = {"radius": 0.01, "full_lock": 0.02, "open_loop": 0.4, "capture": 1.0}
 UNITS = {"radius": "", "full_lock": "", "open_loop": "m", "capture": "s"}
@@ -38,13 +40,6 @@ EVADER_STEERING = (0.2, 0.6)
 FULL_LOCK = (1.0, -1.0)            # x the evader's steering limit
 SETTLE_S, CIRCLE_S, OPEN_LOOP_S = 2.0, 30.0, 20.0
 OPEN_LOOP_SEQUENCES = 64           # the bound is on their median; sequence 0 alone is the old test's figure
-
-
-def fitted_radius(xy: np.ndarray) -> float:
-    """Least-squares circle (Kasa fit) through points (N, 2)."""
-    a = np.c_[2 * xy[:, 0], 2 * xy[:, 1], np.ones(len(xy))]
-    cx, cy, k = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
-    return math.sqrt(k + cx * cx + cy * cy)
 
 
 def _circle_errors(game_config: GameConfig, physics: PhysicsConfig) -> tuple[float, float]:
@@ -73,7 +68,7 @@ def _circle_errors(game_config: GameConfig, physics: PhysicsConfig) -> tuple[flo
     for w in range(worlds):
         for robot, steer, wheelbase in ((PURSUER, pursuer_u[w], game_config.pursuer_wheelbase),
                                         (EVADER, evader_u[w], game_config.evader_wheelbase)):
-            error = abs(fitted_radius(track[:, w, robot, :2]) / (wheelbase / math.tan(abs(steer))) - 1.0)
+            error = abs(fitted_circle_radius(track[:, w, robot, :2]) / (wheelbase / math.tan(abs(steer))) - 1.0)
             (lock if robot == EVADER and abs(steer) == limit_e else ordinary).append(error)
     return max(ordinary), max(lock)
 
@@ -240,29 +235,3 @@ def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: Gam
                      "cost_ratio": None if here is None or there is None else there / here,
                      "bounds": bounds, "holds": all(bounds["holds"].values())})
     return {"rows": rows, "reference": reference, "bounds": BOUNDS}
-
-
-def table_markdown(table: dict) -> str:
-    """The table as markdown: cost (relative time per simulated second, 1 = the first row) and bounds."""
-    def cell(bounds: dict, name: str) -> str:
-        value = bounds[name]
-        if value is None:       # no value: a failed world, or (capture) no capture within the game
-            escaped = name == "capture" and "failed" not in bounds.get("capture_outcomes", {}).values()
-            text = "no capture" if escaped else "failed"
-        else:
-            text = f"{value:.2%}" if name in ("radius", "full_lock") else f"{value:.2f}"
-        return f"{text} {'✓' if bounds['holds'][name] else '✗'}"
-
-    def cost(row: dict) -> str:
-        if row["game_plays_per_s"] is None:
-            return "– (worlds failed) | –"
-        ratio = "–" if row["cost_ratio"] is None else f"{row['cost_ratio']:.2f}"
-        return f"{row['game_plays_per_s']:,.0f} | {ratio}"
-    lines = [f"| model | MuJoCo steps per period | game-plays/s | time vs `{table['reference']}` | radius (≤ 1%) | "
-             "full lock (≤ 2%) | open loop, median of 64 [m] (≤ 0.4) | classical capture [s] (≤ 1) | all bounds |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for row in table["rows"]:
-        b = row["bounds"]
-        lines.append(f"| {row['name']} | {row['substeps']} | {cost(row)} | "
-                     + " | ".join(cell(b, name) for name in BOUNDS) + f" | {'yes' if row['holds'] else 'no'} |")
-    return "\n".join(lines) + "\n"

@@ -22,6 +22,7 @@ from ...control import policy_files
 from ...control.rollout import play_games
 from ...core import files as storage
 from ...core.config import EVADER, PURSUER, RunConfig
+from ...core.errors import ConfigError
 from ...core.game import BatchedGame
 from ...core.progress import progress_bar
 from ..runs import outdir, validation
@@ -81,7 +82,7 @@ class Game:
 
 def check_video_path(video) -> None:
     if video is not None and Path(video).suffix.lower() not in VIDEO_SUFFIXES:
-        raise ValueError(f"--video must end in .mp4 or .gif, got {str(video)!r}")
+        raise ConfigError(f"--video must end in .mp4 or .gif, got {str(video)!r}")
     if video is not None:
         outdir.check_file(video, "--video")
 

@@ -23,7 +23,8 @@ speeds). Training is two jobs and every grid point one more (:mod:`pe_mujoco.stu
 fingerprint of what each was made under), so a study resumes where it stopped, a training job from
 its checkpoints, and refuses a folder made under other settings.
 Output: results.json (a ``points`` list), figures/ (heat maps of the kinematic-physics gap and of
-the radius ratio over the grid, radius against a / mu g), report.md (a plain reading), policies/.
+the radius ratio over the grid, radius against a / mu g), report.md (a plain reading), policies/;
+the figures and report.md are :mod:`pe_mujoco.study.reports.regimes`'s.
 """
 from __future__ import annotations
 
@@ -49,8 +50,9 @@ from ...core.config import (
     preset,
     with_overrides,
 )
+from ...core.errors import RunFailed
 from .. import metrics as stats
-from ..pipeline.techniques import LABELS
+from ..reports.regimes import NO_POLICIES, draw, report_markdown
 from ..runs import jobs as job_runner
 from ..runs.checkpoint import fingerprint
 from . import fidelity
@@ -61,12 +63,10 @@ QUICK_GRID = {"physics.friction": [1.2, 0.4, 0.1], "speed_scale": [1, 2, 4]}
 PROBE_PERIODS = 300                  # 30 s at full lock
 PROBE_SETTLE = 50                    # the first 5 s are left out of the circle fit
 HOLDS_RADIUS = 0.01                  # the ideal prediction "holds" within 1% of R / tan(u)
-PATH_GAP_HOLDS_M = 0.5               # ... and the classical pair's paths within 0.5 m (5 capture radii) on average
 PRESETS = {"quick": {"starts": 13, "horizon_s": 60.0}, "full": {"starts": 25, "horizon_s": 120.0}}
 TRAINERS = ("qlbgfc", "reward_ga")   # qlbgfc's training also gives the Q(lambda) tables: all of PAIRS_LEARNED
 TRAIN_SCALE = "quick"
 TRAINING_SECTIONS = ("qlambda", "stage1", "stage2", "reward_ga")   # --set keys that shape training, not the points
-NO_POLICIES = "none"                 # --policies none: the classical pair only
 POLICIES_FOLDER = "policies"
 
 
@@ -76,7 +76,7 @@ def parse_grid_item(text: str) -> tuple[str, list]:
     key, sep, values = text.partition("=")
     key = key.strip()
     if not sep or not key or not values.strip():
-        raise ValueError(f"--grid takes KEY=V1,V2,... (for example physics.friction=1.2,0.4,0.1), got {text!r}")
+        raise ConfigError(f"--grid takes KEY=V1,V2,... (for example physics.friction=1.2,0.4,0.1), got {text!r}")
     parsed = []
     for item in values.split(","):
         item = item.strip()
@@ -184,7 +184,7 @@ def train_policies(out: Path, config: RunConfig, *, workers=None, quiet=True, su
                 storage.write_text(folder / source.name, source.read_text())
     missing = [f.name for f in _policy_files(folder) if not f.is_file()]
     if missing:
-        raise RuntimeError(f"training left no {', '.join(missing)} in {folder}")
+        raise RunFailed(f"training left no {', '.join(missing)} in {folder}")
     log(f"regimes: learned pairs trained in kinematic mode at the {config.scale} scale (seed {config.seed}), "
         f"policies in {folder}")
     return {"mode": config.mode, "scale": config.scale, "seed": config.seed, "trainers": list(TRAINERS),
@@ -194,12 +194,6 @@ def train_policies(out: Path, config: RunConfig, *, workers=None, quiet=True, su
 
 
 # --- one grid point -------------------------------------------------------------------------------
-def _fitted_radius(xy: np.ndarray) -> float:
-    a = np.c_[2 * xy[:, 0], 2 * xy[:, 1], np.ones(len(xy))]
-    cx, cy, k = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
-    return float(math.sqrt(max(k + cx * cx + cy * cy, 0.0)))
-
-
 def probe(game: GameConfig, physics: PhysicsConfig) -> dict:
     """Each robot alone at full lock in physics mode: radius, speed, slip against the ideal model."""
     from ...core.game import BatchedGame
@@ -229,7 +223,7 @@ def probe(game: GameConfig, physics: PhysicsConfig) -> dict:
         if len(poses) > PROBE_SETTLE + 10:
             track = poses[PROBE_SETTLE:, r]
             achieved = float(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1).mean() / game.control_period)
-            radius = _fitted_radius(track[:, :2])
+            radius = stats.fitted_circle_radius(track[:, :2])
             entry.update(radius_m=radius, radius_ratio=radius / ideal, speed_achieved=achieved,
                          speed_ratio=achieved / speed, peak_slip_m_s=float(slip[:, r].max()),
                          holds=bool(abs(radius / ideal - 1) <= HOLDS_RADIUS))
@@ -282,20 +276,6 @@ def _play(game_config: GameConfig, physics: PhysicsConfig, mode: str, pair, star
         game.close()
 
 
-def path_gap(a: dict, b: dict) -> np.ndarray:
-    """(B,) per start: the mean over the time both games ran of the larger of the two robots'
-    distances between the kinematic and the physics path."""
-    steps = np.minimum(a["plays"], b["plays"])
-    gap = np.full(len(steps), np.nan)
-    for i, n in enumerate(steps):
-        n = int(n)
-        if n < 1:
-            continue
-        d = np.linalg.norm(a["paths"][: n + 1, i, :, :2] - b["paths"][: n + 1, i, :, :2], axis=-1).max(axis=-1)
-        gap[i] = d.mean()
-    return gap
-
-
 def _summary(times: np.ndarray, failed: np.ndarray) -> dict:
     """Capture rate (failed games apart, never escapes) and time of one pair in one mode."""
     return {"capture_rate": stats.capture_rate(times, failed), "capture_time_s": stats.mean_ci(times[~failed]),
@@ -312,7 +292,7 @@ def point_job(folder: Path, *, values: dict, policies: str | None, starts: list,
     players = _players(policies, game)
     missing = sorted(set(expect_pairs or ()) - set(players))
     if missing:
-        raise RuntimeError(f"no policies for {', '.join(missing)} in {policies}")
+        raise RunFailed(f"no policies for {', '.join(missing)} in {policies}")
     result = {"values": values, "game": dataclasses.asdict(game), "physics": dataclasses.asdict(physics),
               "probe": probe(game, physics), "bounds": fidelity.point_bounds(game, physics), "pairs": {}}
     paths = {}
@@ -322,7 +302,8 @@ def point_job(folder: Path, *, values: dict, policies: str | None, starts: list,
         entry["physics"]["peak_slip_m_s"] = dict(zip(ROLES, map(float, played["physics"]["peak_slip"])))
         entry["physics"]["failed"] = int(played["physics"]["failed"].sum())
         played_out = ~played["kinematic"]["failed"] & ~played["physics"]["failed"]      # failed games compare nothing
-        gap = np.where(played_out, path_gap(played["kinematic"], played["physics"]), np.nan)
+        gap = np.where(played_out, stats.mean_larger_robot_distance_while_both_play(played["kinematic"], played["physics"]),
+                       np.nan)
         tk, tp = played["kinematic"]["capture_time"], played["physics"]["capture_time"]
         both = np.isfinite(tk) & np.isfinite(tp) & played_out
         same = (np.isfinite(tk) == np.isfinite(tp))[played_out]
@@ -359,11 +340,11 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     pool (e.g. :func:`pe_mujoco.study.runs.jobs.submitter` for Ray)."""
     base, training_overrides = split_overrides(base)
     if preset not in PRESETS:
-        raise ValueError(f"preset must be one of {list(PRESETS)}, got {preset!r}")
+        raise ConfigError(f"preset must be one of {list(PRESETS)}, got {preset!r}")
     grid = dict(QUICK_GRID if not grid else grid)
     for key, values in grid.items():
         if not isinstance(values, (list, tuple)) or not values:
-            raise ValueError(f"grid {key!r} needs a non-empty list of values, got {values!r}")
+            raise ConfigError(f"grid {key!r} needs a non-empty list of values, got {values!r}")
     points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     for values in points:                            # every point is checked before any work starts
         game, physics = point_configs(values, base)
@@ -402,7 +383,7 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
                                                                 "classical_only": played == NO_POLICIES})))
         names = [job.name for job in jobs]
         if len(set(names)) != len(names):
-            raise ValueError("two grid points have the same name; use distinct values")
+            raise ConfigError("two grid points have the same name; use distinct values")
         results = job_runner.run_jobs(jobs, out, workers=workers, quiet=quiet, desc="regimes", submit=submit)
     except job_runner.JobMismatch as error:
         raise job_runner.JobMismatch(f"{error.args[0].split(';')[0]}: a regimes study resumes only with the settings "
@@ -418,287 +399,5 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     return study
 
 
-# --- figures --------------------------------------------------------------------------------------
-def _gap_value(point: dict, pair: str = "classical") -> float:
-    value = point["pairs"][pair]["gap"]["path_gap_m"]["mean"]
-    return np.nan if value is None else value
-
-
-def draw(out: Path, study: dict) -> list[str]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    folder = Path(out) / "figures"
-    folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    keys = list(study["grid"])
-    points = study["points"]
-    quantities = [("gap", "kinematic-physics path gap, classical pair [m]", _gap_value),
-                  ("radius", "pursuer's achieved / ideal turning radius at full lock",
-                   lambda p: p["probe"]["pursuer"]["radius_ratio"] or np.nan)]
-    x_key = keys[0]
-    y_key = keys[1] if len(keys) > 1 else None
-    xs = list(dict.fromkeys(p["values"][x_key] for p in points))
-    ys = list(dict.fromkeys(p["values"][y_key] for p in points)) if y_key else [None]
-    rest = [k for k in keys[2:]]
-    groups = list(dict.fromkeys(tuple(p["values"][k] for k in rest) for p in points))
-    for tag, label, value_of in quantities:
-        for group in groups:
-            grid = np.full((len(ys), len(xs)), np.nan)
-            for p in points:
-                if tuple(p["values"][k] for k in rest) != group:
-                    continue
-                i = ys.index(p["values"][y_key]) if y_key else 0
-                grid[i, xs.index(p["values"][x_key])] = value_of(p)
-            fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(xs), 1.4 + 1.0 * len(ys)))
-            image = ax.imshow(grid, cmap="magma_r" if tag == "gap" else "viridis", aspect="auto", origin="lower")
-            for (i, j), v in np.ndenumerate(grid):
-                if np.isfinite(v):
-                    ax.text(j, i, f"{v:.2f}", ha="center", va="center",
-                            color="white" if v > np.nanmean(grid) else "black", fontsize=9)
-            ax.set_xticks(range(len(xs)), [str(x) for x in xs])
-            ax.set_xlabel(x_key)
-            ax.set_yticks(range(len(ys)), [str(y) for y in ys] if y_key else [""])
-            if y_key:
-                ax.set_ylabel(y_key)
-            suffix = "" if not rest else "_" + "_".join(f"{k}={v}" for k, v in zip(rest, group))
-            ax.set_title(label + (f"\n{suffix[1:]}" if suffix else ""), fontsize=9)
-            fig.colorbar(image, ax=ax)
-            fig.tight_layout()
-            name = f"heatmap_{tag}{suffix}.png".replace("/", "-")
-            fig.savefig(folder / name, dpi=120)
-            plt.close(fig)
-            written.append(f"figures/{name}")
-    pairs = list(points[0]["pairs"]) if points else []
-    if len(pairs) > 1:                    # every pair side by side: the path gap and the two capture rates
-        from matplotlib.colors import LogNorm
-        for group in groups:
-            chosen = [p for p in points if tuple(p["values"][k] for k in rest) == group]
-            gaps = np.full((len(pairs), len(ys), len(xs)), np.nan)
-            rates = np.full((len(pairs), len(ys), len(xs), 2), np.nan)
-            for p in chosen:
-                i = ys.index(p["values"][y_key]) if y_key else 0
-                j = xs.index(p["values"][x_key])
-                for n, pair in enumerate(pairs):
-                    gaps[n, i, j] = _gap_value(p, pair)
-                    rates[n, i, j] = [p["pairs"][pair][mode]["capture_rate"]["rate"] for mode in MODES]
-            finite = gaps[np.isfinite(gaps) & (gaps > 0)]
-            norm = LogNorm(vmin=max(finite.min(), 1e-3), vmax=max(finite.max(), 1e-2)) if finite.size else None
-            fig, axes = plt.subplots(1, len(pairs), figsize=(0.4 + (1.3 * len(xs) + 0.6) * len(pairs), 1.6 + 1.0 * len(ys)),
-                                     squeeze=False)
-            for n, (pair, ax) in enumerate(zip(pairs, axes[0])):
-                image = ax.imshow(gaps[n], cmap="magma_r", norm=norm, aspect="auto", origin="lower")
-                for (i, j), v in np.ndenumerate(gaps[n]):
-                    if np.isfinite(v):
-                        k, ph = rates[n, i, j]
-                        dark = norm is not None and norm(v) > 0.55
-                        ax.text(j, i, f"{v:.2f} m\n{k:.0%}→{ph:.0%}", ha="center", va="center", fontsize=7,
-                                color="white" if dark else "black")
-                ax.set_xticks(range(len(xs)), [str(x) for x in xs])
-                ax.set_xlabel(x_key)
-                ax.set_yticks(range(len(ys)), [str(y) for y in ys] if y_key and n == 0 else [""] * len(ys))
-                if y_key and n == 0:
-                    ax.set_ylabel(y_key)
-                ax.set_title(LABELS.get(pair, pair), fontsize=9)
-            suffix = "" if not rest else "_" + "_".join(f"{k}={v}" for k, v in zip(rest, group))
-            fig.suptitle("kinematic-physics path gap [m] per pair (log colour); capture rate kinematic→physics"
-                         + (f"; {suffix[1:]}" if suffix else ""), fontsize=9)
-            fig.colorbar(image, ax=list(axes[0]), shrink=0.9, label="path gap [m]")
-            name = f"heatmap_gap_pairs{suffix}.png".replace("/", "-")
-            fig.savefig(folder / name, dpi=120, bbox_inches="tight")
-            plt.close(fig)
-            written.append(f"figures/{name}")
-    # achieved radius against the friction demand at the speed each car kept, with the Coulomb bound:
-    # R >= v^2 / (mu g), i.e. R / R_ideal >= v^2 tan(u) / (L mu g)
-    fig, ax = plt.subplots(figsize=(5.5, 4))
-    ratio_axis = np.geomspace(0.01, 20, 200)
-    ax.plot(ratio_axis, np.ones_like(ratio_axis), "k:", lw=1, label="ideal model: R / tan u")
-    ax.plot(ratio_axis, ratio_axis, "k--", lw=1, label="Coulomb bound: R ≥ v² / (μg)")
-    highest = 1.0
-    for role, marker in (("pursuer", "o"), ("evader", "s")):
-        demand, ratio = [], []
-        for p in points:
-            q = p["probe"][role]
-            if q["radius_ratio"]:
-                demand.append(q["speed_achieved"] ** 2 * math.tan(q["steer"]) / (q["wheelbase"] * q["friction_limit_m_s2"]))
-                ratio.append(q["radius_ratio"])
-        ax.scatter(demand, ratio, marker=marker, label=f"{role} at full lock")
-        highest = max([highest, *ratio])
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_ylim(0.7, 1.5 * highest)
-    ax.set_xlabel("v² tan u / (L μg) at the speed the car kept")
-    ax.set_ylabel("achieved / ideal turning radius")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    fig.savefig(folder / "radius_vs_demand.png", dpi=120)
-    plt.close(fig)
-    written.append("figures/radius_vs_demand.png")
-    return written
-
-
-# --- report ---------------------------------------------------------------------------------------
-def _fmt(value, spec=".2f", none="–"):
-    return none if value is None or (isinstance(value, float) and not math.isfinite(value)) else format(value, spec)
-
-
-def _ci(summary: dict) -> str:
-    mean, (low, high) = summary["mean"], summary["ci95"]
-    if mean is None:
-        return "–"
-    return f"{mean:.1f}" + (f" [{low:.1f}, {high:.1f}]" if low is not None else "")
-
-
-def point_reading(point: dict) -> str:
-    """One line: does the ideal prediction hold here, and why (not)."""
-    values = ", ".join(f"{k} = {v}" for k, v in point["values"].items())
-    probe_p = point["probe"]["pursuer"]
-    physics = point["physics"]
-    reasons = []
-    for role in ROLES:
-        p = point["probe"][role]
-        if p["radius_ratio"] is None:
-            reasons.append(f"the {role}'s physics diverged")
-            continue
-        if p["demand_over_friction"] > 1:
-            kept = p["speed_achieved"]
-            text = (f"the {role}'s ideal circle needs v²/R = {p['lateral_demand_m_s2']:.2f} m/s² > μg = "
-                    f"{p['friction_limit_m_s2']:.2f} m/s²: it slides and turns on {p['radius_m']:.1f} m "
-                    f"(ideal {p['radius_ideal_m']:.2f} m)")
-            if abs(p["speed_ratio"] - 1) > 0.02:
-                text += (f", its drive also slips: it keeps {kept:.2f} m/s of its {p['speed']:g} m/s, at which friction "
-                         f"allows no circle under v²/μg = {kept ** 2 / p['friction_limit_m_s2']:.1f} m")
-            else:
-                text += f" against the friction circle v²/μg = {p['friction_circle_m']:.1f} m"
-            reasons.append(text)
-            continue
-        elif not p["holds"]:
-            reasons.append(f"the {role} turns on {p['radius_m']:.2f} m against the ideal {p['radius_ideal_m']:.2f} m "
-                           f"(v²/R = {p['lateral_demand_m_s2']:.2f} m/s² is {p['demand_over_friction']:.0%} of μg: "
-                           f"the tyres slip before they saturate)")
-        if p["speed_ratio"] is not None and abs(p["speed_ratio"] - 1) > 0.02:
-            reasons.append(f"the {role} holds only {p['speed_ratio']:.0%} of its speed")
-    rate_note = None
-    if physics.get("steer_rate_limit"):
-        r = physics["steer_rate_limit"]
-        u, v, length = point["game"]["pursuer_steer_limit"], point["game"]["pursuer_speed"], point["game"]["pursuer_wheelbase"]
-        lag = v / length * (math.tan(u) * u / r + math.log(math.cos(u)) / r)        # heading lost to the ramp
-        rate_note = (f"the steering rate limit of {r:g} rad/s takes {u / r:.2f} s ({u / r / point['game']['control_period']:.0f} "
-                     f"control periods) to reach the pursuer's full lock, which costs it {lag:.2f} rad of heading per turn")
-    classical = point["pairs"]["classical"]
-    gap = classical["gap"]["path_gap_m"]["mean"]
-    same = classical["gap"]["same_outcome"]
-    if reasons:
-        verdict = "fails"
-        if rate_note:
-            reasons.append(rate_note)
-    elif (gap is None or gap < PATH_GAP_HOLDS_M) and same == 1.0:
-        verdict = "holds"
-        if rate_note:
-            reasons.append(rate_note + ", little at this speed")
-    else:
-        verdict = "holds for the steady turns but not for the paths"
-        worst = max(point["probe"][r]["demand_over_friction"] for r in ROLES)
-        slip = max(classical["physics"]["peak_slip_m_s"].values())
-        if rate_note:
-            reasons.append(rate_note + f" (every full-lock circle is within 1%, a/μg up to {worst:.2f} < 1: the late "
-                           "turns, not friction, part the paths)")
-        else:
-            reasons.append(f"every full-lock circle is within 1% (a/μg up to {worst:.2f} < 1), but in the chase's "
-                           f"transients the rear axles slip sideways at up to {slip:.2f} m/s and the closed loop amplifies it")
-    rate_k = classical["kinematic"]["capture_rate"]["rate"]
-    rate_p = classical["physics"]["capture_rate"]["rate"]
-    text = (f"**{values}**: the ideal prediction {verdict}"
-            f" (pursuer radius {_fmt(probe_p['radius_ratio'], '.3f')}× ideal, classical paths {_fmt(gap)} m apart on average, "
-            f"capture rate {_fmt(rate_k, '.0%')} ideal vs {_fmt(rate_p, '.0%')} physics)")
-    if reasons:
-        text += ": " + "; ".join(reasons)
-    learned = []
-    for name, entry in point["pairs"].items():
-        if name == "classical":
-            continue
-        k, ph = (entry[mode]["capture_rate"]["rate"] for mode in MODES)
-        learned.append(f"{LABELS.get(name, name)} {_fmt(k, '.0%')} → {_fmt(ph, '.0%')}, paths "
-                       f"{_fmt(entry['gap']['path_gap_m']['mean'])} m apart")
-    if learned:
-        text += ". Learned pairs, capture rate ideal → physics: " + "; ".join(learned)
-    return text + "."
-
-
-def _policies_sentence(study: dict) -> str:
-    training = study.get("training")
-    if training:
-        times = training["learning_time_s"]
-        spent = sum(sum(t.values()) for t in times.values())
-        return (f"The learned pairs (QLBGFC, the reward-based GA, Q(λ) only) were trained once by this study in "
-                f"{training['mode']} mode at the {training['scale']} scale (seed {training['seed']}, {spent:.1f} s of "
-                f"learning; policies in `{training['policies']}/`) and are played at every grid point as they are: "
-                f"trained on the paper's speeds, friction and steering, they meet the point's physics and speeds untrained.")
-    if study.get("policies") in (None, NO_POLICIES):
-        return "Only the classical pair is played (`--policies none`)."
-    return (f"The learned pairs are those of `{study['policies']}`, played at every grid point as they are "
-            f"(trained on the run's own game).")
-
-
-def report_markdown(study: dict, figures: list[str] | None = None) -> str:
-    points = study["points"]
-    pairs = list(points[0]["pairs"]) if points else []
-    lines = ["# Where the ideal model fails", "",
-             f"Grid: {', '.join(f'`{k}` = {v}' for k, v in study['grid'].items())}; {len(study['starts'])} evader starts "
-             f"(the paper's (6, 7) first), {study['horizon_s']:g} s per game, pairs: {', '.join(pairs)}; "
-             f"the jobs took {study.get('job_time_s', study['wall_time_s']):.0f} s of compute "
-             f"({study['wall_time_s']:.0f} s wall clock for this call, finished jobs resumed)."
-             + (f" Every point also has {', '.join(f'`{k}` = {v}' for k, v in study['base'].items())}." if study.get("base") else ""),
-             "", _policies_sentence(study), "",
-             "The ideal model (eq. 1) turns each car on the circle R / tan u at its speed v. That needs a lateral "
-             "acceleration a = v² tan u / R; tyre friction can give at most μg, so a car whose ideal circle needs "
-             "more cannot follow it and slides onto a circle of at least v² / (μg) (Coulomb). A steering-rate limit "
-             "r delays every turn: ramping to u costs (v / R)(u tan u + ln cos u) / r of heading. The probe (each "
-             "robot alone at full lock for 30 s in physics mode) measures the friction effect at each grid point; "
-             "the games measure what both do to the chase.", "",
-             "## Reading", ""]
-    lines += [f"- {point_reading(p)}" for p in points]
-    lines += ["", "## Probe: each robot at full lock in physics mode", "",
-              "| point | robot | v [m/s] | a / μg | radius / ideal | speed / command | peak slip [m/s] |",
-              "|---|---|---|---|---|---|---|"]
-    for p in points:
-        values = ", ".join(f"{k}={v}" for k, v in p["values"].items())
-        for role in ROLES:
-            q = p["probe"][role]
-            lines.append(f"| {values} | {role} | {q['speed']:g} | {q['demand_over_friction']:.2f} | "
-                         f"{_fmt(q['radius_ratio'], '.3f')} | {_fmt(q['speed_ratio'], '.3f')} | {_fmt(q['peak_slip_m_s'], '.3f')} |")
-    if points and "bounds" in points[0]:
-        lines += ["", "## Fidelity bounds at each grid point", "",
-                  "The four bounds of `pe-mujoco models` (radius within 1%, full lock within 2%, open-loop gap "
-                  "within 0.4 m over 20 s, classical capture within 1 s of the ideal model) measured at each point, "
-                  "for the model this study ran and for the other preset's step and servos (`exact`: 10 ms; "
-                  "`default`: 20 ms) at the same point: a bound that fails for both is the physics leaving the ideal "
-                  "model; one that fails for the 20 ms model only is its coarser step.", "",
-                  "| point | model | radius | full lock | open loop [m] | capture [s] |", "|---|---|---|---|---|---|"]
-        for p in points:
-            values = ", ".join(f"{k}={v}" for k, v in p["values"].items())
-            for model, b in p["bounds"].items():
-                lines.append(f"| {values} | {model} | " + " | ".join(
-                    f"{_fmt(b[name], '.1%' if name in ('radius', 'full_lock') else '.2f')} {'✓' if b['holds'][name] else '✗'}"
-                    for name in fidelity.BOUNDS) + " |")
-    lines += ["", "## Games: capture and the kinematic-physics gap", "",
-              "| point | pair | capture rate kin / phys | capture time kin [s] (95% CI) | capture time phys [s] (95% CI) | "
-              "path gap [m] (max) | same outcome | peak slip phys (p / e) [m/s] |",
-              "|---|---|---|---|---|---|---|---|"]
-    for p in points:
-        values = ", ".join(f"{k}={v}" for k, v in p["values"].items())
-        for name, entry in p["pairs"].items():
-            k, ph, gap = entry["kinematic"], entry["physics"], entry["gap"]
-            slip = ph["peak_slip_m_s"]
-            lines.append(f"| {values} | {name} | {_fmt(k['capture_rate']['rate'], '.0%')} / {_fmt(ph['capture_rate']['rate'], '.0%')} | "
-                         f"{_ci(k['capture_time_s'])} | {_ci(ph['capture_time_s'])} | {_fmt(gap['path_gap_m']['mean'])} "
-                         f"({_fmt(gap['path_gap_max_m'])}) | {_fmt(gap['same_outcome'], '.0%')} "
-                         f"| {slip['pursuer']:.3f} / {slip['evader']:.3f} |")
-    if figures:
-        lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({f})" for f in figures]
-    return "\n".join(lines) + "\n"
-
-
-__all__ = ["PRESETS", "QUICK_GRID", "TRAINERS", "draw", "parse_grid_item", "point_configs", "point_job", "policies_digest",
-           "probe", "report_markdown", "run", "split_overrides", "train_job", "train_policies", "training_config"]
+__all__ = ["PRESETS", "QUICK_GRID", "TRAINERS", "parse_grid_item", "point_configs", "point_job", "policies_digest",
+           "probe", "run", "split_overrides", "train_job", "train_policies", "training_config"]

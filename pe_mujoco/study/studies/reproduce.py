@@ -25,6 +25,7 @@ from ...control.fuzzy import decision_table
 from ...control.policies import ClassicalPolicy, SharpTurnEvader
 from ...core import files as storage
 from ...core.config import EVADER, PURSUER, ROLES, RunConfig
+from ..metrics import mean_path_distance
 from ..pipeline import driver
 from ..pipeline import techniques as tech
 from ..reports import figures
@@ -128,7 +129,7 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
         "phase1_capture_rate": phase1.capture_rate,             # failed episodes (physics) apart
         "phase1_failed_episodes": int(phase1.episode_failed.sum()),
         "stage1_mse_final": {ROLES[r]: float(stage1.best_mse[-1, r]) for r in (PURSUER, EVADER)},
-        "path_gap_to_classical_m": {name: figures.path_gap(paths[name], paths["classical"]) for name in tech.LEARNED},
+        "path_gap_to_classical_m": {name: mean_path_distance(paths[name], paths["classical"]) for name in tech.LEARNED},
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:

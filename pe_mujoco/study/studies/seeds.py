@@ -6,6 +6,7 @@ figures over seeds.
                          plus heldout.json (every held-out game's capture time)
     DIR/summary.json     per seed and over seeds (mean with a 95% Student-t interval)
     DIR/summary.md       the same in words and tables, the across-seeds figures first
+                         (:mod:`pe_mujoco.study.reports.seeds`)
     DIR/seeds.json       the study's settings (scale, mode, overrides), for --resume
     DIR/jobs/seed_N/     each seed job's result.json (a finished job is skipped on --resume)
 
@@ -13,8 +14,9 @@ What is measured, per seed:
     capture_time_s       from the paper's start (6, 7), each technique's pursuer against its own
                          evader (None: the evader escaped within the horizon)
     heldout              on HELDOUT_STARTS fixed random starts (the training distribution: bearing
-                         U[-pi, pi), distance U[2, 10] m, drawn from default_rng(HELDOUT_SEED), so
-                         the same for every seed and technique and apart from the training's and
+                         U[-pi, pi), distance U[game.train_start_distance], by default U[2, 10] m,
+                         drawn from default_rng(HELDOUT_SEED), so the same for every seed and
+                         technique and apart from the training's and
                          the GA validation's streams), for every pursuer technique against every
                          evader technique, classical included: key "<pursuer>_vs_<evader>", each
                          {capture_rate, capture_time_mean_s, captured, escaped, failed, games}. An
@@ -22,7 +24,8 @@ What is measured, per seed:
                          is neither and is left out of the rate. capture_time_mean_s is the mean
                          over the captures (None when there is none). Horizon: config.eval_plays.
     path_gap_to_classical_m   mean distance (m) of each learned technique's paths from the classical
-                         strategy's: from (6, 7) and averaged over the held-out starts
+                         strategy's (metrics.mean_path_distance): from (6, 7) and averaged over
+                         the held-out starts
     selection            the GA stages' reported controllers under both GAConfig.select options,
                          on the same training run (selection does not change training): the
                          held-out figures of the QLBGFC and reward-based GA pairs under each
@@ -39,12 +42,14 @@ from ...control.policies import FuzzyPolicy
 from ...control.rollout import play_games
 from ...core import files as storage
 from ...core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
+from ...core.errors import ConfigError
 from ...core.game import BatchedGame
 from ...learn.coevolution import capture_time_fitness, parents_kept, reward_fitness, select_controllers
 from .. import metrics as stats
 from ..pipeline import driver
 from ..pipeline import techniques as tech
-from ..reports import figures
+from ..reports import reproduce as report
+from ..reports.seeds import seed_name, summary_markdown
 from ..runs import jobs as job_runner
 from ..runs import outdir
 
@@ -54,10 +59,6 @@ SELECT_OPTIONS = ("validation", "last")
 STUDY_OUTPUTS = ("jobs", "seed_*", "summary.json", "summary.md", "seeds.json")   # what a fresh study moves aside
 SELECTION_KEYS = ("qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga",
                   "qlbgfc_vs_qlbgfc", "reward_ga_vs_reward_ga")
-
-
-def seed_name(seed: int) -> str:
-    return f"seed_{seed}"
 
 
 def heldout_starts(game_config, count: int = HELDOUT_STARTS) -> np.ndarray:
@@ -98,13 +99,6 @@ class HeldoutGames:
         self.game.close()
 
 
-def mean_path_gap(rollout, reference) -> float:
-    """Mean over games of figures.path_gap between two recorded rollouts from the same starts."""
-    gaps = [figures.path_gap(rollout.trajectory[: rollout.plays[b] + 1, b], reference.trajectory[: reference.plays[b] + 1, b])
-            for b in range(rollout.trajectory.shape[1])]
-    return float(np.mean(gaps))
-
-
 def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tuple[dict, dict, dict]:
     """(heldout {matchup: outcome}, capture times {matchup: list}, path gap {technique: m}) of
     every pursuer against every evader of `players` {technique: (pursuer, evader)}."""
@@ -118,7 +112,8 @@ def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tu
             key = tech.matchup_key(name, name)
             heldout[key], times[key] = outcome(rollout.capture_time, rollout.failed), rollout.capture_time.tolist()
         if "classical" in recorded:
-            gaps = {name: mean_path_gap(recorded[name], recorded["classical"]) for name in players if name != "classical"}
+            gaps = {name: stats.mean_path_distance_over_games(recorded[name], recorded["classical"])
+                    for name in players if name != "classical"}
         recorded.clear()
         for pursuer in players:
             for evader in players:
@@ -254,161 +249,6 @@ def summarize(per_seed: list[dict], settings: dict, horizon_s: float, starts: in
             "aggregate": aggregate(per_seed)}
 
 
-# --- words ----------------------------------------------------------------------------------------
-def _pct(value) -> str:
-    return "–" if value is None else f"{100 * value:.0f}%"
-
-
-def _s(value, outcome: str | None = None) -> str:
-    if outcome == "failed":
-        return "FAILED"
-    return "escape" if value is None else f"{value:.2f} s"
-
-
-def _ci(entry: dict, fmt) -> str:
-    if entry["mean"] is None:
-        return "–"
-    if entry["half_width"] is None:
-        return fmt(entry["mean"])
-    return f"{fmt(entry['mean'])} ± {fmt(entry['half_width'])}"
-
-
-def _rate(entry: dict) -> str:
-    """A capture rate over seeds: mean, and the range over seeds (min–max)."""
-    if entry["mean"] is None:
-        return "–"
-    if entry["min"] == entry["max"]:
-        return f"{_pct(entry['mean'])} (all seeds)" if entry["n"] > 1 else _pct(entry["mean"])
-    return f"{_pct(entry['mean'])} ({_pct(entry['min'])}–{_pct(entry['max'])})"
-
-
-def caveat(game_config) -> str:
-    """The geometry of the paper's start: why (6, 7) alone says little."""
-    x, y = game_config.eval_evader_start
-    px, py, _ = game_config.pursuer_start
-    d0 = math.hypot(x - px, y - py)
-    vp, ve = game_config.speeds
-    return (f"From ({x:g}, {y:g}) any pursuer that steers toward the line of sight catches an evader that flees "
-            f"straight away in about D₀/(V_p − V_e) = {d0:.2f}/({vp:g} − {ve:g}) ≈ {d0 / (vp - ve):.1f} s, so the one "
-            "capture time from that start says little about a learned controller; the held-out starts do.")
-
-
-def headline(summary: dict) -> list[str]:
-    """The across-seeds sentences that lead summary.md, report.md and the README."""
-    k = len(summary["seeds"])
-    agg, n = summary["aggregate"]["heldout"], summary["heldout_starts"]
-    span = lambda e: _pct(e["min"]) if e["min"] == e["max"] else f"{_pct(e['min'])}–{_pct(e['max'])}"   # noqa: E731
-    secs = lambda e: _ci(e, lambda v: f"{v:.1f}") + " s"                                          # noqa: E731
-    classical = agg["classical_vs_classical"]
-    lines = []
-    for learned, label in (("qlbgfc", "QLBGFC"), ("reward_ga", "reward-based GA")):
-        p = agg[tech.matchup_key(learned, "classical")]
-        e = agg[tech.matchup_key("classical", learned)]
-        lines.append(
-            f"- The learned **{label}** pursuer captures the classical evader from {span(p['capture_rate'])} of the "
-            f"{n} held-out starts in each of the {k} seeds (mean {_pct(p['capture_rate']['mean'])}), in "
-            f"{secs(p['capture_time_mean_s'])} on average (the classical pursuer: {_pct(classical['capture_rate']['mean'])} "
-            f"in {secs(classical['capture_time_mean_s'])}). The learned {label} evader is caught by the classical pursuer "
-            f"from {span(e['capture_rate'])} of them across seeds (mean {_pct(e['capture_rate']['mean'])}, in "
-            f"{secs(e['capture_time_mean_s'])}).")
-    return lines
-
-
-def summary_markdown(summary: dict, game_config) -> str:
-    seeds, agg = summary["seeds"], summary["aggregate"]
-    k, n = len(seeds), summary["heldout_starts"]
-    names = list(summary["per_seed"][0]["capture_time_s"])
-    lines = [f"# Across {k} seeds: {summary['mode']} mode, scale `{summary['scale']}`", "",
-             f"Seeds {seeds[0]}–{seeds[-1]}; held-out set: {n} random starts (bearing U[−π, π), distance U[2, 10] m, "
-             f"`default_rng({summary['heldout_seed']})`, the same for every seed and technique); horizon "
-             f"{summary['horizon_s']:.0f} s. Means are over seeds with a 95% Student-t interval (±).", ""]
-    lines += headline(summary)
-    lines += ["", f"- {caveat(game_config)}", "",
-              "## Held-out capture rate, pursuer (rows) against evader (columns): mean over seeds (range over seeds)", "",
-              "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |",
-              "|---|" + "---|" * len(names)]
-    for p in names:
-        lines.append(f"| {tech.LABELS[p]} | " + " | ".join(
-            _rate(agg["heldout"][tech.matchup_key(p, e)]["capture_rate"]) for e in names) + " |")
-    lines += ["", "## Held-out mean capture time (s, over the captures), mean over seeds", "",
-              "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |", "|---|" + "---|" * len(names)]
-    for p in names:
-        lines.append(f"| {tech.LABELS[p]} | " + " | ".join(
-            _ci(agg["heldout"][tech.matchup_key(p, e)]["capture_time_mean_s"], lambda v: f"{v:.1f}") for e in names) + " |")
-    failed = sum(entry["failed"] for entry in agg["heldout"].values())
-    if failed:
-        lines += ["", f"{failed} held-out games failed (diverged physics); they count as neither capture nor escape."]
-    lines += ["", "## Per seed", "",
-              "| seed | " + " | ".join(f"(6, 7): {tech.LABELS[m]}" for m in names)
-              + " | QLBGFC P vs classical E | classical P vs QLBGFC E | reward GA P vs classical E | classical P vs reward GA E"
-              " | QLBGFC path gap, held-out (m) |",
-              "|---|" + "---|" * (len(names) + 5)]
-    for entry in summary["per_seed"]:
-        h = entry["heldout"]
-        outcomes = entry.get("outcome", {})
-        lines.append(f"| {entry['seed']} | " + " | ".join(_s(entry["capture_time_s"][m], outcomes.get(m)) for m in names) + " | "
-                     + " | ".join(_pct(h[key]["capture_rate"]) for key in ("qlbgfc_vs_classical", "classical_vs_qlbgfc",
-                                                                            "reward_ga_vs_classical", "classical_vs_reward_ga"))
-                     + f" | {entry['path_gap_to_classical_m']['heldout'].get('qlbgfc', float('nan')):.2f} |")
-    cap = agg["capture_time_s"]
-    lines.append("| mean (± 95%; rates: range) | " + " | ".join(
-        _ci(cap[m], lambda v: f"{v:.2f} s") + (f" ({cap[m]['escapes']} escapes)" if cap[m]["escapes"] else "") for m in names)
-        + " | " + " | ".join(_rate(agg["heldout"][key]["capture_rate"]) for key in (
-            "qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga"))
-        + f" | {_ci(agg['path_gap_to_classical_m']['heldout'].get('qlbgfc', {'mean': None}), lambda v: f'{v:.2f}')} |")
-    lines += ["", "Capture times from (6, 7): the mean is over the seeds with a capture; escapes are counted beside it.", "",
-              "## Path gap to the classical strategy (m), mean over seeds", "", "| technique | from (6, 7) | held-out starts |",
-              "|---|---|---|"]
-    for name in agg["path_gap_to_classical_m"]["eval_start"]:
-        lines.append(f"| {tech.LABELS[name]} | {_ci(agg['path_gap_to_classical_m']['eval_start'][name], lambda v: f'{v:.2f}')} | "
-                     f"{_ci(agg['path_gap_to_classical_m']['heldout'][name], lambda v: f'{v:.2f}')} |")
-    lines += selection_markdown(summary)
-    lines += ["", "Each seed's own report: `seed_N/report.md`; every held-out game: `seed_N/heldout.json`."]
-    return "\n".join(lines) + "\n"
-
-
-def selection_markdown(summary: dict) -> list[str]:
-    """validation against last, on the same training runs (paired by seed)."""
-    sel = summary["aggregate"]["selection"]
-    used = summary["per_seed"][0]["selection"]["select"]
-    lines = ["", "## Which GA controller is reported: `select = validation` against `last`", "",
-             f"This study ran with stage1.select = `{used['stage1']}`, stage2.select = `{used['stage2']}`, "
-             f"reward_ga.select = `{used['reward_ga']}`. The other option's controllers come from the same final "
-             "populations (selection does not change training), so the two columns are paired seed by seed.", "",
-             "| held-out figure | validation | last | seeds where validation is better / worse |", "|---|---|---|---|"]
-    better_time = {"qlbgfc_vs_classical": -1, "reward_ga_vs_classical": -1, "classical_vs_qlbgfc": +1,
-                   "classical_vs_reward_ga": +1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
-    better_if = {"qlbgfc_vs_classical": +1, "reward_ga_vs_classical": +1, "classical_vs_qlbgfc": -1,
-                 "classical_vs_reward_ga": -1, "qlbgfc_vs_qlbgfc": 0, "reward_ga_vs_reward_ga": 0}
-
-    def judged(key: str, figure: str, sign: int) -> str:
-        """Seeds where validation is better / worse than last on `figure` (sign: +1 higher is better)."""
-        if not sign:
-            return "– (self-play)"
-        wins = losses = 0
-        for entry in summary["per_seed"]:
-            v = entry["selection"]["heldout"]["validation"][key][figure]
-            last = entry["selection"]["heldout"]["last"][key][figure]
-            if v is not None and last is not None:
-                wins += (v - last) * sign > 1e-9
-                losses += (v - last) * sign < -1e-9
-        return f"{wins} / {losses}"
-
-    for key in SELECTION_KEYS:
-        pursuer, evader = tech.parse_matchup_key(key)
-        lines.append(f"| capture rate, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
-                     f"{_rate(sel['validation'][key]['capture_rate'])} | {_rate(sel['last'][key]['capture_rate'])} | "
-                     f"{judged(key, 'capture_rate', better_if[key])} |")
-        fmt = lambda v: f"{v:.1f} s"   # noqa: E731
-        lines.append(f"| mean capture time, {tech.LABELS[pursuer]} pursuer vs {tech.LABELS[evader]} evader | "
-                     f"{_ci(sel['validation'][key]['capture_time_mean_s'], fmt)} | "
-                     f"{_ci(sel['last'][key]['capture_time_mean_s'], fmt)} | "
-                     f"{judged(key, 'capture_time_mean_s', better_time[key])} |")
-    lines += ["", "A learned pursuer is better with a higher rate and a shorter time against the classical evader; a "
-              "learned evader with a lower rate and a longer time against the classical pursuer."]
-    return lines
-
-
 # --- the study ------------------------------------------------------------------------------------
 def seed_jobs(out: Path, settings: dict, seeds: int, *, resume: bool, video: dict | None, threads: int | None) -> list:
     jobs = []
@@ -433,11 +273,11 @@ def run(out: Path, *, seeds: int, scale: str = "paper", mode: str = "kinematic",
     earlier outputs (jobs, seed folders, summaries) are moved aside into out/previous-<time>/ and
     every seed starts over. The study holds out's lock while it runs (see outdir)."""
     if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
-        raise ValueError(f"--seeds must be an integer >= 1, got {seeds!r}")
+        raise ConfigError(f"--seeds must be an integer >= 1, got {seeds!r}")
     job_runner.check_backend(backend, address)
     workers = job_runner.default_workers() if workers is None else workers
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
-        raise ValueError(f"--jobs must be an integer >= 1, got {workers!r}")
+        raise ConfigError(f"--jobs must be an integer >= 1, got {workers!r}")
     out = Path(out)
     settings = {"scale": scale, "mode": mode, "overrides": dict(overrides or {})}
     saved = out / "seeds.json"
@@ -468,7 +308,6 @@ def run(out: Path, *, seeds: int, scale: str = "paper", mode: str = "kinematic",
 
 def rewrite_seed_reports(out: Path, summary: dict) -> None:
     """Each seed's report.md again, led by the figures over all seeds."""
-    from ..reports import reproduce as report
     for seed in summary["seeds"]:
         folder = Path(out) / seed_name(seed)
         results = storage.read_json(folder / "results.json")
@@ -476,5 +315,5 @@ def rewrite_seed_reports(out: Path, summary: dict) -> None:
         storage.write_text(folder / "report.md", report.report_markdown(results, config, across_seeds=summary))
 
 
-__all__ = ["HELDOUT_SEED", "HELDOUT_STARTS", "aggregate", "caveat", "evaluate_heldout", "headline", "heldout_starts",
-           "outcome", "run", "seed_job", "summarize", "summary_markdown"]
+__all__ = ["HELDOUT_SEED", "HELDOUT_STARTS", "aggregate", "evaluate_heldout", "heldout_starts", "outcome", "run",
+           "seed_job", "summarize"]
