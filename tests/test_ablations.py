@@ -32,9 +32,6 @@ def test_both_options_are_saved_in_the_run_configuration_and_read_back():
     saved = config.to_dict()
     assert saved["qlambda"]["alpha_schedule"] == "play" and saved["game"]["reward"] == "difference"
     assert RunConfig.from_dict(saved) == config
-    old = preset("quick").to_dict()                       # a config.json written before the options existed
-    del old["qlambda"]["alpha_schedule"], old["game"]["reward"]
-    assert RunConfig.from_dict(old) == preset("quick")
 
 
 def straight_line_eq8(evader_start, evader_heading, plays, config):

@@ -324,21 +324,7 @@ class RunConfig:
         game = GameConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.pop("game").items()})
         return cls(game=game, qlambda=QLambdaConfig(**data.pop("qlambda")),
                    stage1=GAConfig(**data.pop("stage1")), stage2=GAConfig(**data.pop("stage2")),
-                   reward_ga=GAConfig(**data.pop("reward_ga")), physics=_saved_physics(data.pop("physics", None)), **data)
-
-
-# The model options a config.json written before they existed ran with (its physics section has
-# no "impratio"): the model of that release, the preset "exact" of this one, with these values.
-LEGACY_PHYSICS = {"timestep": 0.01, "steer_kp": 400.0, "steer_kv": 20.0, "cone": "elliptic", "impratio": 10.0,
-                  "solver_iterations": 100, "solver_tolerance": 1e-8, "wheel_geometry": "sphere", "rear_axle": "differential"}
-
-
-def _saved_physics(section: dict | None) -> PhysicsConfig:
-    """The physics options of a saved config.json, an older file's missing ones as its release ran them."""
-    section = dict(section or {})
-    if "impratio" not in section and "preset" not in section:
-        section = {**LEGACY_PHYSICS, **section}
-    return PhysicsConfig.coerce(section)
+                   reward_ga=GAConfig(**data.pop("reward_ga")), physics=PhysicsConfig.coerce(data.pop("physics", None)), **data)
 
 
 MODES = ("kinematic", "physics")

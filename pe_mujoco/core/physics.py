@@ -78,11 +78,6 @@ class _CarWorlds:
         self.steer_now = np.zeros((batch_size, 2))         # the steering u the servos are ramping through
         self._fraction = np.empty(batch_size)
 
-    def _reindex_if_older(self, state: dict) -> None:
-        """After __setstate__: a copy pickled before the kernels' layout arrays existed indexes its model anew."""
-        if "_geometry" not in state:
-            self._index_model()
-
     def _index_model(self) -> None:
         model = self.model
         self.cars = [CarIndex(model, role) for role in ROLES]
@@ -228,7 +223,6 @@ class PhysicsSimulator(_CarWorlds):
     def __setstate__(self, state: dict) -> None:
         world_state = state.pop("_world_state")
         self.__dict__.update(state)
-        self._reindex_if_older(state)
         if world_state is None:
             self.worlds = None
             return
@@ -510,7 +504,6 @@ class SingleWorldSimulator(_CarWorlds):
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
-        self._reindex_if_older(state)
         self._hold_data()
 
     def bind(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:

@@ -55,13 +55,6 @@ OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_positio
 OBSERVATION_SIZE = 8             # one agent's observation flattened: delta, delta_rate, distance, pose (3), opponent (2)
 
 
-def get_model_and_assets(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None):
-    """The chase scene's MJCF string and assets (the arena with both cars attached, each built
-    from the game's wheelbase and speed and the physics options)."""
-    arena = car_model.arena_mjcf(PhysicsConfig.coerce(physics), game)
-    return arena.to_xml_string(), arena.get_assets()
-
-
 class Physics(mujoco.Physics):
     """The chase scene, with named accessors. Within `env.step` the task advances it (the game's
     simulator steps this very model and data, checking capture on every substep), and dm_control's

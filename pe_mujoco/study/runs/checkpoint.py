@@ -64,15 +64,6 @@ class Checkpoint:
         rng.bit_generator.state = state
         return data, meta
 
-    def exists(self) -> bool:
-        return self.folder.is_dir() and any(self.folder.glob("*.npz"))
-
     def discard(self, names) -> None:
         for name in names:
             self.path(name).unlink(missing_ok=True)
-
-    def clear(self) -> None:
-        for path in self.folder.glob("*.npz"):
-            path.unlink()
-        if self.folder.is_dir() and not any(self.folder.iterdir()):
-            self.folder.rmdir()
