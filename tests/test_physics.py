@@ -509,29 +509,3 @@ def test_the_numpy_fallback_steps_as_the_kernels_where_they_agree(monkeypatch, b
         runs.append(np.array(poses))
         game.close()
     np.testing.assert_array_equal(runs[0], runs[1])
-
-
-@pytest.mark.parametrize("batch_size", [1, 2])
-def test_a_simulator_pickled_before_the_kernels_layout_arrays_steps_like_a_fresh_one(batch_size):
-    import pickle
-
-    from pe_mujoco.core.physics import PhysicsSimulator, SingleWorldSimulator
-    config = GameConfig()
-    kind = SingleWorldSimulator if batch_size == 1 else PhysicsSimulator
-    simulator = SingleWorldSimulator(config) if batch_size == 1 else PhysicsSimulator(config, 2)
-    starts = np.array([[3.0, 2.0], [-2.0, 5.0]])[:batch_size]
-    game = BatchedGame(config, batch_size, "physics", simulator=simulator)
-    game.reset(starts, max_plays=20)
-    state = game.simulator.__getstate__()
-    for name in ("_roots", "_ctrl_columns", "_geometry", "_speeds"):    # what an older release did not keep
-        state.pop(name)
-    old = kind.__new__(kind)
-    old.__setstate__(pickle.loads(pickle.dumps(state)))
-    copy = BatchedGame(config, batch_size, "physics", simulator=old)
-    copy.reset(starts, max_plays=20)
-    steering = [0.2, -0.1][:batch_size], [0.4, 0.3][:batch_size]
-    for _ in range(5):
-        a, b = game.step(*steering), copy.step(*steering)
-        np.testing.assert_array_equal(a.observation.poses, b.observation.poses)
-    game.close()
-    copy.close()

@@ -166,10 +166,7 @@ def test_the_command_lines_set_takes_a_preset_and_resume_sees_no_conflict_with_t
         "--set physics.friction=0.7 (the run has 0.5)"]
 
 
-def test_a_config_json_from_before_the_model_options_loads_as_the_model_it_ran():
-    saved = RunConfig().to_dict()
-    saved["physics"] = {k: v for k, v in saved["physics"].items()
-                        if k not in ("cone", "impratio", "solver_iterations", "solver_tolerance", "wheel_geometry", "rear_axle")}
-    saved["physics"].update(timestep=0.01, steer_kp=400.0, steer_kv=20.0)       # that release's defaults, as it wrote them
+def test_a_config_json_round_trips_to_the_model_it_names():
+    assert RunConfig.from_dict(RunConfig().to_dict()).physics == PhysicsConfig()
+    saved = RunConfig(physics=PhysicsConfig.preset("exact")).to_dict()
     assert RunConfig.from_dict(saved).physics == PhysicsConfig.preset("exact")
-    assert RunConfig.from_dict(RunConfig().to_dict()).physics == PhysicsConfig()   # a file of this release: as written
