@@ -14,6 +14,7 @@ from pe_mujoco.control.rollout import play_games
 from pe_mujoco.core.config import EVADER, PURSUER, ConfigError, GAConfig, with_overrides
 from pe_mujoco.learn import qlbgfc, reward_ga
 from pe_mujoco.learn.coevolution import VALIDATION_SEED, capture_time_fitness, select_controllers, validation_starts
+from pe_mujoco.study.pipeline.techniques import LABELS
 from pe_mujoco.study.studies import seeds
 
 TECHNIQUES = ("classical", "qlambda", "reward_ga", "qlbgfc")
@@ -186,7 +187,7 @@ def test_multi_seed_run_writes_the_documented_summary_and_resumes(tmp_path):
     summary = seeds.run(out, seeds=2, scale="quick", overrides=TINY, workers=1, log=lambda *a: None)
     saved = json.loads((out / "summary.json").read_text())
     assert saved["seeds"] == [0, 1] and [e["seed"] for e in saved["per_seed"]] == [0, 1]
-    keys = {f"{p}_vs_{e}" for p in TECHNIQUES for e in TECHNIQUES}
+    keys = {f"{p}_vs_{e}" for p in TECHNIQUES for e in (*TECHNIQUES, "sharp-turn")}
     for entry in saved["per_seed"]:
         assert set(entry["capture_time_s"]) == set(TECHNIQUES)
         assert set(entry["heldout"]) == keys
@@ -204,6 +205,8 @@ def test_multi_seed_run_writes_the_documented_summary_and_resumes(tmp_path):
     # the classical pair from the held-out starts: seed-independent, and a flee is caught in about D/(Vp - Ve)
     rates = [e["heldout"]["classical_vs_classical"] for e in saved["per_seed"]]
     assert rates[0] == rates[1] and rates[0]["capture_rate"] == 1.0
+    fixed = [e["heldout"]["classical_vs_sharp-turn"] for e in saved["per_seed"]]   # no learner in it: seed-independent
+    assert fixed[0] == fixed[1] and fixed[0]["games"] == seeds.HELDOUT_STARTS
     d = np.hypot(*np.array(held["starts"]).T)
     half_turn = math.pi * GameConfig().pursuer_min_turn_radius / GameConfig().pursuer_speed   # a start behind the pursuer
     assert np.mean(d / 0.5) < rates[0]["capture_time_mean_s"] < np.mean(d / 0.5) + half_turn
@@ -223,6 +226,8 @@ def test_multi_seed_run_writes_the_documented_summary_and_resumes(tmp_path):
     rates = sorted(round(100 * e["heldout"]["qlbgfc_vs_classical"]["capture_rate"]) for e in saved["per_seed"])
     span = f"{rates[0]}%" if rates[0] == rates[1] else f"{rates[0]}%–{rates[1]}%"
     assert f"QLBGFC** pursuer captures the classical evader from {span} of the 200 held-out starts in each of the 2 seeds" in lead
+    assert "Against the sharp-turn evader, which no technique trains against" in lead
+    assert "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in TECHNIQUES) + " | sharp-turn |" in text
     assert "D₀/(V_p − V_e)" in text and "`select = validation` against `last`" in text
 
     # resume: a finished seed job is kept as it is, an unfinished one is continued

@@ -25,6 +25,12 @@ def caveat(game_config) -> str:
             "capture time from that start says little about a learned controller; the held-out starts do.")
 
 
+def fixed_evaders(summary: dict) -> list[str]:
+    """The evaders of the held-out games that are no technique's (the sharp-turn evader), in order."""
+    found = [tech.parse_matchup_key(key)[1] for key in summary["aggregate"]["heldout"]]
+    return [e for e in dict.fromkeys(found) if e not in tech.LABELS]
+
+
 def headline(summary: dict) -> list[str]:
     """The across-seeds sentences that lead summary.md, report.md and the README."""
     k = len(summary["seeds"])
@@ -43,6 +49,12 @@ def headline(summary: dict) -> list[str]:
             f"in {secs(classical['capture_time_mean_s'])}). The learned {label} evader is caught by the classical pursuer "
             f"from {span(e['capture_rate'])} of them across seeds (mean {percent(e['capture_rate']['mean'])}, in "
             f"{secs(e['capture_time_mean_s'])}).")
+    for evader in fixed_evaders(summary):
+        rates = "; ".join(f"{tech.LABELS[p]} {span(agg[tech.matchup_key(p, evader)]['capture_rate'])}"
+                          for p in ("classical", "qlbgfc", "reward_ga", "qlambda")
+                          if tech.matchup_key(p, evader) in agg)
+        lines.append(f"- Against the {evader} evader, which no technique trains against, the pursuers capture from "
+                     f"(range over the seeds of each one's held-out rate): {rates}.")
     return lines
 
 
@@ -50,6 +62,7 @@ def summary_markdown(summary: dict, game_config) -> str:
     seeds, agg = summary["seeds"], summary["aggregate"]
     k, n = len(seeds), summary["heldout_starts"]
     names = list(summary["per_seed"][0]["capture_time_s"])
+    evaders = names + fixed_evaders(summary)
     low, high = game_config.train_start_distance          # the held-out starts are drawn as training's are
     lines = [f"# Across {k} seeds: {summary['mode']} mode, scale `{summary['scale']}`", "",
              f"Seeds {seeds[0]}–{seeds[-1]}; held-out set: {n} random starts (bearing U[−π, π), distance U[{low:g}, {high:g}] m, "
@@ -58,11 +71,11 @@ def summary_markdown(summary: dict, game_config) -> str:
     lines += headline(summary)
     lines += ["", f"- {caveat(game_config)}", "",
               "## Held-out capture rate, pursuer (rows) against evader (columns): mean over seeds (range over seeds)", "",
-              "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |",
-              "|---|" + "---|" * len(names)]
+              "| pursuer \\ evader | " + " | ".join(tech.LABELS.get(e, e) for e in evaders) + " |",
+              "|---|" + "---|" * len(evaders)]
     for p in names:
         lines.append(f"| {tech.LABELS[p]} | " + " | ".join(
-            rate_over_seeds(agg["heldout"][tech.matchup_key(p, e)]["capture_rate"]) for e in names) + " |")
+            rate_over_seeds(agg["heldout"][tech.matchup_key(p, e)]["capture_rate"]) for e in evaders) + " |")
     lines += ["", "## Held-out mean capture time (s, over the captures), mean over seeds", "",
               "| pursuer \\ evader | " + " | ".join(tech.LABELS[e] for e in names) + " |", "|---|" + "---|" * len(names)]
     for p in names:

@@ -23,6 +23,8 @@ What is measured, per seed:
                          escape counts in the rate (as no capture); a failed game (diverged physics)
                          is neither and is left out of the rate. capture_time_mean_s is the mean
                          over the captures (None when there is none). Horizon: config.eval_plays.
+                         Every pursuer also meets the FIXED_EVADERS (the sharp-turn evader, which no
+                         technique trains against): key "<pursuer>_vs_sharp-turn".
     path_gap_to_classical_m   mean distance (m) of each learned technique's paths from the classical
                          strategy's (metrics.mean_path_distance): from (6, 7) and averaged over
                          the held-out starts
@@ -38,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...control.policies import FuzzyPolicy
+from ...control.policies import FuzzyPolicy, SharpTurnEvader
 from ...control.rollout import play_games
 from ...core import files as storage
 from ...core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
@@ -57,6 +59,7 @@ HELDOUT_SEED = 2009_0611            # the held-out starts' own stream (training:
 HELDOUT_STARTS = 200
 SELECT_OPTIONS = ("validation", "last")
 STUDY_OUTPUTS = ("jobs", "seed_*", "summary.json", "summary.md", "seeds.json")   # what a fresh study moves aside
+FIXED_EVADERS = {"sharp-turn": SharpTurnEvader}      # evaders every pursuer meets on the held-out starts
 SELECTION_KEYS = ("qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga",
                   "qlbgfc_vs_qlbgfc", "reward_ga_vs_reward_ga")
 
@@ -99,9 +102,12 @@ class HeldoutGames:
         self.game.close()
 
 
-def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tuple[dict, dict, dict]:
+def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray,
+                     fixed_evaders: dict | None = None) -> tuple[dict, dict, dict]:
     """(heldout {matchup: outcome}, capture times {matchup: list}, path gap {technique: m}) of
-    every pursuer against every evader of `players` {technique: (pursuer, evader)}."""
+    every pursuer against every evader of `players` {technique: (pursuer, evader)}, then against
+    each evader policy of `fixed_evaders` {name: policy}."""
+    fixed_evaders = fixed_evaders or {}
     games = HeldoutGames(config, starts)
     heldout, times, gaps = {}, {}, {}
     try:
@@ -121,9 +127,13 @@ def evaluate_heldout(config: RunConfig, players: dict, starts: np.ndarray) -> tu
                 if key not in heldout:
                     rollout = games.play(players[pursuer][PURSUER], players[evader][EVADER])
                     heldout[key], times[key] = outcome(rollout.capture_time, rollout.failed), rollout.capture_time.tolist()
+            for name, evader in fixed_evaders.items():
+                key = tech.matchup_key(pursuer, name)
+                rollout = games.play(players[pursuer][PURSUER], evader)
+                heldout[key], times[key] = outcome(rollout.capture_time, rollout.failed), rollout.capture_time.tolist()
     finally:
         games.close()
-    order = [tech.matchup_key(p, e) for p in players for e in players]
+    order = [tech.matchup_key(p, e) for p in players for e in (*players, *fixed_evaders)]
     return {k: heldout[k] for k in order}, {k: times[k] for k in order}, gaps
 
 
@@ -187,7 +197,8 @@ def seed_job(folder: Path, *, config: dict, out: str, resume: bool = False, vide
     trained = driver.train_all(tech.LEARNED, config, out / "checkpoint", resume=True)   # reloads the checkpoints
     players = {name: driver.policies_of(name, trained, config) for name in tech.NAMES}
     starts = heldout_starts(config.game)
-    heldout, times, gaps = evaluate_heldout(config, players, starts)
+    heldout, times, gaps = evaluate_heldout(config, players, starts,
+                                            {name: policy(config.game) for name, policy in FIXED_EVADERS.items()})
     selection = evaluate_selection(config, trained, starts, heldout)
     chosen = {"stage1": trained["qlbgfc"].stage1.chosen, "stage2": trained["qlbgfc"].stage2.chosen,
               "reward_ga": trained["reward_ga"].reward_ga.chosen}
