@@ -232,7 +232,7 @@ def cmd_play(args) -> int:
     from .study.studies import play
     validation.check_plays("--max-plays", args.max_plays)
     validation.check_start(args.start)
-    if args.out:
+    if args.out is not None:
         outdir.check_folder(args.out)
     video = None
     if args.video:
@@ -246,13 +246,13 @@ def cmd_play(args) -> int:
         return _play_live(args, config)
     played = play.play(config, args.pursuer, args.evader, start=args.start,
                        modes=["kinematic", "physics"] if args.compare_modes else None,
-                       out=Path(args.out) if args.out else None, video=args.video, video_settings=video,
+                       out=Path(args.out) if args.out is not None else None, video=args.video, video_settings=video,
                        quiet=args.quiet)
     labels, games = played["labels"], played["games"]
     for game in games:
         print(f"{labels[0]} vs {labels[1]} from {played['start']} ({game.mode}): {game.outcome}")
     failed = any(game.failure for game in games)
-    if args.out:
+    if args.out is not None:
         out = Path(args.out)
         print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
     if args.video:
@@ -380,6 +380,8 @@ def _bench_arguments(parser) -> None:
 @subcommand("bench", "time each learning stage against the paper's, and the fast paths as ratios",
             "pe-mujoco bench --scale paper", "pe-mujoco bench --first-run --scale quick", arguments=_bench_arguments)
 def cmd_bench(args) -> int:
+    if "out" in _given(args) and not args.first_run:
+        raise ConfigError("bench writes no files (it prints its table): drop --out")
     if args.first_run:
         return _bench_first_run(args)
     from .envs import gl
@@ -426,21 +428,22 @@ def cmd_models(args) -> int:
     from .study.studies import fidelity
     if not isinstance(args.rounds, int) or not 1 <= args.rounds <= 100:
         raise ConfigError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
-    out = outdir.check_folder(args.out) if args.out else None
+    out = outdir.check_folder(args.out) if args.out is not None else None
     table = fidelity.model_table(rounds=args.rounds, log=_log(args))
     text = table_markdown(table)
     print(text, end="")
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         import dataclasses
 
         import mujoco
 
         from .core.config import GameConfig
-        storage.write_json(out / "results.json", {**table, "rounds": args.rounds, "game": dataclasses.asdict(GameConfig()),
-                                                  "mujoco": mujoco.__version__, "machine": platform.platform(),
-                                                  "cpu_count": os.cpu_count()})
-        storage.write_text(out / "table.md", text)
+        with outdir.door(out, "models", settings={"rounds": args.rounds}, resume=False, log=_log(args)):
+            storage.write_json(out / "results.json", {**table, "rounds": args.rounds,
+                                                      "game": dataclasses.asdict(GameConfig()),
+                                                      "mujoco": mujoco.__version__, "machine": platform.platform(),
+                                                      "cpu_count": os.cpu_count()})
+            storage.write_text(out / "table.md", text)
         print(f"models: {out / 'results.json'}, {out / 'table.md'}")
     return 0
 
@@ -468,6 +471,9 @@ def _regimes_arguments(parser) -> None:
     parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
     parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     parser.add_argument("--jobs", type=int, default=None, help="grid points at once on the local backend (default: all cores)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the finished grid points in --out and run only the rest (same settings); without it "
+                             "the earlier outputs in --out are moved aside")
 
 
 def cmd_regimes(args) -> int:
@@ -476,11 +482,12 @@ def cmd_regimes(args) -> int:
     from .study.studies.regimes import run
     if "mode" in _given(args):
         raise ConfigError("regimes plays every grid point in both modes (and trains in kinematic mode): drop --mode")
+    job_runner.check_backend(args.backend, args.address)
     submit = job_runner.submitter(args.backend, args.address, quiet=args.quiet)
     try:
         study = run(Path(args.out), grid=dict(args.grid) or None, policies=args.policies, preset=args.preset,
                     starts=args.starts, horizon_s=args.horizon, workers=args.jobs, quiet=args.quiet, submit=submit,
-                    base=dict(args.overrides), seed=args.seed, log=_log(args))
+                    base=dict(args.overrides), seed=args.seed, log=_log(args), resume=args.resume)
     finally:
         job_runner.shutdown(args.backend, args.address)
     for point in study["points"]:
@@ -561,6 +568,9 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("default")
     warnings.filterwarnings("ignore", category=DeprecationWarning)      # for developers, not a user's error line
     try:
+        if getattr(args, "out", None) is not None and not str(args.out).strip():
+            from .study.runs.outdir import check_folder
+            check_folder(args.out)                  # --out "": one line, never the current folder
         return SUBCOMMANDS[args.command].run(args)
     except USER_ERRORS as error:
         if os.environ.get("PE_MUJOCO_DEBUG"):

@@ -39,8 +39,20 @@ from .checkpoint import fingerprint
 LOCK_NAME = ".pe-mujoco.lock"
 PREVIOUS_PREFIX = "previous-"
 REPRODUCE_OUTPUTS = ("config.json", "results.json", "report.md", "tables.md", "figures", "policies", "history",
-                     "trajectories.npz", "checkpoint", "qlbgfc_*.mp4")
+                     "trajectories.npz", "checkpoint", "qlbgfc_*.mp4", "heldout.json")
 COMPARE_OUTPUTS = ("study.json", "results.json", "report.md", "paths.npz", "figures", "jobs")
+SEEDS_OUTPUTS = ("seeds.json", "summary.json", "summary.md", "seed_*", "jobs")
+REGIMES_OUTPUTS = ("results.json", "report.md", "figures", "policies", "jobs")
+MODELS_OUTPUTS = ("results.json", "table.md")
+PLAY_OUTPUTS = ("play.json", "trajectory.npz", "paths.png")
+MARKER_NAME = "pe-mujoco.json"            # which subcommand wrote the folder, and under which settings
+OUTPUTS = {"reproduce": REPRODUCE_OUTPUTS, "reproduce --seeds": SEEDS_OUTPUTS, "compare": COMPARE_OUTPUTS,
+           "regimes": REGIMES_OUTPUTS, "models": MODELS_OUTPUTS, "play": PLAY_OUTPUTS}
+# a fresh run moves aside what ANY subcommand writes (one folder holds one run's results)
+ALL_OUTPUTS = tuple(dict.fromkeys([MARKER_NAME, *(name for names in OUTPUTS.values() for name in names)]))
+# folders written before the marker existed: the file that tells which subcommand wrote them, in order
+_SIGNATURES = (("seeds.json", "reproduce --seeds"), ("study.json", "compare"), ("config.json", "reproduce"),
+               ("play.json", "play"), ("table.md", "models"))
 
 
 class OutputFolderError(UserError, ValueError):
@@ -48,14 +60,23 @@ class OutputFolderError(UserError, ValueError):
 
 
 class ResumeMismatch(UserError, ValueError):
-    """--resume was asked to continue outputs made under another configuration."""
+    """--resume was asked to continue outputs made under another configuration, or by another subcommand."""
+
+
+class NothingToResume(UserError, FileNotFoundError):
+    """--resume was asked to continue a folder that holds no earlier run."""
 
 
 # --- the output folder ------------------------------------------------------------------------------
 def check_folder(out, flag: str = "--out") -> Path:
     """`out` is a folder this process can write in, or can be created: else OutputFolderError.
     Creates nothing."""
+    if out is None or not str(out).strip():
+        raise OutputFolderError(f"{flag} is empty: name a folder (for example {flag} runs/mine)")
     out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise OutputFolderError(f"{flag} {out} is a symbolic link to nothing (dangling, or a loop): remove it or "
+                                f"choose another {flag}")
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"{flag} {out} is a file, not a folder")
     if out.is_dir():
@@ -68,6 +89,9 @@ def check_folder(out, flag: str = "--out") -> Path:
         return out
     parent = out.parent
     while not parent.exists():
+        if parent.is_symlink():
+            raise OutputFolderError(f"{flag} {out} cannot be created: {parent} is a symbolic link to nothing "
+                                    "(dangling, or a loop)")
         parent = parent.parent
     if not parent.is_dir():
         raise OutputFolderError(f"{flag} {out} cannot be created: {parent} is a file, not a folder")
@@ -193,6 +217,75 @@ def move_aside(out, names, log=None) -> Path | None:
     return target
 
 
+# --- the door: every subcommand that writes a folder goes through it ---------------------------------
+def folder_kind(out) -> str | None:
+    """The subcommand whose outputs `out` holds (its marker, else the file that only it writes), or None."""
+    out = Path(out)
+    marker = out / MARKER_NAME
+    if marker.is_file():
+        try:
+            data = json.loads(marker.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            data = None
+        if isinstance(data, dict) and data.get("command") in OUTPUTS:
+            return data["command"]
+        raise OutputFolderError(f"{marker} is not a pe-mujoco marker (it should name the subcommand that wrote "
+                                f"{out}); move it away, or choose another --out")
+    for name, kind in _SIGNATURES:
+        if (out / name).is_file():
+            return kind
+    results = out / "results.json"
+    if results.is_file():
+        try:
+            data = json.loads(results.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            data = None
+        if isinstance(data, dict) and "grid" in data:
+            return "regimes"
+    if (out / "jobs").is_dir() and any((out / "jobs").glob("point_*")):
+        return "regimes"
+    return None
+
+
+def check_resume(out, command: str) -> None:
+    """--resume may continue `out`: it holds an earlier run of `command` (else one line naming what it holds)."""
+    out = Path(out)
+    kind = folder_kind(out) if out.is_dir() else None
+    if kind is None:
+        raise NothingToResume(f"--resume: nothing to resume in {out} (no earlier `pe-mujoco {command}` run there); "
+                              "drop --resume to start one")
+    if kind != command:
+        raise ResumeMismatch(f"--resume: {out} holds the outputs of `pe-mujoco {kind}`, not of `pe-mujoco {command}`; "
+                             f"resume it with `pe-mujoco {kind} --resume`, or choose another --out")
+
+
+@contextmanager
+def door(out, command: str, *, settings=None, resume: bool | None = False, log=None):
+    """The one way into an output folder, for every subcommand that writes one (see the module doc).
+
+    Validate everything else BEFORE entering. Then: `out` is checked (writable, creatable); with
+    resume=True it must hold an earlier run of `command` (:func:`check_resume`, before anything is
+    created); the lock is taken for the duration; a fresh run (resume=False, or resume=None and the
+    folder holds another subcommand's outputs) moves every earlier pe-mujoco output aside into
+    out/previous-<UTC time>/; resume=None continues a run of the same subcommand when there is one;
+    and the marker (out/pe-mujoco.json: the subcommand and its settings) is written."""
+    out = check_folder(out)
+    if resume:
+        check_resume(out, command)
+    with owned(out, command):
+        kind = folder_kind(out)
+        if resume:
+            check_resume(out, command)                  # again, under the lock
+        continuing = bool(resume) or (resume is None and kind == command)
+        if not continuing:
+            move_aside(out, ALL_OUTPUTS, log)
+        if not continuing or not (out / MARKER_NAME).is_file():
+            from ...core.files import jsonable, write_json
+            write_json(out / MARKER_NAME, {"command": command, "settings": jsonable(settings),
+                                           "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        yield out
+
+
 # --- configurations and fingerprints -------------------------------------------------------------------
 def config_fingerprint(config: RunConfig) -> str:
     """A hash of everything in `config` that can change results (all but physics.threads)."""
@@ -276,6 +369,7 @@ def resume_conflicts(saved: RunConfig, given: dict) -> list[str]:
     return conflicts
 
 
-__all__ = ["COMPARE_OUTPUTS", "LOCK_NAME", "OutputFolderError", "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file",
-           "check_folder", "config_differences", "config_fingerprint", "load_run_config", "move_aside", "owned",
+__all__ = ["ALL_OUTPUTS", "COMPARE_OUTPUTS", "LOCK_NAME", "MARKER_NAME", "NothingToResume", "OUTPUTS", "OutputFolderError",
+           "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file", "check_folder", "check_resume", "door", "folder_kind",
+           "config_differences", "config_fingerprint", "load_run_config", "move_aside", "owned",
            "resume_conflicts"]

@@ -15,7 +15,16 @@ allowed. The bounds:
                             and 2 actions per robot, at most MAX_Q_ENTRIES (4 million) entries
                             per Q table
     --set KEY=VALUE         the value's type must be the parameter's (a number, an integer, a
-                            list of n numbers, true/false, a string)
+                            list of n numbers, true/false, a string); not scale, seed or mode
+                            (their own options --scale, --seed(s), --mode(s))
+    populations             stage1/stage2/reward_ga.population in [2, MAX_POPULATION], iterations
+                            in [1, MAX_ITERATIONS], candidates and validation_starts bounded
+    batches                 every batch of games (a population; candidates^2 x validation starts;
+                            regimes' --starts) must fit in MEMORY_SHARE of this machine's memory
+                            at an estimated GAME_BYTES per game (and per period kept, for paths)
+    physics                 physics.timestep divides game.control_period (in physics mode, or
+                            when a study plays physics); physics.solver_iterations <= 100000
+    --starts (regimes)      1 .. MAX_STARTS
 """
 from __future__ import annotations
 
@@ -36,6 +45,13 @@ MAX_COORDINATE = 1e6
 MAX_Q_ENTRIES = 4_000_000
 MIN_STATES_PER_AXIS = 2
 MIN_ACTIONS = 2
+MAX_POPULATION = 1_000_000
+MAX_ITERATIONS = 1_000_000
+MAX_STARTS = 100_000
+MAX_SOLVER_ITERATIONS = 100_000
+MEMORY_SHARE = 0.5                              # of this machine's physical memory, for one batch of games
+GAME_BYTES = {"kinematic": 4096, "physics": 262_144}   # per game of a batch (a MuJoCo world and its buffers)
+TOP_LEVEL = {"scale": "--scale", "seed": "--seed (or --seeds N for seeds 0..N-1)", "mode": "--mode (or --modes)"}
 
 
 def max_jobs() -> int:
@@ -140,9 +156,27 @@ def check_value(name: str, template, value) -> None:
         raise ConfigError(f"{name} must be {kind}, got {value!r}")
 
 
+def memory_bytes() -> int:
+    """This machine's physical memory (bytes); 0 when it cannot be read."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 0
+
+
+def check_memory(what: str, needed: float) -> None:
+    """`needed` bytes fit in MEMORY_SHARE of this machine's memory: else ConfigError naming `what`."""
+    total = memory_bytes()
+    if total and needed > MEMORY_SHARE * total:
+        raise ConfigError(f"{what} needs about {needed / 2**30:,.1f} GiB, more than the {MEMORY_SHARE * total / 2**30:,.1f} "
+                          f"GiB (half the memory) allowed here: ask for less")
+
+
 def check_overrides(config: RunConfig, overrides: dict) -> None:
-    """Each --set KEY=VALUE names a parameter and has its type."""
+    """Each --set KEY=VALUE names a parameter and has its type (and is not a top-level option)."""
     for key, value in overrides.items():
+        if key in TOP_LEVEL:
+            raise ConfigError(f"--set {key}=... is refused: {key} has its own option, {TOP_LEVEL[key]}")
         section, _, name = key.partition(".")
         sub = getattr(config, section, None) if section in {f.name for f in dataclasses.fields(config)} else None
         if key == "physics.preset":                   # a named starting point for the physics options
@@ -188,6 +222,10 @@ def check_run_config(config: RunConfig) -> RunConfig:
         raise ConfigError(f"qlambda.state_step = {q.state_step!r} leaves a single state per input; it must be below "
                           f"4 x state_limit = {4 * q.state_limit:g} for {MIN_STATES_PER_AXIS} states")
     states = (int(round(ratio)) + 1) ** 2
+    check_int("physics.solver_iterations", config.physics.solver_iterations, 1, MAX_SOLVER_ITERATIONS)
+    if config.mode == "physics":
+        config.physics.substeps(config.game.control_period)
+    check_batches(config, (config.mode,))
     for role, limit in zip(("pursuer", "evader"), config.game.steer_limits):
         count = 2 * limit / q.action_step
         actions = int(round(count)) + 1 if math.isfinite(count) else math.inf
@@ -200,6 +238,35 @@ def check_run_config(config: RunConfig) -> RunConfig:
     return config
 
 
+def check_batches(config: RunConfig, modes) -> None:
+    """The GA sizes are bounded, and each batch of games fits in memory in every one of `modes`."""
+    per_game = max(GAME_BYTES.get(mode, GAME_BYTES["physics"]) for mode in modes)
+    for stage in ("stage1", "stage2", "reward_ga"):
+        ga = getattr(config, stage)
+        check_int(f"{stage}.population", ga.population, 2, MAX_POPULATION)
+        check_int(f"{stage}.iterations", ga.iterations, 1, MAX_ITERATIONS)
+        check_plays(f"{stage}.plays", ga.plays)
+        check_int(f"{stage}.candidates", ga.candidates, 1, MAX_POPULATION)
+        check_int(f"{stage}.validation_starts", ga.validation_starts, 1, MAX_STARTS)
+        if stage != "stage1":
+            check_memory(f"{stage}.population = {ga.population:,} (a batch of {ga.population:,} games)",
+                         ga.population * per_game)
+        if ga.select == "validation":
+            k = min(ga.candidates, ga.population)
+            games = k * k * ga.validation_starts
+            check_memory(f"{stage}.candidates = {ga.candidates:,} and validation_starts = {ga.validation_starts:,} "
+                         f"(a batch of {games:,} games)", games * per_game)
+
+
+def check_starts(name: str, starts, plays: int, modes=("kinematic", "physics")) -> int:
+    """A count of starts played as one batch for `plays` periods, keeping every path: bounded and in memory."""
+    check_int(name, starts, 1, MAX_STARTS)
+    per_game = max(GAME_BYTES.get(mode, GAME_BYTES["physics"]) for mode in modes)
+    check_memory(f"{name} {starts:,} ({plays:,} periods each)", starts * (per_game + 2 * 48 * (plays + 1)) * len(modes))
+    return starts
+
+
 __all__ = ["MAX_PLAYS", "MAX_Q_ENTRIES", "MAX_SEEDS", "apply_overrides", "check_horizon", "check_int", "check_jobs",
-           "check_number", "check_overrides", "check_plays", "check_run_config", "check_seeds", "check_start",
+           "check_batches", "check_memory", "check_number",
+           "check_overrides", "check_starts", "check_plays", "check_run_config", "check_seeds", "check_start",
            "check_value", "check_video", "max_jobs"]

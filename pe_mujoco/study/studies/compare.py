@@ -378,6 +378,9 @@ def plan(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED,
         raise ConfigError(f"modes must be some of {list(MODES)}, got {list(modes)}")
     config = study_config(scale, 0, "kinematic", overrides)
     horizon_plays = validation.check_horizon(horizon_s, config.game.control_period)
+    if "physics" in modes:                               # the physics jobs' timestep and batches, before any work
+        config.physics.substeps(config.game.control_period)
+    validation.check_batches(config, modes)
     out = outdir.check_folder(out)
     threads = max(1, job_runner.default_workers() // max(1, workers))
     settings = {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes), "techniques": techniques,
@@ -393,6 +396,7 @@ def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
     the CLI prints. Nothing is run, created or written, and no lock is taken."""
     study = plan(out, **arguments)
     if resume:
+        outdir.check_resume(study.out, "compare")
         check_resumable(study.out, study.settings)
         job_runner.check_results(study.train + study.evaluate, study.out)
     return study
@@ -400,22 +404,23 @@ def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
 
 def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
         address: str | None = None, workers: int | None = None, horizon_s: float = 60.0, overrides: dict | None = None,
-        quiet: bool = True, resume: bool = True, log=print, before_jobs=None) -> dict:
-    """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
-    finished jobs in `out` are kept, if they were made under these settings; without, the earlier
-    outputs there are moved aside first. Every argument is checked before anything is touched.
+        quiet: bool = True, resume: bool | None = None, log=print, before_jobs=None) -> dict:
+    """The whole study: train, evaluate, aggregate, report. With resume=True (--resume) `out` must
+    hold an earlier study, whose finished jobs are kept if they were made under these settings;
+    resume=None (the default here) does the same when there is one; resume=False moves the
+    earlier outputs aside first (see :func:`outdir.door`). Every argument is checked before anything is touched.
     before_jobs: called with the Plan once the folder is the study's, before the first job (the
     CLI prints the estimated time there). `log` also gets a line per finished job with the ETA."""
     study = plan(out, seeds=seeds, scale=scale, techniques=techniques, modes=modes, backend=backend, address=address,
                  workers=workers, horizon_s=horizon_s, overrides=overrides)
     out, modes, techniques, workers = study.out, study.modes, study.techniques, study.workers
     train, evaluate, settings, config = study.train, study.evaluate, study.settings, study.config
-    with outdir.owned(out, "compare"):
-        if resume:
+    if resume:
+        outdir.check_resume(out, "compare")             # before the folder is touched
+    with outdir.door(out, "compare", settings=settings, resume=resume, log=log):
+        if resume is not False:
             check_resumable(out, settings)
             job_runner.check_results(train + evaluate, out)
-        else:
-            outdir.move_aside(out, outdir.COMPARE_OUTPUTS, log)
         if before_jobs is not None:
             before_jobs(study)
         storage.write_json(out / "study.json", {**settings, "backend": backend, "config": config.to_dict()})

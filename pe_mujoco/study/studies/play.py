@@ -118,7 +118,8 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
     written = []
     if out is not None:
         out = Path(out)
-        with outdir.owned(out, "play"):
+        with outdir.door(out, "play", settings={"pursuer": pursuer_spec, "evader": evader_spec, "start": list(start),
+                                                "modes": modes, "config": config.to_dict()}, resume=False):
             written.append(storage.write_json(out / "play.json", {
                 "pursuer": pursuer_spec, "evader": evader_spec, "start": list(start), "modes": modes,
                 "capture_time_s": {g.mode: g.capture_time_s for g in games},

@@ -48,12 +48,12 @@ from ...core.config import (
     PhysicsConfig,
     RunConfig,
     preset,
-    with_overrides,
 )
 from ...core.errors import RunFailed
 from .. import metrics as stats
 from ..reports.regimes import NO_POLICIES, draw, report_markdown
 from ..runs import jobs as job_runner
+from ..runs import outdir, validation
 from ..runs.checkpoint import fingerprint
 from . import fidelity
 
@@ -134,6 +134,9 @@ def split_overrides(base: dict | None) -> tuple[dict, dict]:
     only (training is kinematic)."""
     point, training = {}, {}
     for key, value in (base or {}).items():
+        if key in validation.TOP_LEVEL:
+            raise ConfigError(f"--set {key}=... is refused: regimes plays both modes and trains its pairs at the "
+                              f"{TRAIN_SCALE} scale with --seed; {key} is not a parameter")
         section = key.partition(".")[0] if "." in key else ""
         if section in TRAINING_SECTIONS:
             training[key] = value
@@ -146,7 +149,7 @@ def split_overrides(base: dict | None) -> tuple[dict, dict]:
 
 def training_config(overrides: dict | None = None, seed: int = 0) -> RunConfig:
     """The configuration the learned pairs are trained under: kinematic mode, the quick scale."""
-    return with_overrides(preset(TRAIN_SCALE, seed=seed, mode="kinematic"), dict(overrides or {}))
+    return validation.apply_overrides(preset(TRAIN_SCALE, seed=seed, mode="kinematic"), dict(overrides or {}))
 
 
 def train_job(folder: Path, *, trainer: str, config: dict) -> dict:
@@ -330,14 +333,16 @@ def point_name(values: dict) -> str:
 
 def run(out: Path, *, grid: dict | None = None, policies: str | None = None, preset: str = "quick",
         starts: int | None = None, horizon_s: float | None = None, workers: int | None = None, quiet: bool = True,
-        submit=None, base: dict | None = None, seed: int = 0, log=print) -> dict:
+        submit=None, base: dict | None = None, seed: int = 0, log=print, resume: bool | None = None) -> dict:
     """The grid study (resumable: finished points in `out` are kept). `grid`: {key: [values]};
     `base`: ``--set`` overrides: game., physics. and speed_scale values for every point, under the
     grid's, and the training sections' (qlambda., stage1., stage2., reward_ga.) for the learned
     pairs (see :func:`split_overrides`). `policies`: a reproduce run's folder (or its policies/
     folder), None (train the learned pairs here, in kinematic mode at the quick scale, with
     `seed`) or "none" (the classical pair only). `submit`: a jobs backend other than the local
-    pool (e.g. :func:`pe_mujoco.study.runs.jobs.submitter` for Ray)."""
+    pool (e.g. :func:`pe_mujoco.study.runs.jobs.submitter` for Ray). Every argument is checked
+    before `out` is touched; `out` is entered by :func:`outdir.door` (resume=True: `out` must hold
+    a regimes study; None: continue one if `out` holds one; False: move earlier outputs aside)."""
     base, training_overrides = split_overrides(base)
     if preset not in PRESETS:
         raise ConfigError(f"preset must be one of {list(PRESETS)}, got {preset!r}")
@@ -349,6 +354,7 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     for values in points:                            # every point is checked before any work starts
         game, physics = point_configs(values, base)
         physics.substeps(game.control_period)
+        validation.check_int("physics.solver_iterations", physics.solver_iterations, 1, validation.MAX_SOLVER_ITERATIONS)
     if policies is not None and str(policies) != NO_POLICIES and not Path(policies).exists():
         raise FileNotFoundError(f"--policies {policies}: no such run folder")
     if training_overrides and policies is not None:
@@ -358,10 +364,26 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     train_config = training_config(training_overrides, seed) if policies is None else None
     count = PRESETS[preset]["starts"] if starts is None else starts
     horizon = PRESETS[preset]["horizon_s"] if horizon_s is None else horizon_s
-    plays = round(horizon / GameConfig().control_period)
+    plays = validation.check_horizon(horizon, GameConfig().control_period)
+    validation.check_starts("--starts", count, plays)
+    if workers is not None:
+        validation.check_jobs(workers)
     start_points = evaluation_starts(count)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = outdir.check_folder(out)
+    if policies not in (None, NO_POLICIES) and resume is not True:
+        inside = Path(policies).resolve()
+        if inside == out.resolve() or out.resolve() in inside.parents:
+            raise ConfigError(f"--policies {policies} is inside --out {out}, whose earlier outputs a fresh study moves "
+                              "aside: copy the policies elsewhere, or choose another --out")
+    settings = {"grid": grid, "base": base, "preset": preset, "starts": count, "horizon_s": horizon, "policies": policies,
+                "seed": seed}
+    with outdir.door(out, "regimes", settings=settings, resume=resume, log=log):
+        return _run(out, points, grid, base, preset, policies, train_config, start_points, horizon, plays, workers,
+                    quiet, submit, log)
+
+
+def _run(out, points, grid, base, preset, policies, train_config, start_points, horizon, plays, workers, quiet, submit,
+         log) -> dict:
     begin = time.perf_counter()
     training = None
     try:
@@ -387,7 +409,8 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
         results = job_runner.run_jobs(jobs, out, workers=workers, quiet=quiet, desc="regimes", submit=submit)
     except job_runner.JobMismatch as error:
         raise job_runner.JobMismatch(f"{error.args[0].split(';')[0]}: a regimes study resumes only with the settings "
-                                     f"it was made with; use another --out, or delete {out} to start over") from None
+                                     f"it was made with; use another --out, or drop --resume to start over (the "
+                                     "earlier outputs are moved aside)") from None
     log(f"regimes: {len(jobs)} grid points done")
     study = {"grid": grid, "base": base, "preset": preset, "starts": start_points.tolist(), "horizon_s": horizon,
              "policies": policies, "played_policies": played, "training": training, "points": results,

@@ -58,9 +58,8 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, log=print, video: d
                                         f"this run's differs in {', '.join(differing)}; drop those settings, or "
                                         "start over without --resume")
         config = RunConfig.from_dict({**resumed.to_dict(), "physics": config.to_dict()["physics"]})
-    with outdir.owned(out, "reproduce"):
+    with outdir.door(out, "reproduce", settings=config.to_dict(), resume=resume, log=log):
         if not resume:
-            outdir.move_aside(out, outdir.REPRODUCE_OUTPUTS, log)
             storage.write_json(out / "config.json", config.to_dict())
         return _run(config, out, quiet=quiet, log=log, video=video, resume=resume)
 
@@ -68,6 +67,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, log=print, video: d
 def resume_config(out: Path) -> RunConfig:
     """The saved configuration of the run in `out` (ConfigError naming a bad key; FileNotFoundError
     when there is none)."""
+    outdir.check_resume(out, "reproduce")                # a folder of another subcommand is refused
     saved = Path(out) / "config.json"
     if not saved.is_file():
         raise FileNotFoundError(f"nothing to resume in {out}: no config.json")

@@ -56,7 +56,7 @@ from ..runs import outdir
 HELDOUT_SEED = 2009_0611            # the held-out starts' own stream (training: seed / [seed, 1]; GA validation: its own)
 HELDOUT_STARTS = 200
 SELECT_OPTIONS = ("validation", "last")
-STUDY_OUTPUTS = ("jobs", "seed_*", "summary.json", "summary.md", "seeds.json")   # what a fresh study moves aside
+STUDY_OUTPUTS = outdir.SEEDS_OUTPUTS     # what a seeds study writes (a fresh run moves every pe-mujoco output aside)
 SELECTION_KEYS = ("qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga",
                   "qlbgfc_vs_qlbgfc", "reward_ga_vs_reward_ga")
 
@@ -282,15 +282,14 @@ def run(out: Path, *, seeds: int, scale: str = "paper", mode: str = "kinematic",
     settings = {"scale": scale, "mode": mode, "overrides": dict(overrides or {})}
     saved = out / "seeds.json"
     if resume:
+        outdir.check_resume(out, "reproduce --seeds")   # a folder of another subcommand is refused
         if not saved.is_file():
             raise FileNotFoundError(f"nothing to resume in {out}: no seeds.json")
         settings = {key: storage.read_json(saved)[key] for key in ("scale", "mode", "overrides")}
     config = with_overrides(preset(settings["scale"], seed=0, mode=settings["mode"]), settings["overrides"])   # validates
     threads = max(1, job_runner.default_workers() // max(1, min(workers, seeds)))
     jobs = seed_jobs(out, settings, seeds, resume=resume, video=video, threads=threads)
-    with outdir.owned(out, "reproduce --seeds"):
-        if not resume:
-            outdir.move_aside(out, STUDY_OUTPUTS, log)
+    with outdir.door(out, "reproduce --seeds", settings=settings, resume=resume, log=log):
         storage.write_json(saved, {**settings, "seeds": seeds, "backend": backend})
         submit = job_runner.submitter(backend, address, quiet=quiet)
         try:
