@@ -165,6 +165,10 @@ def cmd_reproduce(args) -> int:
           f"{tech.qlbgfc_wall_s(times):.1f} s, "
           f"reward-based GA in {times['reward_ga']:.1f} s; "
           f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
+    if failures:                            # a failed game is not a result: say so in the exit status too (as play)
+        print(f"pe-mujoco reproduce: {len(failures)} evaluation game(s) failed ({', '.join(sorted(failures))}): "
+              "not results; exit status 1", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -183,7 +187,7 @@ def _reproduce_video(args) -> dict | None:
 
 def _reproduce_seeds(args) -> int:
     """reproduce --seeds K: seeds 0 ... K-1 as jobs (pe_mujoco.study.studies.seeds), then the summary."""
-    from .study.reports.seeds import headline
+    from .study.reports.seeds import failure_lead, headline
     from .study.runs.validation import check_jobs, check_seeds
     from .study.studies import seeds
     check_seeds(args.seeds)
@@ -202,9 +206,9 @@ def _reproduce_seeds(args) -> int:
                         backend=args.backend or "local", address=args.address, workers=args.jobs, video=video,
                         quiet=args.quiet, log=_log(args), resume=args.resume)
     print(f"reproduce ({summary['mode']}, {summary['scale']}, {len(summary['seeds'])} seeds): "
-          + headline(summary)[0].lstrip("- ").replace("**", "")
+          + " ".join(line.lstrip("- ").replace("**", "") for line in headline(summary)[:1 + bool(failure_lead(summary))])
           + f" Summary: {Path(args.out) / 'summary.md'}")
-    return 0
+    return 1 if failure_lead(summary) else 0    # failed games: results written, but not all of them are results
 
 
 # --- play -----------------------------------------------------------------------------------------
@@ -328,7 +332,7 @@ def _log_estimate(log, resume: bool):
 
 def cmd_compare(args) -> int:
     from .core.config import preset
-    from .study.reports.compare import reading
+    from .study.reports.compare import failure_lead, reading
     from .study.studies.compare import run
     if args.seed is not None:
         raise ConfigError(f"{args.command} has no --seed: --seeds N runs seeds 0..N-1 (got --seed {args.seed})")
@@ -352,10 +356,11 @@ def cmd_compare(args) -> int:
                   backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
                   overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume,
                   before_jobs=None if args.quiet else _log_estimate(_log(args), args.resume))
+    lead = failure_lead(results)
     print(f"{args.command} ({args.backend}, {args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
-          f"{', '.join(args.modes)}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
+          f"{', '.join(args.modes)}): " + " ".join(line.lstrip("- ").replace("**", "") for line in (lead + reading(results))[:2])
           + f" Results: {Path(args.out) / 'results.json'}, report: {Path(args.out) / 'report.md'}")
-    return 0
+    return 1 if lead else 0                 # failed games: results written, but not all of them are results
 
 
 subcommand("compare", "train every technique in each mode over seeds; evaluate in each; statistics (local or Ray)",
@@ -567,6 +572,7 @@ def main(argv: list[str] | None = None) -> int:
     args.given = _given_options(argv)
     warnings.simplefilter("default")
     warnings.filterwarnings("ignore", category=DeprecationWarning)      # for developers, not a user's error line
+    warnings.filterwarnings("ignore", category=ResourceWarning)        # e.g. a file a refused checkpoint left open
     try:
         if getattr(args, "out", None) is not None and not str(args.out).strip():
             from .study.runs.outdir import check_folder

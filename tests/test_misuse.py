@@ -85,6 +85,19 @@ def probes(tmp: Path):
     good_config = preset("quick", seed=3).to_dict()
     p = policy_files(tmp)
     out = str(tmp / "out")
+    reproduced = saved_run(tmp / "reproduced", good_config)                 # a finished reproduce run's folder
+    (tmp / "reproduced" / "results.json").write_text("{}")
+    (tmp / "reproduced" / "policies").mkdir()
+    (tmp / "compared").mkdir()
+    (tmp / "compared" / "study.json").write_text("{}")
+    compared = str(tmp / "compared")
+    (tmp / "empty").mkdir()
+    dangling, looped = str(tmp / "dangling"), str(tmp / "loop")
+    os.symlink(tmp / "nowhere", dangling)
+    os.symlink(looped, looped)
+    os.symlink(tmp / "nowhere.mp4", dangling + ".mp4")
+    fifo = str(tmp / "fifo.json")
+    os.mkfifo(fifo)
     return [
         (["reproduce", "--out", str(tmp / "a_file"), "--no-video"], "is a file, not a folder"),
         (["reproduce", "--out", str(tmp / "a_file" / "sub"), "--no-video"], "is a file, not a folder"),
@@ -150,6 +163,48 @@ def probes(tmp: Path):
         (["play", "--evader", p["table_qlambda_string"]], '"qlambda" must be an object'),
         (["play", "--evader", p["table_qlambda_extra"]], "unknown qlambda parameter(s) ['bogus']"),
         (["play", "--evader", p["table_nan"]], "must hold finite numbers"),
+        # issue 26: every subcommand through the same door; --resume of another subcommand's folder, or of nothing
+        (["compare", "--resume", "--out", reproduced], "holds the outputs of `pe-mujoco reproduce`, not of `pe-mujoco compare`"),
+        (["sweep", "--resume", "--out", reproduced], "holds the outputs of `pe-mujoco reproduce`"),
+        (["compare", "--resume", "--out", str(tmp / "empty")], "nothing to resume"),
+        (["reproduce", "--resume", "--no-video", "--out", compared], "holds the outputs of `pe-mujoco compare`"),
+        (["reproduce", "--resume", "--no-video", "--seeds", "2", "--out", reproduced],
+         "holds the outputs of `pe-mujoco reproduce`, not of `pe-mujoco reproduce --seeds`"),
+        (["regimes", "--resume", "--policies", "none", "--out", reproduced], "holds the outputs of `pe-mujoco reproduce`"),
+        (["regimes", "--resume", "--policies", "none", "--out", str(tmp / "empty")], "nothing to resume"),
+        # validation before the folder is touched, naming the user's option
+        (["reproduce", "--out", out, "--mode", "physics", "--set", "physics.timestep=0.03"], "physics.timestep must divide"),
+        (["compare", "--out", out, "--set", "physics.timestep=0.03"], "physics.timestep must divide"),
+        (["reproduce", "--out", out, "--set", "physics.solver_iterations=99999999999"],
+         "physics.solver_iterations must be an integer in [1, 100000]"),
+        (["regimes", "--out", out, "--policies", "none", "--set", "physics.solver_iterations=99999999999"],
+         "physics.solver_iterations must be"),
+        (["reproduce", "--out", out, "--set", "stage2.population=100000000000"], "stage2.population must be an integer in [2, "),
+        (["compare", "--out", out, "--set", "reward_ga.population=100000000000"], "reward_ga.population must be"),
+        (["regimes", "--out", out, "--set", "stage2.population=100000000000"], "stage2.population must be"),
+        (["regimes", "--out", out, "--policies", "none", "--starts", "100000000"], "--starts must be an integer in [1, 100000]"),
+        (["regimes", "--out", out, "--policies", "none", "--starts", "0"], "--starts must be an integer in [1, "),
+        (["regimes", "--out", out, "--policies", "none", "--horizon", "0"], "--horizon must be a finite number in (0, "),
+        (["regimes", "--out", out, "--policies", "none", "--jobs", "1000"], "--jobs must be an integer in [1, "),
+        (["regimes", "--out", out, "--policies", reproduced + "/policies", "--out", reproduced],
+         "is inside --out"),
+        (["reproduce", "--out", out, "--set", "game.eval_evader_start=[1e154, 0]"],
+         "game.eval_evader_start must be a finite number in [-1e+06, 1e+06]"),
+        # --set refuses the top-level fields, pointing at their own options
+        (["reproduce", "--out", out, "--set", "scale=paper"], "--set scale=... is refused: scale has its own option, --scale"),
+        (["reproduce", "--out", out, "--seeds", "2", "--set", "seed=5"], "--set seed=... is refused"),
+        (["compare", "--out", out, "--set", "seed=3"], "--set seed=... is refused"),
+        (["reproduce", "--out", out, "--set", "mode=physics"], "--set mode=... is refused: mode has its own option, --mode"),
+        (["regimes", "--out", out, "--policies", "none", "--set", "seed=3"], "--set seed=... is refused"),
+        # one line, the right one
+        (["reproduce", "--out", "", "--no-video"], "--out is empty"),
+        (["play", "--out", ""], "--out is empty"),
+        (["bench", "--out", str(tmp / "bench.txt")], "bench writes no files (it prints its table): drop --out"),
+        (["reproduce", "--out", dangling, "--no-video"], "is a symbolic link to nothing"),
+        (["play", "--out", looped], "is a symbolic link to nothing"),
+        (["play", "--video", dangling + ".mp4"], "is a symbolic link to nothing"),
+        (["play", "--pursuer", str(tmp / "empty")], "is a folder, not a policy file"),
+        (["play", "--pursuer", fifo], "is not a regular file"),
     ]
 
 

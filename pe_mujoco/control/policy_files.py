@@ -80,6 +80,13 @@ def load_policy(spec: str, role: int, game: GameConfig):
             raise PolicyFileError("policy 'sharp-turn' is an evader strategy; the pursuer can be 'classical' or a saved file")
         return SharpTurnEvader(game)
     path = Path(spec)
+    if path.is_dir():
+        raise PolicyFileError(f"policy {spec!r} is a folder, not a policy file (a run's policies are "
+                              f"{path / 'policies' / '<technique>_<role>.json'})")
+    if path.exists() and not path.is_file():
+        raise PolicyFileError(f"policy {spec!r} is not a regular file (a FIFO, socket or device): give a saved policy file")
+    if path.is_symlink() and not path.exists():
+        raise PolicyFileError(f"policy {spec!r} is a symbolic link to nothing (dangling, or a loop)")
     if not path.exists():
         raise PolicyFileError(f"unknown policy {spec!r}: expected one of {list(BUILTIN_POLICIES)} or a saved policy file")
     try:

@@ -77,6 +77,9 @@ def advance_batch(poses, steering, active, params, capture_fraction):
             capture_fraction[b] = -1.0
 
 
+FAR = 1e12    # m: beyond this a position's distance loses the capture radius (and near 1e154 its square overflows)
+
+
 class KinematicSimulator:
     """B independent games of eq. (1), advanced one control period at a time.
 
@@ -92,14 +95,28 @@ class KinematicSimulator:
                                 config.evader_wheelbase, config.control_period, config.capture_radius])
         self.poses = np.zeros((batch_size, 2, 3))
         self._fraction = np.empty(batch_size)
+        self.failed = np.zeros(batch_size, dtype=bool)    # (B,) a position beyond FAR (or not finite): a failure
 
     def set_poses(self, poses: np.ndarray) -> None:
         self.poses[:] = poses
+        self._check()
 
     def advance(self, steering: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """steering (B, 2) held for one period; returns poses (B, 2, 3) and capture fraction (B,), -1 = none."""
         advance_batch(self.poses, steering, active, self.params, self._fraction)
+        self._check()
         return self.poses, self._fraction
+
+    def _check(self) -> None:
+        """failed: the games whose positions left the range where the distance is a number (beyond FAR
+        its square overflows or loses the capture radius), or are not finite: as physics mode, a failure."""
+        extent = np.abs(self.poses[..., :2])
+        if extent.max(initial=0.0) <= FAR:             # the common case: one reduction (NaN compares False)
+            if self.failed.any():
+                self.failed[:] = False
+            if np.isfinite(extent).all():
+                return
+        self.failed[:] = ~(extent <= FAR).all(axis=(1, 2))
 
     # advance_game is a numba kernel: the compiled fast paths (pe_mujoco.control.fused, Q(lambda)'s fused
     # loop) may run this simulator's periods without returning to Python.

@@ -67,11 +67,17 @@ def mean_path_distance(path: np.ndarray, reference: np.ndarray) -> float:
     return float(np.linalg.norm(pad(path)[..., :2] - pad(reference)[..., :2], axis=-1).mean())
 
 
-def mean_path_distance_over_games(rollout, reference) -> float:
-    """Mean over games of mean_path_distance between two recorded rollouts from the same starts."""
+def mean_path_distance_over_games(rollout, reference) -> float | None:
+    """Mean over games of mean_path_distance between two recorded rollouts from the same starts,
+    over the games that failed in neither (a failed game has no path to compare); None when every
+    game failed in one or the other."""
+    failed = np.zeros(rollout.trajectory.shape[1], dtype=bool)
+    for played in (rollout, reference):
+        if getattr(played, "failed", None) is not None:
+            failed |= np.asarray(played.failed, dtype=bool)
     gaps = [mean_path_distance(rollout.trajectory[: rollout.plays[b] + 1, b], reference.trajectory[: reference.plays[b] + 1, b])
-            for b in range(rollout.trajectory.shape[1])]
-    return float(np.mean(gaps))
+            for b in range(rollout.trajectory.shape[1]) if not failed[b]]
+    return float(np.mean(gaps)) if gaps else None
 
 
 def path_distance_while_both_play(first: np.ndarray, first_plays: np.ndarray, second: np.ndarray, second_plays: np.ndarray):

@@ -44,6 +44,29 @@ def _fmt_rate(entry) -> str:
     return percent(entry["rate"])
 
 
+def _fmt_rate_played(entry) -> str:
+    """The rate, and when games failed, over how many games it is and how many failed (not results)."""
+    failed = entry.get("failed", 0)
+    if not failed:
+        return percent(entry["rate"])
+    played = entry["games"] - failed
+    if not played:
+        return f"no rate (all {entry['games']} games failed)"
+    return f"{percent(entry['rate'])} of the {played} games played to an outcome ({failed} of {entry['games']} failed)"
+
+
+def failure_lead(results: dict) -> list[str]:
+    """The opening line when games failed: how many, and that they are in no figure ("most" leads in bold)."""
+    entries = [e for mode in results["summary"].values() for e in mode.values()]
+    entries += [e for mode in results["cross_play"].values() for e in mode.values()]
+    failed, games = sum(e.get("failed", 0) for e in entries), sum(e["games"] for e in entries)
+    if not failed:
+        return []
+    most = "**Most games failed**: " if 2 * failed > games else ""
+    return [f"- {most}{failed} of the {games} evaluation games failed (diverged physics) and are not results: every "
+            "rate, time and distance here is over the games that did not fail."]
+
+
 def _fmt_seed_rate(entry) -> str:
     """The mean of the seeds' own capture rates ± its 95% t half-width, and each seed's captures
     ("–" where a result of an earlier release lacks them)."""
@@ -163,21 +186,27 @@ def reading(results: dict) -> list[str]:
                                                    _entry(results, t, eval_mode, eval_mode)["capture_time_s"]["mean"] or np.inf))
         best = _entry(results, ranked[0], eval_mode, eval_mode)
         lines.append(f"- In {eval_mode} mode (trained there), {LABELS[ranked[0]]} captures most often "
-                     f"({_fmt_rate(best)}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
+                     f"({_fmt_rate_played(best)}, {_fmt_time(best)} s); the order is " + ", ".join(LABELS[t] for t in ranked) + ".")
     if len(modes) == 2:
         source, target = modes
         for technique in techniques[1:]:
-            native = _fmt_rate(_entry(results, technique, target, target))
-            transferred = _fmt_rate(_entry(results, technique, source, target))
+            native = _fmt_rate_played(_entry(results, technique, target, target))
+            transferred = _fmt_rate_played(_entry(results, technique, source, target))
             lines.append(f"- {LABELS[technique]} trained in {source} mode captures in {transferred} of {target} games, "
                          f"against {native} when trained in {target}.")
-    if results["divergence"]:
-        worst = max(results["divergence"], key=lambda k: results["divergence"][k]["mean_m"]["mean"] or 0)
+    measured = {k: v for k, v in results["divergence"].items() if v["mean_m"]["mean"] is not None}
+    if measured:
+        worst = max(measured, key=lambda k: measured[k]["mean_m"]["mean"])
         technique, trained = tech.parse_controller_key(worst)
         first, second = results["modes"][:2]
+        failed = measured[worst].get("failed", 0)
         lines.append(f"- The same controllers drift furthest apart between the {first} and {second} evaluations for "
                      f"{LABELS[technique]}" + (f" trained in {trained}" if trained else "")
-                     + f" ({results['divergence'][worst]['mean_m']['mean']:.2f} m on average).")
+                     + f" ({measured[worst]['mean_m']['mean']:.2f} m on average"
+                     + (f", over the {measured[worst]['games'] - failed} games that failed in neither; {failed} did)"
+                        if failed else ")") + ".")
+    elif results["divergence"]:
+        lines.append("- No trajectory divergence is measured: every game failed in one of the two evaluations.")
     for eval_mode in modes:
         pursuer = max(techniques, key=lambda p: np.nan_to_num(np.nanmean([_rate(_matchup(results, eval_mode, p, e))
                                                                            for e in techniques]), nan=-1.0))
@@ -199,7 +228,7 @@ def report_markdown(results: dict) -> str:
              "Gap: mean capture time minus the classical "
              "strategy's in the same evaluation mode. A failed game (diverged physics) is neither a capture nor an "
              "escape: it is counted apart and left out of the rate.", "", "## Reading", ""]
-    lines += reading(results)
+    lines += failure_lead(results) + reading(results)
     lines += ["", "## Capture rate and time", "",
               "| technique | trained in | evaluated in | capture rate | over seeds | capture time (s) | gap to classical (s) | failed |",
               "|---|---|---|---|---|---|---|---|"]
@@ -215,12 +244,14 @@ def report_markdown(results: dict) -> str:
     if results["divergence"]:
         first, second = results["modes"][:2]
         lines += ["", f"## {first.capitalize()} vs {second} trajectories of the same controllers", "",
-                  "| technique | trained in | mean distance (m) | max distance (m) |", "|---|---|---|---|"]
+                  "| technique | trained in | mean distance (m) | max distance (m) | games failed (left out) |",
+                  "|---|---|---|---|---|"]
         for key, entry in results["divergence"].items():
             technique, trained = tech.parse_controller_key(key)
             mean = entry["mean_m"]
-            lines.append(f"| {LABELS[technique]} | {trained or '–'} | {mean['mean']:.2f} ± {mean['half_width'] or 0:.2f} "
-                         f"| {entry['max_m']:.2f} |")
+            shown = "–" if mean["mean"] is None else f"{mean['mean']:.2f} ± {mean['half_width'] or 0:.2f}"
+            peak = "–" if entry["max_m"] is None else f"{entry['max_m']:.2f}"
+            lines.append(f"| {LABELS[technique]} | {trained or '–'} | {shown} | {peak} | {entry.get('failed', 0)} |")
     for eval_mode in modes:
         lines += ["", f"## Cross-play, {eval_mode} mode (rows: pursuer, columns: evader; rate, capture time)", "",
                   "| pursuer \\ evader | " + " | ".join(LABELS[t] for t in techniques) + " |", "|---" * (len(techniques) + 1) + "|"]

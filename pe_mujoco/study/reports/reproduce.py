@@ -302,15 +302,22 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
     # wall time: stage 1's validation choice (not in the paper, nor in its stage 1 time) counts too
     qlbgfc_total = tech.qlbgfc_wall_s(times)
     gaps = results["path_gap_to_classical_m"]
-    closest = min(gaps, key=gaps.get)
+    failures = results.get("failures", {})
     lines = [f"# Reproduction report: {results['mode']} mode, scale `{results['scale']}`, seed {results['seed']}", ""]
+    if failures:
+        games = len(results["capture_time_s"]) + len(results.get("baselines", {}))
+        most = "**Most evaluation games failed**" if 2 * len(failures) > games else "**Evaluation games failed**"
+        lines += [f"{most}: {len(failures)} of the {games} games from the evaluation start failed ({', '.join(sorted(failures))}: "
+                  "diverged physics). They are not results: no capture time, escape or path gap is read from them.", ""]
     lines += across_seeds_lead(results, config, across_seeds)
     lines += [f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; "
               f"horizon {results['eval_horizon_s']:.0f} s.", "",
               "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
     for name in tech.NAMES:
         lines.append(f"| {tech.LABELS[name]} | {_seconds(capture[name], results.get('outcome', {}).get(name))} |")
-    lines += [f"| classical pursuer vs sharp-turn evader | {_seconds(results['baselines']['classical_vs_sharp_turn_s'])} |", "",
+    sharp = "failed" if tech.matchup_key("classical", "sharp_turn") in failures else None
+    lines += [f"| classical pursuer vs sharp-turn evader | {_seconds(results['baselines']['classical_vs_sharp_turn_s'], sharp)} |",
+              "",
               "## Paper vs this run", "", "| quantity | paper | this run |", "|---|---|---|"]
     for role in ("pursuer", "evader"):
         lines.append(f"| ‖Q‖₁ at the end, {role} (Fig. 9) | {PAPER['q_norm_final'][role]:g} | {results['q_norm_final'][role]:.1f} |")
@@ -323,13 +330,33 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
     if "stage1_validation" in times:
         lines.append(f"| learning time, stage 1 validation choice | - | {times['stage1_validation']:.2f} s |")
     lines.append(f"| learning time, QLBGFC total | {PAPER['qlbgfc_total_min']} min | {qlbgfc_total:.2f} s |")
-    lines.append(f"| path closest to the classical strategy's (Fig. 8) | QLBGFC | {closest} |")
+    lines.append(f"| path closest to the classical strategy's (Fig. 8) | QLBGFC | {_closest_text(gaps)} |")
     lines += ["", "Mean distance of each technique's path from the classical path (m): "
-              + ", ".join(f"{k} {v:.2f}" for k, v in gaps.items()) + ".", "", "## Where this run differs from the paper", ""]
+              + ", ".join(f"{k} {_gap(v)}" for k, v in gaps.items()) + "."
+              + (" A gap needs both games to have played out: none where either failed." if None in gaps.values() else ""),
+              "", "## Where this run differs from the paper", ""]
     lines += differences(results, qlbgfc_total, config.qlambda.discount)
     lines += q_shape_lines(results, config)
     lines += ["", "Figures: `figures/fig5_pursuer_mfs.png` ... `figures/fig10_q_range.png`; tables: `tables.md`."]
     return "\n".join(lines) + "\n"
+
+
+def closest_path(gaps: dict) -> str | None:
+    """The technique whose path is closest to the classical one, among the games that did not fail
+    (None when every one failed)."""
+    measured = {k: v for k, v in gaps.items() if v is not None}
+    return min(measured, key=measured.get) if measured else None
+
+
+def _closest_text(gaps: dict) -> str:
+    closest, measured = closest_path(gaps), sum(v is not None for v in gaps.values())
+    if closest is None:
+        return "none (every game failed)"
+    return closest + (f" (of the {measured} whose games did not fail)" if measured < len(gaps) else "")
+
+
+def _gap(value) -> str:
+    return "– (a game failed)" if value is None else f"{value:.2f}"
 
 
 def differences(results: dict, qlbgfc_total: float, discount: float) -> list[str]:
@@ -354,9 +381,9 @@ def differences(results: dict, qlbgfc_total: float, discount: float) -> list[str
                             f"they pass 1/(1-γ) = {bound:g} in early episodes, where α = 1/i is near 1 and the traced "
                             "update of eq. (15) is not a contraction; the final table spans "
                             f"[{flow:.2f}, {fhigh:.2f}]" + (" (within the bound)." if final_within else ".")))
-    gaps = results["path_gap_to_classical_m"]
-    if min(gaps, key=gaps.get) != "qlbgfc":
-        notes.append(f"- QLBGFC's path is not the closest to the classical one in this run ({min(gaps, key=gaps.get)} is).")
+    closest = closest_path(results["path_gap_to_classical_m"])
+    if closest is not None and closest != "qlbgfc" and results["path_gap_to_classical_m"].get("qlbgfc") is not None:
+        notes.append(f"- QLBGFC's path is not the closest to the classical one in this run ({closest} is).")
     capture = results["capture_time_s"]
     for name in tech.LEARNED:
         if results.get("outcome", {}).get(name) == "failed":

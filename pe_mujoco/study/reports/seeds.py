@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from ..pipeline import techniques as tech
-from .format import capture_time, percent, plus_minus, rate_over_seeds
+from .format import capture_time, number, percent, plus_minus, rate_over_seeds
 
 
 def seed_name(seed: int) -> str:
@@ -32,18 +32,41 @@ def headline(summary: dict) -> list[str]:
     span = lambda e: percent(e["min"]) if e["min"] == e["max"] else f"{percent(e['min'])}–{percent(e['max'])}"   # noqa: E731
     secs = lambda e: plus_minus(e, lambda v: f"{v:.1f}") + " s"                                          # noqa: E731
     classical = agg["classical_vs_classical"]
-    lines = []
+    lines = failure_lead(summary)
+
+    def played(entry) -> str:
+        """ "the 200 held-out starts", or, when games failed, how many were played to an outcome."""
+        failed = entry.get("failed", 0)
+        if not failed:
+            return f"the {n} held-out starts"
+        return (f"the held-out starts played to an outcome ({failed} of the {n * k} games over the seeds failed and are "
+                "not counted)")
     for learned, label in (("qlbgfc", "QLBGFC"), ("reward_ga", "reward-based GA")):
         p = agg[tech.matchup_key(learned, "classical")]
         e = agg[tech.matchup_key("classical", learned)]
         lines.append(
-            f"- The learned **{label}** pursuer captures the classical evader from {span(p['capture_rate'])} of the "
-            f"{n} held-out starts in each of the {k} seeds (mean {percent(p['capture_rate']['mean'])}), in "
+            f"- The learned **{label}** pursuer captures the classical evader from {span(p['capture_rate'])} of "
+            f"{played(p)} in each of the {k} seeds (mean {percent(p['capture_rate']['mean'])}), in "
             f"{secs(p['capture_time_mean_s'])} on average (the classical pursuer: {percent(classical['capture_rate']['mean'])} "
             f"in {secs(classical['capture_time_mean_s'])}). The learned {label} evader is caught by the classical pursuer "
-            f"from {span(e['capture_rate'])} of them across seeds (mean {percent(e['capture_rate']['mean'])}, in "
+            f"from {span(e['capture_rate'])} of " + ("them" if not e.get("failed") else played(e))
+            + f" across seeds (mean {percent(e['capture_rate']['mean'])}, in "
             f"{secs(e['capture_time_mean_s'])}).")
     return lines
+
+
+def failure_lead(summary: dict) -> list[str]:
+    """When games failed: how many (of the held-out games and the games from (6, 7)), first; they are in no figure."""
+    agg, k, n = summary["aggregate"], len(summary["seeds"]), summary["heldout_starts"]
+    failed = sum(entry.get("failed", 0) for entry in agg["heldout"].values())
+    games = n * k * len(agg["heldout"])
+    start = sum(entry.get("failed", 0) for entry in agg["capture_time_s"].values())
+    if not failed and not start:
+        return []
+    most = "**Most games failed**: " if 2 * failed > games else ""
+    return [f"- {most}{failed} of the {games} held-out games and {start} of the {k * len(agg['capture_time_s'])} games "
+            "from (6, 7) failed (diverged physics). They are not results: every rate, time and path gap here is over "
+            "the games that did not fail."]
 
 
 def summary_markdown(summary: dict, game_config) -> str:
@@ -82,14 +105,16 @@ def summary_markdown(summary: dict, game_config) -> str:
         lines.append(f"| {entry['seed']} | " + " | ".join(capture_time(entry["capture_time_s"][m], outcomes.get(m)) for m in names) + " | "
                      + " | ".join(percent(h[key]["capture_rate"]) for key in ("qlbgfc_vs_classical", "classical_vs_qlbgfc",
                                                                             "reward_ga_vs_classical", "classical_vs_reward_ga"))
-                     + f" | {entry['path_gap_to_classical_m']['heldout'].get('qlbgfc', float('nan')):.2f} |")
+                     + f" | {number(entry['path_gap_to_classical_m']['heldout'].get('qlbgfc'), none='– (failed)')} |")
     cap = agg["capture_time_s"]
     lines.append("| mean (± 95%; rates: range) | " + " | ".join(
-        plus_minus(cap[m], lambda v: f"{v:.2f} s") + (f" ({cap[m]['escapes']} escapes)" if cap[m]["escapes"] else "") for m in names)
+        plus_minus(cap[m], lambda v: f"{v:.2f} s") + (f" ({cap[m]['escapes']} escapes)" if cap[m]["escapes"] else "")
+        + (f" ({cap[m]['failed']} failed)" if cap[m].get("failed") else "") for m in names)
         + " | " + " | ".join(rate_over_seeds(agg["heldout"][key]["capture_rate"]) for key in (
             "qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_classical", "classical_vs_reward_ga"))
         + f" | {plus_minus(agg['path_gap_to_classical_m']['heldout'].get('qlbgfc', {'mean': None}), lambda v: f'{v:.2f}')} |")
-    lines += ["", "Capture times from (6, 7): the mean is over the seeds with a capture; escapes are counted beside it.", "",
+    lines += ["", "Capture times from (6, 7): the mean is over the seeds with a capture; escapes and failed games (not "
+              "results) are counted beside it.", "",
               "## Path gap to the classical strategy (m), mean over seeds", "", "| technique | from (6, 7) | held-out starts |",
               "|---|---|---|"]
     for name in agg["path_gap_to_classical_m"]["eval_start"]:
@@ -142,4 +167,4 @@ def selection_markdown(summary: dict) -> list[str]:
     return lines
 
 
-__all__ = ["caveat", "headline", "seed_name", "selection_markdown", "summary_markdown"]
+__all__ = ["caveat", "failure_lead", "headline", "seed_name", "selection_markdown", "summary_markdown"]

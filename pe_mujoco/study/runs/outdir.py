@@ -105,6 +105,9 @@ def check_file(path, flag: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise OutputFolderError(f"{flag} {path} is a folder, not a file")
+    if path.is_symlink() and not path.exists():
+        raise OutputFolderError(f"{flag} {path} is a symbolic link to nothing (dangling, or a loop): remove it or "
+                                f"choose another {flag}")
     check_folder(path.parent if str(path.parent) else Path("."), flag=f"{flag}'s folder")
     return path
 

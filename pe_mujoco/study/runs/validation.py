@@ -222,6 +222,11 @@ def check_run_config(config: RunConfig) -> RunConfig:
         raise ConfigError(f"qlambda.state_step = {q.state_step!r} leaves a single state per input; it must be below "
                           f"4 x state_limit = {4 * q.state_limit:g} for {MIN_STATES_PER_AXIS} states")
     states = (int(round(ratio)) + 1) ** 2
+    game = config.game
+    for name, values in (("game.eval_evader_start", game.eval_evader_start), ("game.pursuer_start", game.pursuer_start[:2]),
+                         ("game.train_start_distance", game.train_start_distance)):
+        for value in values:
+            check_number(name, value, -MAX_COORDINATE, MAX_COORDINATE, low_open=False)
     check_int("physics.solver_iterations", config.physics.solver_iterations, 1, MAX_SOLVER_ITERATIONS)
     if config.mode == "physics":
         config.physics.substeps(config.game.control_period)

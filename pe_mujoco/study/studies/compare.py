@@ -211,18 +211,28 @@ def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, override
 
 
 # --- aggregation ----------------------------------------------------------------------------------
-def divergence_between(first_files, second_files, keys) -> dict:
-    """{key: {"mean_m": mean_ci, "max_m": max}} between the trajectories of two lists of evaluation
-    files (one per seed, paired in order), for each controller key."""
+def divergence_between(first_files, second_files, keys, first_failed=None, second_failed=None) -> dict:
+    """{key: {"mean_m": mean_ci, "max_m": max or None, "failed": games left out, "games": all}} between
+    the trajectories of two lists of evaluation files (one per seed, paired in order), for each
+    controller key. A game that failed in either evaluation (`first_failed`, `second_failed`: one
+    {key: (B,) bool} per file) has no path to compare: it is left out and counted in "failed"."""
     pairs = [(storage.read_npz(a), storage.read_npz(b)) for a, b in zip(first_files, second_files)]
     divergence = {}
     for key in keys:
-        means, maxima = [], []
-        for a, b in pairs:
+        means, maxima, failed = [], [], 0
+        for i, (a, b) in enumerate(pairs):
             m, x = stats.path_distance_while_both_play(a[key], a[tech.plays_key(key)], b[key], b[tech.plays_key(key)])
-            means.append(m)
-            maxima.append(x)
-        divergence[key] = {"mean_m": stats.mean_ci(np.concatenate(means)), "max_m": float(np.max(np.concatenate(maxima)))}
+            bad = np.zeros(len(m), dtype=bool)
+            for flags in (first_failed, second_failed):
+                if flags is not None and key in flags[i]:
+                    bad |= np.asarray(flags[i][key], dtype=bool)
+            failed += int(bad.sum())
+            means.append(np.asarray(m)[~bad])
+            maxima.append(np.asarray(x)[~bad])
+        kept = np.concatenate(maxima)
+        divergence[key] = {"mean_m": stats.mean_ci(np.concatenate(means)),
+                           "max_m": float(np.max(kept)) if kept.size else None,
+                           "failed": failed, "games": failed + int(kept.size)}
     return divergence
 
 
@@ -279,7 +289,9 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
         (first, r1), (second, r2) = slots
         divergence = divergence_between(
             [study / "jobs" / eval_name(first, s, r1) / "trajectories.npz" for s in range(seeds)],
-            [study / "jobs" / eval_name(second, s, r2) / "trajectories.npz" for s in range(seeds)], keys)
+            [study / "jobs" / eval_name(second, s, r2) / "trajectories.npz" for s in range(seeds)], keys,
+            [by_eval[(first, r1, s)].get("failed", {}) for s in range(seeds)],
+            [by_eval[(second, r2, s)].get("failed", {}) for s in range(seeds)])
     curves, learning = {}, {}
     for result in train_results:
         key = tech.controller_key(result["trainer"], result["mode"])

@@ -129,7 +129,9 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
         "phase1_capture_rate": phase1.capture_rate,             # failed episodes (physics) apart
         "phase1_failed_episodes": int(phase1.episode_failed.sum()),
         "stage1_mse_final": {ROLES[r]: float(stage1.best_mse[-1, r]) for r in (PURSUER, EVADER)},
-        "path_gap_to_classical_m": {name: mean_path_distance(paths[name], paths["classical"]) for name in tech.LEARNED},
+        # a failed game has no path to compare: no gap (None) where it or the classical game failed
+        "path_gap_to_classical_m": {name: None if name in failures or "classical" in failures
+                                    else mean_path_distance(paths[name], paths["classical"]) for name in tech.LEARNED},
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:

@@ -241,7 +241,7 @@ def aggregate(per_seed: list[dict]) -> dict:
 
 def summarize(per_seed: list[dict], settings: dict, horizon_s: float, starts: int = HELDOUT_STARTS) -> dict:
     per_seed = sorted(per_seed, key=lambda entry: entry["seed"])
-    keep = ("seed", "capture_time_s", "heldout", "path_gap_to_classical_m", "selection", "learning_time_s", "q",
+    keep = ("seed", "capture_time_s", "outcome", "heldout", "path_gap_to_classical_m", "selection", "learning_time_s", "q",
             "wall_time_s")
     return {"seeds": [entry["seed"] for entry in per_seed], "mode": settings["mode"], "scale": settings["scale"],
             "overrides": settings.get("overrides", {}), "heldout_starts": starts, "heldout_seed": HELDOUT_SEED,
