@@ -1,4 +1,5 @@
 """A failure is an outcome of its own: a diverged or invalid world is never a capture or an escape."""
+import json
 import math
 import warnings
 
@@ -48,13 +49,14 @@ def _classical(game):
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.parametrize("mode", ["physics", "non-finite poses"])
+@pytest.mark.parametrize("mode", ["physics", "non-finite poses", "overflowing kinematic start"])
 def test_a_diverged_world_is_failed_not_captured_nor_escaped(mode):
     config = FAST if mode == "physics" else GameConfig()
-    simulator = None if mode == "physics" else NaNAfter(2, periods=3)
+    simulator = NaNAfter(2, periods=3) if mode == "non-finite poses" else None
+    starts = np.array([[1e154, 0.0], [3.0, -1e200]]) if mode.startswith("overflowing") else np.array([[6.0, 7.0], [3.0, -4.0]])
     game = BatchedGame(config, 2, "physics" if mode == "physics" else "kinematic", simulator=simulator)
     try:
-        rollout = play_games(game, *_classical(config), np.array([[6.0, 7.0], [3.0, -4.0]]), 40)
+        rollout = play_games(game, *_classical(config), starts, 40)
     finally:
         game.close()
     assert rollout.failed.all(), rollout.capture_time
@@ -153,3 +155,127 @@ def test_a_diverged_world_ends_a_q_lambda_episode_without_learning_from_it():
         assert np.isfinite(table).all()
         # one update per counted play: the failed period's transition is not learned from
         assert visits.sum() == result.episode_plays.sum()
+
+
+# --- issue 26: a failure is never read as a result, in any table, sentence or exit status ------------
+TINY = {"qlambda.episodes": 5, "qlambda.max_plays": 150, "stage1.iterations": 3, "stage1.population": 6, "stage1.plays": 60,
+        "stage2.iterations": 2, "stage2.population": 4, "stage2.plays": 60, "reward_ga.iterations": 2,
+        "reward_ga.population": 4, "reward_ga.plays": 60, "eval_plays": 150}
+FAILED_GAMES = ("qlbgfc", "classical_vs_sharp_turn")       # the evaluation games made to fail below
+
+
+@pytest.fixture(scope="module")
+def failed_reproduce(tmp_path_factory):
+    """A tiny `reproduce` (CLI) whose QLBGFC and classical-vs-sharp-turn games from the evaluation start fail."""
+    import contextlib
+    import io
+
+    from pe_mujoco.study.pipeline import techniques as tech
+    from pe_mujoco.study.studies import play as play_module
+    out = tmp_path_factory.mktemp("failed") / "run"
+    order = [*tech.NAMES, "classical_vs_sharp_turn"]             # reproduce plays them in this order
+    real, calls = play_module.evaluate_pair, []
+
+    def evaluate(config, pursuer, evader, start):
+        name = order[len(calls)]
+        calls.append(name)
+        capture, path, failure = real(config, pursuer, evader, start)
+        return (None, path, "the physics world diverged (made to fail)") if name in FAILED_GAMES else (capture, path, failure)
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with pytest.MonkeyPatch.context() as patch, contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        patch.setattr(play_module, "evaluate_pair", evaluate)
+        status = main(["reproduce", "--out", str(out), "--scale", "quick", "--no-video", "--quiet",
+                       *[a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]])
+    assert calls == order
+    return {"status": status, "stdout": stdout.getvalue(), "stderr": stderr.getvalue(), "out": out,
+            "results": json.loads((out / "results.json").read_text()), "report": (out / "report.md").read_text()}
+
+
+def test_reproduce_exits_non_zero_when_its_evaluations_failed(failed_reproduce):
+    assert failed_reproduce["status"] == 1                       # as play does
+    assert "qlbgfc FAILED (not a result)" in failed_reproduce["stdout"]
+    err = failed_reproduce["stderr"].strip().splitlines()
+    assert len(err) == 1 and "2 evaluation game(s) failed" in err[0], err
+
+
+def test_reproduce_reads_no_capture_escape_or_gap_from_a_failed_game(failed_reproduce):
+    results, report = failed_reproduce["results"], failed_reproduce["report"]
+    assert results["outcome"]["qlbgfc"] == "failed" and set(results["failures"]) == set(FAILED_GAMES)
+    gaps = results["path_gap_to_classical_m"]
+    assert gaps["qlbgfc"] is None and all(isinstance(gaps[k], float) for k in ("qlambda", "reward_ga"))
+    rows = {line.split("|")[1].strip(): line for line in report.splitlines() if line.startswith("| ")}
+    assert "FAILED" in rows["classical pursuer vs sharp-turn evader"] and "escape" not in rows["classical pursuer vs sharp-turn evader"]
+    assert "FAILED" in rows["QLBGFC"] and "escape" not in rows["QLBGFC"]
+    closest = min(("qlambda", "reward_ga"), key=gaps.get)         # among the games that did not fail
+    assert rows["path closest to the classical strategy's (Fig. 8)"].split("|")[3].strip() == \
+        f"{closest} (of the 2 whose games did not fail)"
+    assert "qlbgfc – (a game failed)" in report
+    assert report.splitlines()[2].startswith("**Evaluation games failed**: 2 of the 5 games")    # the report leads with it
+
+
+def _seed_entry(seed, names, all_failed_key):
+    from pe_mujoco.study.pipeline import techniques as tech
+    from pe_mujoco.study.studies import seeds
+    heldout = {}
+    for p in names:
+        for e in names:
+            key = tech.matchup_key(p, e)
+            heldout[key] = (seeds.outcome([np.nan] * 4, [True] * 4) if key == all_failed_key
+                            else seeds.outcome([3.0, np.nan, 2.0, 1.0], [False, False, True, False]))
+    selection = {option: {k: heldout[k] for k in seeds.SELECTION_KEYS} for option in seeds.SELECT_OPTIONS}
+    learned = [n for n in names if n != "classical"]
+    return {"seed": seed, "capture_time_s": {n: None for n in names}, "outcome": {n: "failed" for n in names},
+            "heldout": heldout,
+            "path_gap_to_classical_m": {"eval_start": {n: None for n in learned}, "heldout": {n: None for n in learned}},
+            "selection": {"select": {"stage1": "validation", "stage2": "validation", "reward_ga": "validation"},
+                          "heldout": selection}, "learning_time_s": {}, "q": {}}
+
+
+def test_a_seeds_summary_whose_every_game_of_a_matchup_failed_is_written_and_reads_no_failure():
+    from pe_mujoco.study.pipeline import techniques as tech
+    from pe_mujoco.study.reports.seeds import headline, summary_markdown
+    from pe_mujoco.study.studies import seeds
+    per_seed = [_seed_entry(s, tech.NAMES, "qlbgfc_vs_classical") for s in (0, 1)]
+    summary = seeds.summarize(per_seed, {"scale": "quick", "mode": "physics"}, 60.0, starts=4)
+    text = summary_markdown(summary, GameConfig())               # crashed with a TypeError
+    held = [line for line in text.splitlines() if line.startswith("| 0 |")][0]
+    assert "escape" not in held and held.count("FAILED") == len(tech.NAMES)
+    failed_heldout = 4 * 2 + 15 * 2                              # every game of one matchup, one game of the 15 others
+    assert f"{failed_heldout} of the {4 * 2 * 16} held-out games and 8 of the 8 games from (6, 7) failed" in headline(summary)[0]
+    assert "8 of the 8 games over the seeds failed and are not counted" in headline(summary)[1]
+
+
+def test_compare_divergence_leaves_out_the_games_that_failed(tmp_path):
+    from pe_mujoco.study.pipeline import techniques as tech
+    from pe_mujoco.study.studies import compare
+    key = tech.controller_key("qlbgfc", "kinematic")
+    path = np.zeros((6, 3, 2, 3))
+    other = path.copy()
+    other[..., 0] = 1.0                                          # 1 m apart (both robots) in games 0 and 2
+    other[:, 1, :, 0] = 100.0                                    # game 1, which failed in the second evaluation
+    plays = np.full(3, 5)
+    np.savez(tmp_path / "a.npz", **{key: path, tech.plays_key(key): plays})
+    np.savez(tmp_path / "b.npz", **{key: other, tech.plays_key(key): plays})
+    divergence = compare.divergence_between([tmp_path / "a.npz"], [tmp_path / "b.npz"], [key], [{key: [False] * 3}],
+                                            [{key: [False, True, False]}])[key]
+    assert divergence["mean_m"]["mean"] == pytest.approx(1.0) and divergence["max_m"] == pytest.approx(1.0)
+    assert (divergence["failed"], divergence["games"]) == (1, 3)
+
+
+def test_compare_reading_says_how_many_games_failed_and_leads_with_most_failing():
+    from pe_mujoco.study.pipeline import techniques as tech
+    from pe_mujoco.study.reports.compare import failure_lead, reading
+    from pe_mujoco.study.studies.compare import _capture_summary
+    techniques = ("classical", "qlbgfc")
+    times = [5.0, 6.0, 7.0] + [float("nan")] * 22                # 3 captures, 22 failed games of 25
+    failed = [False] * 3 + [True] * 22
+    keys = [tech.controller_key(t, "physics") for t in techniques]
+    matchups = [tech.matchup_key(p, e) for p in techniques for e in techniques]
+    run = {"self_play": {k: times for k in keys}, "cross_play": {k: times for k in matchups},
+           "failed": {k: failed for k in keys + matchups}}
+    results = {"modes": ["physics"], "techniques": list(techniques), "divergence": {},
+               "summary": {"physics": {k: _capture_summary([run], "self_play", k) for k in keys}},
+               "cross_play": {"physics": {k: _capture_summary([run], "cross_play", k) for k in matchups}}}
+    lines = reading(results)
+    assert "100% of the 3 games played to an outcome (22 of 25 failed)" in lines[0]
+    assert failure_lead(results)[0].startswith("- **Most games failed**: 132 of the 150 evaluation games failed")

@@ -3,6 +3,7 @@ one line on stderr and exit status 2, found before any work; one run owns its --
 fingerprints to resume by, earlier outputs moved aside); pool workers die with their parent."""
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -525,3 +526,95 @@ def test_killing_compare_kills_its_pool_workers(tmp_path):
     assert len(results) < 2                                       # killed part way: at most one job recorded
     for path in results:
         json.loads(path.read_text())                              # and whatever was recorded is whole
+
+
+# --- issue 26: one door into every output folder ------------------------------------------------------
+EARLIER = {   # what each subcommand leaves in a finished folder (the files that tell it apart, and its results)
+    "reproduce": {"config.json": "{}", "results.json": '{"mode": "kinematic"}', "report.md": "reproduce", "policies/p.json": "{}"},
+    "reproduce --seeds": {"seeds.json": "{}", "summary.md": "seeds", "seed_0/results.json": "{}"},
+    "compare": {"study.json": "{}", "results.json": "{}", "report.md": "compare", "jobs/train_x/result.json": "{}"},
+    "regimes": {"results.json": '{"grid": {}}', "report.md": "regimes", "policies/p.json": "{}"},
+    "models": {"results.json": "{}", "table.md": "models"},
+    "play": {"play.json": "{}", "paths.png": "png", "trajectory.npz": "npz"},
+}
+
+
+def earlier_run(folder: Path, kind: str, marker: bool) -> Path:
+    for name, text in EARLIER[kind].items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+    (folder / "notes.txt").write_text("mine")
+    if marker:
+        (folder / outdir.MARKER_NAME).write_text(json.dumps({"command": kind, "settings": {}}))
+    return folder
+
+
+# (earlier run in the folder, with its marker?, the subcommand entering, resume, expected: "moved", "kept" or an error)
+DOOR_CASES = [
+    ("reproduce", False, "regimes", None, "moved"),          # regimes into a finished reproduce run: results moved aside
+    ("reproduce", True, "models", False, "moved"),           # models likewise
+    ("reproduce", False, "play", False, "moved"),
+    ("compare", False, "reproduce", False, "moved"),
+    ("reproduce", True, "compare", None, "moved"),           # the API's "continue if any" continues only a compare
+    ("regimes", False, "regimes", None, "kept"),             # regimes' API default continues its own study
+    ("compare", True, "compare", True, "kept"),
+    ("reproduce", False, "reproduce", True, "kept"),
+    ("reproduce --seeds", False, "reproduce --seeds", True, "kept"),
+    ("reproduce", False, "compare", True, "holds the outputs of `pe-mujoco reproduce`, not of `pe-mujoco compare`"),
+    ("compare", False, "reproduce", True, "holds the outputs of `pe-mujoco compare`, not of `pe-mujoco reproduce`"),
+    ("play", True, "regimes", True, "holds the outputs of `pe-mujoco play`"),
+    ("reproduce", False, "reproduce --seeds", True, "not of `pe-mujoco reproduce --seeds`"),
+    (None, False, "compare", True, "nothing to resume"),
+    (None, False, "regimes", True, "nothing to resume"),
+]
+
+
+@pytest.mark.parametrize("earlier, marker, command, resume, expected", DOOR_CASES)
+def test_every_subcommand_enters_its_folder_through_the_same_door(tmp_path, earlier, marker, command, resume, expected):
+    out = tmp_path / "out"
+    out.mkdir()
+    if earlier:
+        earlier_run(out, earlier, marker)
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    if expected not in ("moved", "kept"):
+        with pytest.raises((outdir.ResumeMismatch, outdir.NothingToResume), match=re.escape(expected)):
+            with outdir.door(out, command, settings={"x": 1}, resume=resume):
+                raise AssertionError("entered")
+        assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before      # nothing moved, nothing written
+        return
+    with outdir.door(out, command, settings={"x": 1}, resume=resume):
+        assert json.loads((out / outdir.LOCK_NAME).read_text())["command"] == command
+    previous = [p for p in out.iterdir() if p.name.startswith("previous-")]
+    if expected == "moved":
+        assert len(previous) == 1
+        for name, text in EARLIER[earlier].items():                  # the earlier run whole, in previous-*
+            assert (previous[0] / name).read_text() == text and not (out / name).exists()
+        assert json.loads((out / outdir.MARKER_NAME).read_text()) == {
+            "command": command, "settings": {"x": 1}, "started": json.loads((out / outdir.MARKER_NAME).read_text())["started"]}
+    else:
+        assert previous == []
+        for name, text in EARLIER[earlier].items():
+            assert (out / name).read_text() == text
+        assert json.loads((out / outdir.MARKER_NAME).read_text())["command"] == command
+    assert (out / "notes.txt").read_text() == "mine"                # not a pe-mujoco output: left alone
+    assert outdir.folder_kind(out) == command
+
+
+@pytest.mark.parametrize("command", ["regimes", "models", "play", "reproduce", "compare"])
+def test_no_subcommand_enters_a_folder_another_run_holds(tmp_path, command):
+    out = earlier_run(tmp_path, "reproduce", False)
+    with outdir.owned(out, "reproduce"):
+        with pytest.raises(outdir.OutputFolderError, match="is in use by another run"):
+            with outdir.door(out, command, resume=None):
+                raise AssertionError("entered")
+    assert (out / "results.json").read_text() == EARLIER["reproduce"]["results.json"]
+
+
+def test_play_into_a_finished_reproduce_folder_moves_its_results_aside(tmp_path, capsys):
+    out = earlier_run(tmp_path / "run", "reproduce", False)
+    assert cli.main(["play", "--max-plays", "30", "--out", str(out), "--quiet"]) == 0
+    previous = [p for p in out.iterdir() if p.name.startswith("previous-")]
+    assert len(previous) == 1 and (previous[0] / "results.json").read_text() == EARLIER["reproduce"]["results.json"]
+    assert (previous[0] / "policies" / "p.json").is_file() and not (out / "results.json").exists()
+    assert json.loads((out / outdir.MARKER_NAME).read_text())["command"] == "play"
+    assert (out / "play.json").is_file()

@@ -13,12 +13,21 @@ count never changes results). Checkpoints (see :mod:`pe_mujoco.study.pipeline.dr
 compare's jobs (see :mod:`pe_mujoco.study.runs.jobs`) carry one; `--resume` refuses any that does not
 match, and a resume whose flags differ from the saved configuration is refused naming the flags.
 
-A rerun without --resume: the earlier outputs are MOVED ASIDE into `out/previous-<UTC time>/`
-(only the files and folders that command writes, listed in REPRODUCE_OUTPUTS / COMPARE_OUTPUTS;
-anything else in the folder is left alone), after every argument has been validated and the
-lock is held. Nothing is deleted; remove the previous-* folders yourself when you no longer
-need them. So an interrupted fresh run never leaves an old, complete-looking results.json
-beside its new config.json.
+The door. Every subcommand that writes a folder (reproduce, reproduce --seeds, compare/sweep,
+regimes, models, play) enters it through :func:`door`, after every argument has been validated:
+the lock; with --resume, a check that the folder holds an earlier run of the same subcommand
+(:func:`check_resume`: another subcommand's folder, or one with nothing to resume, is refused in
+one line, before anything is created); the move-aside of a fresh run; and the marker
+`out/pe-mujoco.json` naming the subcommand and its settings (:func:`folder_kind` also recognises
+folders of earlier releases by the file only one subcommand writes).
+
+A rerun without --resume: the earlier outputs are MOVED ASIDE into `out/previous-<UTC time>/`:
+every file and folder any pe-mujoco subcommand writes (ALL_OUTPUTS, from each subcommand's
+list in OUTPUTS), whichever subcommand wrote them, so one folder holds one run's results;
+anything else in the folder is left alone. Nothing is deleted; remove the previous-* folders
+yourself when you no longer need them. So an interrupted fresh run never leaves an old,
+complete-looking results.json beside its new config.json, and `regimes` run into a `reproduce`
+folder never overwrites its results.
 """
 from __future__ import annotations
 
