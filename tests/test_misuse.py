@@ -618,3 +618,36 @@ def test_play_into_a_finished_reproduce_folder_moves_its_results_aside(tmp_path,
     assert (previous[0] / "policies" / "p.json").is_file() and not (out / "results.json").exists()
     assert json.loads((out / outdir.MARKER_NAME).read_text())["command"] == "play"
     assert (out / "play.json").is_file()
+
+
+# (what stops the video write, the free space then, exit status, the one line expected on stderr)
+VIDEO_CASES = [
+    (BrokenPipeError(32, "Broken pipe"), 0, 2, "No space left on device"),         # ffmpeg on a full disk
+    (OSError(28, "No space left on device"), 10**12, 2, "No space left on device"),
+    (BrokenPipeError(32, "Broken pipe"), 10**12, 2, "the video encoder (ffmpeg) stopped: broken pipe"),
+    (KeyboardInterrupt(), 10**12, 130, "interrupted"),                              # Ctrl-C
+    ("SIGTERM", 10**12, 130, "interrupted"),
+]
+
+
+@pytest.mark.parametrize("stop, free, status, message", VIDEO_CASES)
+def test_a_video_that_fails_part_way_leaves_no_partial_file_and_one_line(tmp_path, monkeypatch, capsys, stop, free, status,
+                                                                          message):
+    from pe_mujoco.envs import gl, render
+    video = tmp_path / "game.mp4"
+
+    def write_chase_video(path, *_args, **_kwargs):
+        play_module.partial_video(path).write_bytes(b"\0" * 1000)     # frames written so far
+        if stop == "SIGTERM":
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+            raise AssertionError("SIGTERM did not stop the video")
+        raise stop
+    monkeypatch.setattr(gl, "configure", lambda *_a: None)
+    monkeypatch.setattr(render, "write_chase_video", write_chase_video)
+    monkeypatch.setattr(shutil, "disk_usage", lambda _p: shutil._ntuple_diskusage(10**13, 10**13 - free, free))
+    assert cli.main(["play", "--max-plays", "20", "--video", str(video), "--quiet"]) == status
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], lines
+    assert sorted(os.listdir(tmp_path)) == []                           # neither the video nor its partial file
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL            # the handler is gone with the video

@@ -13,6 +13,11 @@ written. Games longer than PROGRESS_PLAYS periods show a progress bar unless qui
 from __future__ import annotations
 
 import dataclasses
+import errno
+import shutil
+import signal
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +34,42 @@ from ..runs import outdir, validation
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 PROGRESS_PLAYS = 20_000
+FULL_DISK_BYTES = 16 * 2**20            # a video write that breaks with less free space than this: the disk is full
+
+
+def partial_video(path) -> Path:
+    """The file a video is written to before it is complete (pe_mujoco.envs.render.write_video's)."""
+    path = Path(path)
+    return path.with_name(f".{path.stem}.partial{path.suffix.lower()}")
+
+
+@contextmanager
+def writing_video(path):
+    """While a video is written: SIGTERM stops it as Ctrl-C does (in the main thread), and on any
+    failure or signal its partial file is removed; ffmpeg's broken pipe on a full disk is the one
+    line "No space left on device", any other broken pipe one line naming the video."""
+    partial = partial_video(path)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        def stop(_signum, _frame):
+            raise KeyboardInterrupt
+        previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    except BaseException as error:
+        partial.unlink(missing_ok=True)
+        if isinstance(error, OSError) and (isinstance(error, BrokenPipeError) or error.errno in (errno.EPIPE, errno.ENOSPC)):
+            try:
+                free = shutil.disk_usage(Path(path).parent if str(Path(path).parent) else ".").free
+            except OSError:
+                free = None
+            if error.errno == errno.ENOSPC or (free is not None and free < FULL_DISK_BYTES):
+                raise OSError(errno.ENOSPC, "No space left on device", str(path)) from None
+            raise OSError(errno.EPIPE, "the video encoder (ffmpeg) stopped: broken pipe", str(path)) from None
+        raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 class _Counted:
@@ -129,9 +170,11 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
             written.append(storage.write_npz(out / "trajectory.npz", **{g.mode: g.path for g in games}))
             written.append(draw_paths(out / "paths.png", games, labels))
     if video is not None:
-        from ...envs.render import write_chase_video
-        path, frames = write_chase_video(video, [(g.path, g.capture_time_s, g.mode) for g in games], labels=labels,
-                                         game=config.game, physics=config.physics, **(video_settings or {}))
+        from ...envs import render
+        with writing_video(video):
+            path, frames = render.write_chase_video(video, [(g.path, g.capture_time_s, g.mode) for g in games],
+                                                    labels=labels, game=config.game, physics=config.physics,
+                                                    **(video_settings or {}))
         written.append(Path(path))
         return {"labels": labels, "start": start, "games": games, "written": written, "video_frames": frames}
     return {"labels": labels, "start": start, "games": games, "written": written}
@@ -158,4 +201,4 @@ def draw_paths(path: Path, games: list[Game], labels) -> Path:
     return Path(path)
 
 
-__all__ = ["Game", "check_video_path", "draw_paths", "evaluate_pair", "play"]
+__all__ = ["Game", "check_video_path", "draw_paths", "evaluate_pair", "partial_video", "play", "writing_video"]

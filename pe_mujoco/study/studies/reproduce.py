@@ -135,11 +135,13 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:
-        from ...envs.render import write_chase_video
+        from ...envs import render
         seconds = video.pop("max_seconds", None) or 60.0
         name = f"qlbgfc_{config.mode}.mp4"
-        write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)], labels=("QLBGFC", "QLBGFC"),
-                          game=game, physics=config.physics, max_seconds=seconds, **video)
+        with play.writing_video(out / name):
+            render.write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)],
+                                     labels=("QLBGFC", "QLBGFC"), game=game, physics=config.physics, max_seconds=seconds,
+                                     **video)
         results["video"] = name
         log(f"wrote {out / name}")
     storage.write_json(out / "results.json", results)
