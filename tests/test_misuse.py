@@ -651,3 +651,13 @@ def test_a_video_that_fails_part_way_leaves_no_partial_file_and_one_line(tmp_pat
     assert len(lines) == 1 and message in lines[0], lines
     assert sorted(os.listdir(tmp_path)) == []                           # neither the video nor its partial file
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL            # the handler is gone with the video
+
+
+def test_a_truncated_checkpoint_is_one_line_without_a_resource_warning(tmp_path):
+    folder = Path(saved_run(tmp_path / "run", with_overrides(preset("quick"), TINY).to_dict()))
+    (folder / "checkpoint").mkdir()
+    whole = tmp_path / "whole.npz"
+    np.savez(whole, a=np.arange(1000))
+    (folder / "checkpoint" / "phase1.npz").write_bytes(whole.read_bytes()[:300])     # cut part way
+    assert_one_line_error(run_cli("reproduce", "--resume", "--no-video", "--quiet", "--out", str(folder)),
+                          "is not a readable .npz file")

@@ -159,8 +159,8 @@ def test_without_policies_the_learned_pairs_are_trained_once_in_kinematic_mode_a
     report = (out / "report.md").read_text()
     assert "trained once by this study in kinematic mode" in report and "| qlbgfc |" in report
     assert (out / "figures" / "heatmap_gap_pairs.png").stat().st_size > 1000     # every pair's gap side by side
-    # a rerun resumes: neither training nor the points run again
+    # a rerun with --resume continues: neither training nor the points run again
     stamps = {f: f.stat().st_mtime_ns for f in (out / "jobs").glob("*/result.json")}
     assert len(stamps) == 4                                             # two trainings, two points
-    assert main(argv) == 0
+    assert main([*argv, "--resume"]) == 0
     assert {f: f.stat().st_mtime_ns for f in stamps} == stamps

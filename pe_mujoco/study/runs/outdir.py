@@ -264,8 +264,9 @@ def check_resume(out, command: str) -> None:
     out = Path(out)
     kind = folder_kind(out) if out.is_dir() else None
     if kind is None:
-        raise NothingToResume(f"--resume: nothing to resume in {out} (no earlier `pe-mujoco {command}` run there); "
-                              "drop --resume to start one")
+        signature = next((name for name, of in _SIGNATURES if of == command), "results.json")
+        raise NothingToResume(f"--resume: nothing to resume in {out} (no earlier `pe-mujoco {command}` run there: no "
+                              f"{MARKER_NAME} nor {signature}); drop --resume to start one")
     if kind != command:
         raise ResumeMismatch(f"--resume: {out} holds the outputs of `pe-mujoco {kind}`, not of `pe-mujoco {command}`; "
                              f"resume it with `pe-mujoco {kind} --resume`, or choose another --out")
@@ -279,7 +280,8 @@ def door(out, command: str, *, settings=None, resume: bool | None = False, log=N
     resume=True it must hold an earlier run of `command` (:func:`check_resume`, before anything is
     created); the lock is taken for the duration; a fresh run (resume=False, or resume=None and the
     folder holds another subcommand's outputs) moves every earlier pe-mujoco output aside into
-    out/previous-<UTC time>/; resume=None continues a run of the same subcommand when there is one;
+    out/previous-<UTC time>/; resume=None (the studies' API default) otherwise continues what is
+    there (a run of the same subcommand, or job files of no known run);
     and the marker (out/pe-mujoco.json: the subcommand and its settings) is written."""
     out = check_folder(out)
     if resume:
@@ -288,7 +290,7 @@ def door(out, command: str, *, settings=None, resume: bool | None = False, log=N
         kind = folder_kind(out)
         if resume:
             check_resume(out, command)                  # again, under the lock
-        continuing = bool(resume) or (resume is None and kind == command)
+        continuing = bool(resume) or (resume is None and kind in (None, command))   # None: unless another's
         if not continuing:
             move_aside(out, ALL_OUTPUTS, log)
         if not continuing or not (out / MARKER_NAME).is_file():
