@@ -353,6 +353,10 @@ def test_a_full_disk_is_one_line_and_leaves_no_partial_file(full_disk):
     assert_one_line_error(result, "No space left on device")
     assert "disk is full" in result.stderr
     assert not (out / "play.json").exists() and not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    video = run_cli("play", "--max-plays", "600", "--video", str(full_disk / "game.mp4"), "--quiet")
+    if "RenderingUnavailable" not in video.stderr and "OpenGL" not in video.stderr:
+        assert_one_line_error(video, "No space left on device")              # not ffmpeg's broken pipe, 11 lines
+        assert not [p for p in full_disk.iterdir() if "game" in p.name]      # neither the video nor .game.partial.mp4
 
 
 # --- one run owns its --out --------------------------------------------------------------------------
@@ -625,19 +629,23 @@ VIDEO_CASES = [
     (BrokenPipeError(32, "Broken pipe"), 0, 2, "No space left on device"),         # ffmpeg on a full disk
     (OSError(28, "No space left on device"), 10**12, 2, "No space left on device"),
     (BrokenPipeError(32, "Broken pipe"), 10**12, 2, "the video encoder (ffmpeg) stopped: broken pipe"),
+    (OSError("[Errno 32] Broken pipe\n\nFFMPEG COMMAND:\nffmpeg -y ...\n\nFFMPEG STDERR OUTPUT:\n"), 0, 2,
+     "No space left on device"),                                                 # as imageio-ffmpeg raises it
     (KeyboardInterrupt(), 10**12, 130, "interrupted"),                              # Ctrl-C
     ("SIGTERM", 10**12, 130, "interrupted"),
 ]
 
 
 @pytest.mark.parametrize("stop, free, status, message", VIDEO_CASES)
-def test_a_video_that_fails_part_way_leaves_no_partial_file_and_one_line(tmp_path, monkeypatch, capsys, stop, free, status,
+def test_a_video_that_fails_part_way_leaves_no_partial_file_and_one_line(tmp_path, monkeypatch, capfd, stop, free, status,
                                                                           message):
     from pe_mujoco.envs import gl, render
     video = tmp_path / "game.mp4"
 
     def write_chase_video(path, *_args, **_kwargs):
         play_module.partial_video(path).write_bytes(b"\0" * 1000)     # frames written so far
+        for _ in range(11):                                              # the encoder's own lines, on fd 2
+            os.write(2, b"av_interleaved_write_frame(): Broken pipe\n")
         if stop == "SIGTERM":
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)
@@ -646,8 +654,9 @@ def test_a_video_that_fails_part_way_leaves_no_partial_file_and_one_line(tmp_pat
     monkeypatch.setattr(gl, "configure", lambda *_a: None)
     monkeypatch.setattr(render, "write_chase_video", write_chase_video)
     monkeypatch.setattr(shutil, "disk_usage", lambda _p: shutil._ntuple_diskusage(10**13, 10**13 - free, free))
+    capfd.readouterr()
     assert cli.main(["play", "--max-plays", "20", "--video", str(video), "--quiet"]) == status
-    lines = capsys.readouterr().err.strip().splitlines()
+    lines = capfd.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], lines
     assert sorted(os.listdir(tmp_path)) == []                           # neither the video nor its partial file
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL            # the handler is gone with the video

@@ -14,8 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import os
 import shutil
 import signal
+import sys
+import tempfile
 import threading
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -54,20 +57,37 @@ def writing_video(path):
         def stop(_signum, _frame):
             raise KeyboardInterrupt
         previous = signal.signal(signal.SIGTERM, stop)
+    # the encoder (ffmpeg) writes to this process's stderr: held back, and shown only if the video is written
+    sys.stderr.flush()
+    held, stderr = tempfile.TemporaryFile(), os.dup(2)
+    os.dup2(held.fileno(), 2)
+    written = False
     try:
         yield
+        written = True
     except BaseException as error:
         partial.unlink(missing_ok=True)
-        if isinstance(error, OSError) and (isinstance(error, BrokenPipeError) or error.errno in (errno.EPIPE, errno.ENOSPC)):
+        text = str(error)
+        broken = isinstance(error, BrokenPipeError) or "Broken pipe" in text or "No space left" in text
+        if isinstance(error, OSError) and (broken or error.errno in (errno.EPIPE, errno.ENOSPC)):
             try:
                 free = shutil.disk_usage(Path(path).parent if str(Path(path).parent) else ".").free
             except OSError:
                 free = None
-            if error.errno == errno.ENOSPC or (free is not None and free < FULL_DISK_BYTES):
+            if error.errno == errno.ENOSPC or "No space left" in text or (free is not None and free < FULL_DISK_BYTES):
                 raise OSError(errno.ENOSPC, "No space left on device", str(path)) from None
             raise OSError(errno.EPIPE, "the video encoder (ffmpeg) stopped: broken pipe", str(path)) from None
         raise
     finally:
+        sys.stderr.flush()
+        os.dup2(stderr, 2)
+        os.close(stderr)
+        if written:                                 # what the encoder said, as it would have been shown
+            held.seek(0)
+            data = held.read()
+            if data:
+                os.write(2, data)
+        held.close()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
