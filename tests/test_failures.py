@@ -279,3 +279,16 @@ def test_compare_reading_says_how_many_games_failed_and_leads_with_most_failing(
     lines = reading(results)
     assert "100% of the 3 games played to an outcome (22 of 25 failed)" in lines[0]
     assert failure_lead(results)[0].startswith("- **Most games failed**: 132 of the 150 evaluation games failed")
+
+
+@pytest.mark.parametrize("outcomes, lead", [
+    ((["captured", "escaped"], ["captured", "captured"]), None),
+    ((["captured", "escaped"], ["failed", "captured"]), "1 of the 4 games failed"),
+    ((["failed", "escaped"], ["failed", "failed"]), "**Most games failed**: 3 of the 4 games failed"),
+])
+def test_a_regimes_report_leads_with_its_failed_games(outcomes, lead):
+    from pe_mujoco.study.reports.regimes import failure_lead
+    pair = {"kinematic": {"outcomes": outcomes[0]}, "physics": {"outcomes": outcomes[1], "failed": outcomes[1].count("failed")},
+            "gap": {"path_gap_m": None}}
+    lines = failure_lead({"points": [{"pairs": {"classical": pair}}]})
+    assert (lines == []) if lead is None else lines[0].startswith(lead)

@@ -231,6 +231,19 @@ def _policies_sentence(study: dict) -> str:
             f"(trained on the run's own game).")
 
 
+def failure_lead(study: dict) -> list[str]:
+    """When games failed: how many of the study's games, first ("Most games failed" when more than half)."""
+    entries = [mode for point in study["points"] for pair in point["pairs"].values()
+               for key, mode in pair.items() if key != "gap" and isinstance(mode, dict) and "outcomes" in mode]
+    games = sum(len(e["outcomes"]) for e in entries)
+    failed = sum(e["outcomes"].count("failed") for e in entries)
+    if not failed:
+        return []
+    most = "**Most games failed**: " if 2 * failed > games else ""
+    return [f"{most}{failed} of the {games} games failed (diverged physics) and are not results: every rate, time "
+            "and gap here is over the games that did not fail.", ""]
+
+
 def report_markdown(study: dict, figures: list[str] | None = None) -> str:
     points = study["points"]
     pairs = list(points[0]["pairs"]) if points else []
@@ -240,7 +253,7 @@ def report_markdown(study: dict, figures: list[str] | None = None) -> str:
              f"the jobs took {study.get('job_time_s', study['wall_time_s']):.0f} s of compute "
              f"({study['wall_time_s']:.0f} s wall clock for this call, finished jobs resumed)."
              + (f" Every point also has {', '.join(f'`{k}` = {v}' for k, v in study['base'].items())}." if study.get("base") else ""),
-             "", _policies_sentence(study), "",
+             "", *failure_lead(study), _policies_sentence(study), "",
              "The ideal model (eq. 1) turns each car on the circle R / tan u at its speed v. That needs a lateral "
              "acceleration a = v² tan u / R; tyre friction can give at most μg, so a car whose ideal circle needs "
              "more cannot follow it and slides onto a circle of at least v² / (μg) (Coulomb). A steering-rate limit "
@@ -290,4 +303,4 @@ def report_markdown(study: dict, figures: list[str] | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["NO_POLICIES", "draw", "point_reading", "report_markdown"]
+__all__ = ["NO_POLICIES", "draw", "failure_lead", "point_reading", "report_markdown"]
