@@ -670,3 +670,25 @@ def test_a_truncated_checkpoint_is_one_line_without_a_resource_warning(tmp_path)
     (folder / "checkpoint" / "phase1.npz").write_bytes(whole.read_bytes()[:300])     # cut part way
     assert_one_line_error(run_cli("reproduce", "--resume", "--no-video", "--quiet", "--out", str(folder)),
                           "is not a readable .npz file")
+
+
+# (argv, the line expected) on a machine of 1 GiB: each batch must fit in half of it, estimated before any work
+MEMORY_CASES = [
+    (["reproduce", "--no-video", "--set", "stage2.population=200000"], "stage2.population = 200,000 (a batch of 200,000 games)"),
+    (["reproduce", "--no-video", "--mode", "physics", "--set", "reward_ga.population=3000"], "reward_ga.population = 3,000"),
+    (["reproduce", "--no-video", "--set", "stage1.candidates=300", "--set", "stage1.population=300"],
+     "stage1.candidates = 300 and validation_starts = 20 (a batch of 1,800,000 games)"),
+    (["compare", "--set", "stage2.population=3000"], "stage2.population = 3,000"),          # compare plays physics too
+    (["regimes", "--policies", "none", "--starts", "20000"], "--starts 20,000 (600 periods each)"),
+]
+
+
+@pytest.mark.parametrize("argv, message", MEMORY_CASES)
+def test_a_batch_beyond_the_memory_is_refused_before_any_work(tmp_path, monkeypatch, capsys, guarded, argv, message):
+    from pe_mujoco.study.runs import validation
+    monkeypatch.setattr(validation, "memory_bytes", lambda: 2**30)
+    out = tmp_path / "out"
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "GiB (half the memory) allowed here" in lines[0], lines
+    assert not out.exists()
