@@ -80,7 +80,7 @@ from pe_mujoco.study.runs import validation  # noqa: E402
     ({"game.pursuer_start": ["a", 0, 0]}, "list of 3 numbers"),
     ({"stage2.population": 8.5}, "must be an integer"),
     ({"physics.collide_cars": "yes"}, "true or false"),
-    ({"scale": 3}, "must be a string"),
+    ({"scale": 3}, "--set scale=... is refused: scale has its own option"),      # issue 26: not through --set
     ({"game": {"pursuer_speed": 2}}, "is a section"),
     ({"nothing.here": 1}, "unknown parameter"),
 ])
