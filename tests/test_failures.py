@@ -292,3 +292,15 @@ def test_a_regimes_report_leads_with_its_failed_games(outcomes, lead):
             "gap": {"path_gap_m": None}}
     lines = failure_lead({"points": [{"pairs": {"classical": pair}}]})
     assert (lines == []) if lead is None else lines[0].startswith(lead)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_an_overflowing_kinematic_start_fails_on_the_compiled_path_too(fused):
+    from pe_mujoco.control.policies import FuzzyPolicy
+    config = GameConfig()
+    params = np.concatenate([np.zeros(6), np.full(6, 0.5), np.zeros(9)])
+    game = BatchedGame(config, 2, "kinematic")
+    rollout = play_games(game, FuzzyPolicy(PURSUER, params, config), FuzzyPolicy(EVADER, params, config),
+                         np.array([[1e154, 0.0], [6.0, 7.0]]), 50, fused=fused)
+    assert rollout.outcomes()[0] == "failed" and rollout.failure_reason[0]
+    assert rollout.outcomes()[1] != "failed"                     # the other game plays on

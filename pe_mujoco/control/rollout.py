@@ -69,6 +69,8 @@ def _fused_fuzzy_games(game: BatchedGame, pursuer: FuzzyPolicy, evader: FuzzyPol
                        max_plays: int) -> Rollout:
     """The B games as one compiled call from the game's reset; the end state goes back through the game."""
     game.reset(evader_starts, max_plays=max_plays)            # validates the starts and max_plays
+    if np.asarray(getattr(game.simulator, "failed", False)).any():    # a start beyond kinematic.FAR: the plain loop
+        return play_games(game, pursuer, evader, evader_starts, max_plays, fused=False)   # records it as a failure
     poses = game.simulator.poses.copy()
     b = game.batch_size
     params = [np.ascontiguousarray(np.broadcast_to(policy.params, (b, policy.params.shape[-1])))
