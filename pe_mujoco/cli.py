@@ -165,6 +165,10 @@ def cmd_reproduce(args) -> int:
           f"{tech.qlbgfc_wall_s(times):.1f} s, "
           f"reward-based GA in {times['reward_ga']:.1f} s; "
           f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
+    if failures:                            # a failed game is not a result: say so in the exit status too (as play)
+        print(f"pe-mujoco reproduce: {len(failures)} evaluation game(s) failed ({', '.join(sorted(failures))}): "
+              "not results; exit status 1", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -183,7 +187,7 @@ def _reproduce_video(args) -> dict | None:
 
 def _reproduce_seeds(args) -> int:
     """reproduce --seeds K: seeds 0 ... K-1 as jobs (pe_mujoco.study.studies.seeds), then the summary."""
-    from .study.reports.seeds import headline
+    from .study.reports.seeds import failure_lead, headline
     from .study.runs.validation import check_jobs, check_seeds
     from .study.studies import seeds
     check_seeds(args.seeds)
@@ -202,9 +206,9 @@ def _reproduce_seeds(args) -> int:
                         backend=args.backend or "local", address=args.address, workers=args.jobs, video=video,
                         quiet=args.quiet, log=_log(args), resume=args.resume)
     print(f"reproduce ({summary['mode']}, {summary['scale']}, {len(summary['seeds'])} seeds): "
-          + headline(summary)[0].lstrip("- ").replace("**", "")
+          + " ".join(line.lstrip("- ").replace("**", "") for line in headline(summary)[:1 + bool(failure_lead(summary))])
           + f" Summary: {Path(args.out) / 'summary.md'}")
-    return 0
+    return 1 if failure_lead(summary) else 0    # failed games: results written, but not all of them are results
 
 
 # --- play -----------------------------------------------------------------------------------------
@@ -232,7 +236,7 @@ def cmd_play(args) -> int:
     from .study.studies import play
     validation.check_plays("--max-plays", args.max_plays)
     validation.check_start(args.start)
-    if args.out:
+    if args.out is not None:
         outdir.check_folder(args.out)
     video = None
     if args.video:
@@ -246,13 +250,13 @@ def cmd_play(args) -> int:
         return _play_live(args, config)
     played = play.play(config, args.pursuer, args.evader, start=args.start,
                        modes=["kinematic", "physics"] if args.compare_modes else None,
-                       out=Path(args.out) if args.out else None, video=args.video, video_settings=video,
+                       out=Path(args.out) if args.out is not None else None, video=args.video, video_settings=video,
                        quiet=args.quiet)
     labels, games = played["labels"], played["games"]
     for game in games:
         print(f"{labels[0]} vs {labels[1]} from {played['start']} ({game.mode}): {game.outcome}")
     failed = any(game.failure for game in games)
-    if args.out:
+    if args.out is not None:
         out = Path(args.out)
         print(f"wrote {out / 'paths.png'}, {out / 'trajectory.npz'}, {out / 'play.json'}")
     if args.video:
@@ -328,7 +332,7 @@ def _log_estimate(log, resume: bool):
 
 def cmd_compare(args) -> int:
     from .core.config import preset
-    from .study.reports.compare import reading
+    from .study.reports.compare import failure_lead, reading
     from .study.studies.compare import run
     if args.seed is not None:
         raise ConfigError(f"{args.command} has no --seed: --seeds N runs seeds 0..N-1 (got --seed {args.seed})")
@@ -352,10 +356,11 @@ def cmd_compare(args) -> int:
                   backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
                   overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume,
                   before_jobs=None if args.quiet else _log_estimate(_log(args), args.resume))
+    lead = failure_lead(results)
     print(f"{args.command} ({args.backend}, {args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
-          f"{', '.join(args.modes)}): " + " ".join(line.lstrip("- ") for line in reading(results)[:2])
+          f"{', '.join(args.modes)}): " + " ".join(line.lstrip("- ").replace("**", "") for line in (lead + reading(results))[:2])
           + f" Results: {Path(args.out) / 'results.json'}, report: {Path(args.out) / 'report.md'}")
-    return 0
+    return 1 if lead else 0                 # failed games: results written, but not all of them are results
 
 
 subcommand("compare", "train every technique in each mode over seeds; evaluate in each; statistics (local or Ray)",
@@ -380,6 +385,8 @@ def _bench_arguments(parser) -> None:
 @subcommand("bench", "time each learning stage against the paper's, and the fast paths as ratios",
             "pe-mujoco bench --scale paper", "pe-mujoco bench --first-run --scale quick", arguments=_bench_arguments)
 def cmd_bench(args) -> int:
+    if "out" in _given(args) and not args.first_run:
+        raise ConfigError("bench writes no files (it prints its table): drop --out")
     if args.first_run:
         return _bench_first_run(args)
     from .envs import gl
@@ -426,21 +433,22 @@ def cmd_models(args) -> int:
     from .study.studies import fidelity
     if not isinstance(args.rounds, int) or not 1 <= args.rounds <= 100:
         raise ConfigError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
-    out = outdir.check_folder(args.out) if args.out else None
+    out = outdir.check_folder(args.out) if args.out is not None else None
     table = fidelity.model_table(rounds=args.rounds, log=_log(args))
     text = table_markdown(table)
     print(text, end="")
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         import dataclasses
 
         import mujoco
 
         from .core.config import GameConfig
-        storage.write_json(out / "results.json", {**table, "rounds": args.rounds, "game": dataclasses.asdict(GameConfig()),
-                                                  "mujoco": mujoco.__version__, "machine": platform.platform(),
-                                                  "cpu_count": os.cpu_count()})
-        storage.write_text(out / "table.md", text)
+        with outdir.door(out, "models", settings={"rounds": args.rounds}, resume=False, log=_log(args)):
+            storage.write_json(out / "results.json", {**table, "rounds": args.rounds,
+                                                      "game": dataclasses.asdict(GameConfig()),
+                                                      "mujoco": mujoco.__version__, "machine": platform.platform(),
+                                                      "cpu_count": os.cpu_count()})
+            storage.write_text(out / "table.md", text)
         print(f"models: {out / 'results.json'}, {out / 'table.md'}")
     return 0
 
@@ -468,6 +476,9 @@ def _regimes_arguments(parser) -> None:
     parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
     parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     parser.add_argument("--jobs", type=int, default=None, help="grid points at once on the local backend (default: all cores)")
+    parser.add_argument("--resume", action="store_true",
+                        help="keep the finished grid points in --out and run only the rest (same settings); without it "
+                             "the earlier outputs in --out are moved aside")
 
 
 def cmd_regimes(args) -> int:
@@ -476,11 +487,12 @@ def cmd_regimes(args) -> int:
     from .study.studies.regimes import run
     if "mode" in _given(args):
         raise ConfigError("regimes plays every grid point in both modes (and trains in kinematic mode): drop --mode")
+    job_runner.check_backend(args.backend, args.address)
     submit = job_runner.submitter(args.backend, args.address, quiet=args.quiet)
     try:
         study = run(Path(args.out), grid=dict(args.grid) or None, policies=args.policies, preset=args.preset,
                     starts=args.starts, horizon_s=args.horizon, workers=args.jobs, quiet=args.quiet, submit=submit,
-                    base=dict(args.overrides), seed=args.seed, log=_log(args))
+                    base=dict(args.overrides), seed=args.seed, log=_log(args), resume=args.resume)
     finally:
         job_runner.shutdown(args.backend, args.address)
     for point in study["points"]:
@@ -560,7 +572,11 @@ def main(argv: list[str] | None = None) -> int:
     args.given = _given_options(argv)
     warnings.simplefilter("default")
     warnings.filterwarnings("ignore", category=DeprecationWarning)      # for developers, not a user's error line
+    warnings.filterwarnings("ignore", category=ResourceWarning)        # e.g. a file a refused checkpoint left open
     try:
+        if getattr(args, "out", None) is not None and not str(args.out).strip():
+            from .study.runs.outdir import check_folder
+            check_folder(args.out)                  # --out "": one line, never the current folder
         return SUBCOMMANDS[args.command].run(args)
     except USER_ERRORS as error:
         if os.environ.get("PE_MUJOCO_DEBUG"):

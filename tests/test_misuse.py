@@ -3,6 +3,7 @@ one line on stderr and exit status 2, found before any work; one run owns its --
 fingerprints to resume by, earlier outputs moved aside); pool workers die with their parent."""
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -85,6 +86,19 @@ def probes(tmp: Path):
     good_config = preset("quick", seed=3).to_dict()
     p = policy_files(tmp)
     out = str(tmp / "out")
+    reproduced = saved_run(tmp / "reproduced", good_config)                 # a finished reproduce run's folder
+    (tmp / "reproduced" / "results.json").write_text("{}")
+    (tmp / "reproduced" / "policies").mkdir()
+    (tmp / "compared").mkdir()
+    (tmp / "compared" / "study.json").write_text("{}")
+    compared = str(tmp / "compared")
+    (tmp / "empty").mkdir()
+    dangling, looped = str(tmp / "dangling"), str(tmp / "loop")
+    os.symlink(tmp / "nowhere", dangling)
+    os.symlink(looped, looped)
+    os.symlink(tmp / "nowhere.mp4", dangling + ".mp4")
+    fifo = str(tmp / "fifo.json")
+    os.mkfifo(fifo)
     return [
         (["reproduce", "--out", str(tmp / "a_file"), "--no-video"], "is a file, not a folder"),
         (["reproduce", "--out", str(tmp / "a_file" / "sub"), "--no-video"], "is a file, not a folder"),
@@ -150,6 +164,48 @@ def probes(tmp: Path):
         (["play", "--evader", p["table_qlambda_string"]], '"qlambda" must be an object'),
         (["play", "--evader", p["table_qlambda_extra"]], "unknown qlambda parameter(s) ['bogus']"),
         (["play", "--evader", p["table_nan"]], "must hold finite numbers"),
+        # issue 26: every subcommand through the same door; --resume of another subcommand's folder, or of nothing
+        (["compare", "--resume", "--out", reproduced], "holds the outputs of `pe-mujoco reproduce`, not of `pe-mujoco compare`"),
+        (["sweep", "--resume", "--out", reproduced], "holds the outputs of `pe-mujoco reproduce`"),
+        (["compare", "--resume", "--out", str(tmp / "empty")], "nothing to resume"),
+        (["reproduce", "--resume", "--no-video", "--out", compared], "holds the outputs of `pe-mujoco compare`"),
+        (["reproduce", "--resume", "--no-video", "--seeds", "2", "--out", reproduced],
+         "holds the outputs of `pe-mujoco reproduce`, not of `pe-mujoco reproduce --seeds`"),
+        (["regimes", "--resume", "--policies", "none", "--out", reproduced], "holds the outputs of `pe-mujoco reproduce`"),
+        (["regimes", "--resume", "--policies", "none", "--out", str(tmp / "empty")], "nothing to resume"),
+        # validation before the folder is touched, naming the user's option
+        (["reproduce", "--out", out, "--mode", "physics", "--set", "physics.timestep=0.03"], "physics.timestep must divide"),
+        (["compare", "--out", out, "--set", "physics.timestep=0.03"], "physics.timestep must divide"),
+        (["reproduce", "--out", out, "--set", "physics.solver_iterations=99999999999"],
+         "physics.solver_iterations must be an integer in [1, 100000]"),
+        (["regimes", "--out", out, "--policies", "none", "--set", "physics.solver_iterations=99999999999"],
+         "physics.solver_iterations must be"),
+        (["reproduce", "--out", out, "--set", "stage2.population=100000000000"], "stage2.population must be an integer in [2, "),
+        (["compare", "--out", out, "--set", "reward_ga.population=100000000000"], "reward_ga.population must be"),
+        (["regimes", "--out", out, "--set", "stage2.population=100000000000"], "stage2.population must be"),
+        (["regimes", "--out", out, "--policies", "none", "--starts", "100000000"], "--starts must be an integer in [1, 100000]"),
+        (["regimes", "--out", out, "--policies", "none", "--starts", "0"], "--starts must be an integer in [1, "),
+        (["regimes", "--out", out, "--policies", "none", "--horizon", "0"], "--horizon must be a finite number in (0, "),
+        (["regimes", "--out", out, "--policies", "none", "--jobs", "1000"], "--jobs must be an integer in [1, "),
+        (["regimes", "--out", out, "--policies", reproduced + "/policies", "--out", reproduced],
+         "is inside --out"),
+        (["reproduce", "--out", out, "--set", "game.eval_evader_start=[1e154, 0]"],
+         "game.eval_evader_start must be a finite number in [-1e+06, 1e+06]"),
+        # --set refuses the top-level fields, pointing at their own options
+        (["reproduce", "--out", out, "--set", "scale=paper"], "--set scale=... is refused: scale has its own option, --scale"),
+        (["reproduce", "--out", out, "--seeds", "2", "--set", "seed=5"], "--set seed=... is refused"),
+        (["compare", "--out", out, "--set", "seed=3"], "--set seed=... is refused"),
+        (["reproduce", "--out", out, "--set", "mode=physics"], "--set mode=... is refused: mode has its own option, --mode"),
+        (["regimes", "--out", out, "--policies", "none", "--set", "seed=3"], "--set seed=... is refused"),
+        # one line, the right one
+        (["reproduce", "--out", "", "--no-video"], "--out is empty"),
+        (["play", "--out", ""], "--out is empty"),
+        (["bench", "--out", str(tmp / "bench.txt")], "bench writes no files (it prints its table): drop --out"),
+        (["reproduce", "--out", dangling, "--no-video"], "is a symbolic link to nothing"),
+        (["play", "--out", looped], "is a symbolic link to nothing"),
+        (["play", "--video", dangling + ".mp4"], "is a symbolic link to nothing"),
+        (["play", "--pursuer", str(tmp / "empty")], "is a folder, not a policy file"),
+        (["play", "--pursuer", fifo], "is not a regular file"),
     ]
 
 
@@ -297,6 +353,10 @@ def test_a_full_disk_is_one_line_and_leaves_no_partial_file(full_disk):
     assert_one_line_error(result, "No space left on device")
     assert "disk is full" in result.stderr
     assert not (out / "play.json").exists() and not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+    video = run_cli("play", "--max-plays", "600", "--video", str(full_disk / "game.mp4"), "--quiet")
+    if "RenderingUnavailable" not in video.stderr and "OpenGL" not in video.stderr:
+        assert_one_line_error(video, "No space left on device")              # not ffmpeg's broken pipe, 11 lines
+        assert not [p for p in full_disk.iterdir() if "game" in p.name]      # neither the video nor .game.partial.mp4
 
 
 # --- one run owns its --out --------------------------------------------------------------------------
@@ -470,3 +530,165 @@ def test_killing_compare_kills_its_pool_workers(tmp_path):
     assert len(results) < 2                                       # killed part way: at most one job recorded
     for path in results:
         json.loads(path.read_text())                              # and whatever was recorded is whole
+
+
+# --- issue 26: one door into every output folder ------------------------------------------------------
+EARLIER = {   # what each subcommand leaves in a finished folder (the files that tell it apart, and its results)
+    "reproduce": {"config.json": "{}", "results.json": '{"mode": "kinematic"}', "report.md": "reproduce", "policies/p.json": "{}"},
+    "reproduce --seeds": {"seeds.json": "{}", "summary.md": "seeds", "seed_0/results.json": "{}"},
+    "compare": {"study.json": "{}", "results.json": "{}", "report.md": "compare", "jobs/train_x/result.json": "{}"},
+    "regimes": {"results.json": '{"grid": {}}', "report.md": "regimes", "policies/p.json": "{}"},
+    "models": {"results.json": "{}", "table.md": "models"},
+    "play": {"play.json": "{}", "paths.png": "png", "trajectory.npz": "npz"},
+}
+
+
+def earlier_run(folder: Path, kind: str, marker: bool) -> Path:
+    for name, text in EARLIER[kind].items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
+        (folder / name).write_text(text)
+    (folder / "notes.txt").write_text("mine")
+    if marker:
+        (folder / outdir.MARKER_NAME).write_text(json.dumps({"command": kind, "settings": {}}))
+    return folder
+
+
+# (earlier run in the folder, with its marker?, the subcommand entering, resume, expected: "moved", "kept" or an error)
+DOOR_CASES = [
+    ("reproduce", False, "regimes", None, "moved"),          # regimes into a finished reproduce run: results moved aside
+    ("reproduce", True, "models", False, "moved"),           # models likewise
+    ("reproduce", False, "play", False, "moved"),
+    ("compare", False, "reproduce", False, "moved"),
+    ("reproduce", True, "compare", None, "moved"),           # the API's "continue if any" continues only a compare
+    ("regimes", False, "regimes", None, "kept"),             # regimes' API default continues its own study
+    ("compare", True, "compare", True, "kept"),
+    ("reproduce", False, "reproduce", True, "kept"),
+    ("reproduce --seeds", False, "reproduce --seeds", True, "kept"),
+    ("reproduce", False, "compare", True, "holds the outputs of `pe-mujoco reproduce`, not of `pe-mujoco compare`"),
+    ("compare", False, "reproduce", True, "holds the outputs of `pe-mujoco compare`, not of `pe-mujoco reproduce`"),
+    ("play", True, "regimes", True, "holds the outputs of `pe-mujoco play`"),
+    ("reproduce", False, "reproduce --seeds", True, "not of `pe-mujoco reproduce --seeds`"),
+    (None, False, "compare", True, "nothing to resume"),
+    (None, False, "regimes", True, "nothing to resume"),
+]
+
+
+@pytest.mark.parametrize("earlier, marker, command, resume, expected", DOOR_CASES)
+def test_every_subcommand_enters_its_folder_through_the_same_door(tmp_path, earlier, marker, command, resume, expected):
+    out = tmp_path / "out"
+    out.mkdir()
+    if earlier:
+        earlier_run(out, earlier, marker)
+    before = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    if expected not in ("moved", "kept"):
+        with pytest.raises((outdir.ResumeMismatch, outdir.NothingToResume), match=re.escape(expected)):
+            with outdir.door(out, command, settings={"x": 1}, resume=resume):
+                raise AssertionError("entered")
+        assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == before      # nothing moved, nothing written
+        return
+    with outdir.door(out, command, settings={"x": 1}, resume=resume):
+        assert json.loads((out / outdir.LOCK_NAME).read_text())["command"] == command
+    previous = [p for p in out.iterdir() if p.name.startswith("previous-")]
+    if expected == "moved":
+        assert len(previous) == 1
+        for name, text in EARLIER[earlier].items():                  # the earlier run whole, in previous-*
+            assert (previous[0] / name).read_text() == text and not (out / name).exists()
+        assert json.loads((out / outdir.MARKER_NAME).read_text()) == {
+            "command": command, "settings": {"x": 1}, "started": json.loads((out / outdir.MARKER_NAME).read_text())["started"]}
+    else:
+        assert previous == []
+        for name, text in EARLIER[earlier].items():
+            assert (out / name).read_text() == text
+        assert json.loads((out / outdir.MARKER_NAME).read_text())["command"] == command
+    assert (out / "notes.txt").read_text() == "mine"                # not a pe-mujoco output: left alone
+    assert outdir.folder_kind(out) == command
+
+
+@pytest.mark.parametrize("command", ["regimes", "models", "play", "reproduce", "compare"])
+def test_no_subcommand_enters_a_folder_another_run_holds(tmp_path, command):
+    out = earlier_run(tmp_path, "reproduce", False)
+    with outdir.owned(out, "reproduce"):
+        with pytest.raises(outdir.OutputFolderError, match="is in use by another run"):
+            with outdir.door(out, command, resume=None):
+                raise AssertionError("entered")
+    assert (out / "results.json").read_text() == EARLIER["reproduce"]["results.json"]
+
+
+def test_play_into_a_finished_reproduce_folder_moves_its_results_aside(tmp_path, capsys):
+    out = earlier_run(tmp_path / "run", "reproduce", False)
+    assert cli.main(["play", "--max-plays", "30", "--out", str(out), "--quiet"]) == 0
+    previous = [p for p in out.iterdir() if p.name.startswith("previous-")]
+    assert len(previous) == 1 and (previous[0] / "results.json").read_text() == EARLIER["reproduce"]["results.json"]
+    assert (previous[0] / "policies" / "p.json").is_file() and not (out / "results.json").exists()
+    assert json.loads((out / outdir.MARKER_NAME).read_text())["command"] == "play"
+    assert (out / "play.json").is_file()
+
+
+# (what stops the video write, the free space then, exit status, the one line expected on stderr)
+VIDEO_CASES = [
+    (BrokenPipeError(32, "Broken pipe"), 0, 2, "No space left on device"),         # ffmpeg on a full disk
+    (OSError(28, "No space left on device"), 10**12, 2, "No space left on device"),
+    (BrokenPipeError(32, "Broken pipe"), 10**12, 2, "the video encoder (ffmpeg) stopped: broken pipe"),
+    (OSError("[Errno 32] Broken pipe\n\nFFMPEG COMMAND:\nffmpeg -y ...\n\nFFMPEG STDERR OUTPUT:\n"), 0, 2,
+     "No space left on device"),                                                 # as imageio-ffmpeg raises it
+    (KeyboardInterrupt(), 10**12, 130, "interrupted"),                              # Ctrl-C
+    ("SIGTERM", 10**12, 130, "interrupted"),
+]
+
+
+@pytest.mark.parametrize("stop, free, status, message", VIDEO_CASES)
+def test_a_video_that_fails_part_way_leaves_no_partial_file_and_one_line(tmp_path, monkeypatch, capfd, stop, free, status,
+                                                                          message):
+    from pe_mujoco.envs import gl, render
+    video = tmp_path / "game.mp4"
+
+    def write_chase_video(path, *_args, **_kwargs):
+        play_module.partial_video(path).write_bytes(b"\0" * 1000)     # frames written so far
+        for _ in range(11):                                              # the encoder's own lines, on fd 2
+            os.write(2, b"av_interleaved_write_frame(): Broken pipe\n")
+        if stop == "SIGTERM":
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+            raise AssertionError("SIGTERM did not stop the video")
+        raise stop
+    monkeypatch.setattr(gl, "configure", lambda *_a: None)
+    monkeypatch.setattr(render, "write_chase_video", write_chase_video)
+    monkeypatch.setattr(shutil, "disk_usage", lambda _p: shutil._ntuple_diskusage(10**13, 10**13 - free, free))
+    capfd.readouterr()
+    assert cli.main(["play", "--max-plays", "20", "--video", str(video), "--quiet"]) == status
+    lines = capfd.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], lines
+    assert sorted(os.listdir(tmp_path)) == []                           # neither the video nor its partial file
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL            # the handler is gone with the video
+
+
+def test_a_truncated_checkpoint_is_one_line_without_a_resource_warning(tmp_path):
+    folder = Path(saved_run(tmp_path / "run", with_overrides(preset("quick"), TINY).to_dict()))
+    (folder / "checkpoint").mkdir()
+    whole = tmp_path / "whole.npz"
+    np.savez(whole, a=np.arange(1000))
+    (folder / "checkpoint" / "phase1.npz").write_bytes(whole.read_bytes()[:300])     # cut part way
+    assert_one_line_error(run_cli("reproduce", "--resume", "--no-video", "--quiet", "--out", str(folder)),
+                          "is not a readable .npz file")
+
+
+# (argv, the line expected) on a machine of 1 GiB: each batch must fit in half of it, estimated before any work
+MEMORY_CASES = [
+    (["reproduce", "--no-video", "--set", "stage2.population=200000"], "stage2.population = 200,000 (a batch of 200,000 games)"),
+    (["reproduce", "--no-video", "--mode", "physics", "--set", "reward_ga.population=3000"], "reward_ga.population = 3,000"),
+    (["reproduce", "--no-video", "--set", "stage1.candidates=300", "--set", "stage1.population=300"],
+     "stage1.candidates = 300 and validation_starts = 20 (a batch of 1,800,000 games)"),
+    (["compare", "--set", "stage2.population=3000"], "stage2.population = 3,000"),          # compare plays physics too
+    (["regimes", "--policies", "none", "--starts", "20000"], "--starts 20,000 (600 periods each)"),
+]
+
+
+@pytest.mark.parametrize("argv, message", MEMORY_CASES)
+def test_a_batch_beyond_the_memory_is_refused_before_any_work(tmp_path, monkeypatch, capsys, guarded, argv, message):
+    from pe_mujoco.study.runs import validation
+    monkeypatch.setattr(validation, "memory_bytes", lambda: 2**30)
+    out = tmp_path / "out"
+    assert cli.main([*argv, "--out", str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "GiB (half the memory) allowed here" in lines[0], lines
+    assert not out.exists()

@@ -13,12 +13,21 @@ count never changes results). Checkpoints (see :mod:`pe_mujoco.study.pipeline.dr
 compare's jobs (see :mod:`pe_mujoco.study.runs.jobs`) carry one; `--resume` refuses any that does not
 match, and a resume whose flags differ from the saved configuration is refused naming the flags.
 
-A rerun without --resume: the earlier outputs are MOVED ASIDE into `out/previous-<UTC time>/`
-(only the files and folders that command writes, listed in REPRODUCE_OUTPUTS / COMPARE_OUTPUTS;
-anything else in the folder is left alone), after every argument has been validated and the
-lock is held. Nothing is deleted; remove the previous-* folders yourself when you no longer
-need them. So an interrupted fresh run never leaves an old, complete-looking results.json
-beside its new config.json.
+The door. Every subcommand that writes a folder (reproduce, reproduce --seeds, compare/sweep,
+regimes, models, play) enters it through :func:`door`, after every argument has been validated:
+the lock; with --resume, a check that the folder holds an earlier run of the same subcommand
+(:func:`check_resume`: another subcommand's folder, or one with nothing to resume, is refused in
+one line, before anything is created); the move-aside of a fresh run; and the marker
+`out/pe-mujoco.json` naming the subcommand and its settings (:func:`folder_kind` also recognises
+folders of earlier releases by the file only one subcommand writes).
+
+A rerun without --resume: the earlier outputs are MOVED ASIDE into `out/previous-<UTC time>/`:
+every file and folder any pe-mujoco subcommand writes (ALL_OUTPUTS, from each subcommand's
+list in OUTPUTS), whichever subcommand wrote them, so one folder holds one run's results;
+anything else in the folder is left alone. Nothing is deleted; remove the previous-* folders
+yourself when you no longer need them. So an interrupted fresh run never leaves an old,
+complete-looking results.json beside its new config.json, and `regimes` run into a `reproduce`
+folder never overwrites its results.
 """
 from __future__ import annotations
 
@@ -39,8 +48,20 @@ from .checkpoint import fingerprint
 LOCK_NAME = ".pe-mujoco.lock"
 PREVIOUS_PREFIX = "previous-"
 REPRODUCE_OUTPUTS = ("config.json", "results.json", "report.md", "tables.md", "figures", "policies", "history",
-                     "trajectories.npz", "checkpoint", "qlbgfc_*.mp4")
+                     "trajectories.npz", "checkpoint", "qlbgfc_*.mp4", "heldout.json")
 COMPARE_OUTPUTS = ("study.json", "results.json", "report.md", "paths.npz", "figures", "jobs")
+SEEDS_OUTPUTS = ("seeds.json", "summary.json", "summary.md", "seed_*", "jobs")
+REGIMES_OUTPUTS = ("results.json", "report.md", "figures", "policies", "jobs")
+MODELS_OUTPUTS = ("results.json", "table.md")
+PLAY_OUTPUTS = ("play.json", "trajectory.npz", "paths.png")
+MARKER_NAME = "pe-mujoco.json"            # which subcommand wrote the folder, and under which settings
+OUTPUTS = {"reproduce": REPRODUCE_OUTPUTS, "reproduce --seeds": SEEDS_OUTPUTS, "compare": COMPARE_OUTPUTS,
+           "regimes": REGIMES_OUTPUTS, "models": MODELS_OUTPUTS, "play": PLAY_OUTPUTS}
+# a fresh run moves aside what ANY subcommand writes (one folder holds one run's results)
+ALL_OUTPUTS = tuple(dict.fromkeys([MARKER_NAME, *(name for names in OUTPUTS.values() for name in names)]))
+# folders written before the marker existed: the file that tells which subcommand wrote them, in order
+_SIGNATURES = (("seeds.json", "reproduce --seeds"), ("study.json", "compare"), ("config.json", "reproduce"),
+               ("play.json", "play"), ("table.md", "models"))
 
 
 class OutputFolderError(UserError, ValueError):
@@ -48,14 +69,23 @@ class OutputFolderError(UserError, ValueError):
 
 
 class ResumeMismatch(UserError, ValueError):
-    """--resume was asked to continue outputs made under another configuration."""
+    """--resume was asked to continue outputs made under another configuration, or by another subcommand."""
+
+
+class NothingToResume(UserError, FileNotFoundError):
+    """--resume was asked to continue a folder that holds no earlier run."""
 
 
 # --- the output folder ------------------------------------------------------------------------------
 def check_folder(out, flag: str = "--out") -> Path:
     """`out` is a folder this process can write in, or can be created: else OutputFolderError.
     Creates nothing."""
+    if out is None or not str(out).strip():
+        raise OutputFolderError(f"{flag} is empty: name a folder (for example {flag} runs/mine)")
     out = Path(out)
+    if out.is_symlink() and not out.exists():
+        raise OutputFolderError(f"{flag} {out} is a symbolic link to nothing (dangling, or a loop): remove it or "
+                                f"choose another {flag}")
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"{flag} {out} is a file, not a folder")
     if out.is_dir():
@@ -68,6 +98,9 @@ def check_folder(out, flag: str = "--out") -> Path:
         return out
     parent = out.parent
     while not parent.exists():
+        if parent.is_symlink():
+            raise OutputFolderError(f"{flag} {out} cannot be created: {parent} is a symbolic link to nothing "
+                                    "(dangling, or a loop)")
         parent = parent.parent
     if not parent.is_dir():
         raise OutputFolderError(f"{flag} {out} cannot be created: {parent} is a file, not a folder")
@@ -81,6 +114,9 @@ def check_file(path, flag: str) -> Path:
     path = Path(path)
     if path.is_dir():
         raise OutputFolderError(f"{flag} {path} is a folder, not a file")
+    if path.is_symlink() and not path.exists():
+        raise OutputFolderError(f"{flag} {path} is a symbolic link to nothing (dangling, or a loop): remove it or "
+                                f"choose another {flag}")
     check_folder(path.parent if str(path.parent) else Path("."), flag=f"{flag}'s folder")
     return path
 
@@ -193,6 +229,77 @@ def move_aside(out, names, log=None) -> Path | None:
     return target
 
 
+# --- the door: every subcommand that writes a folder goes through it ---------------------------------
+def folder_kind(out) -> str | None:
+    """The subcommand whose outputs `out` holds (its marker, else the file that only it writes), or None."""
+    out = Path(out)
+    marker = out / MARKER_NAME
+    if marker.is_file():
+        try:
+            data = json.loads(marker.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            data = None
+        if isinstance(data, dict) and data.get("command") in OUTPUTS:
+            return data["command"]
+        raise OutputFolderError(f"{marker} is not a pe-mujoco marker (it should name the subcommand that wrote "
+                                f"{out}); move it away, or choose another --out")
+    for name, kind in _SIGNATURES:
+        if (out / name).is_file():
+            return kind
+    results = out / "results.json"
+    if results.is_file():
+        try:
+            data = json.loads(results.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            data = None
+        if isinstance(data, dict) and "grid" in data:
+            return "regimes"
+    if (out / "jobs").is_dir() and any((out / "jobs").glob("point_*")):
+        return "regimes"
+    return None
+
+
+def check_resume(out, command: str) -> None:
+    """--resume may continue `out`: it holds an earlier run of `command` (else one line naming what it holds)."""
+    out = Path(out)
+    kind = folder_kind(out) if out.is_dir() else None
+    if kind is None:
+        signature = next((name for name, of in _SIGNATURES if of == command), "results.json")
+        raise NothingToResume(f"--resume: nothing to resume in {out} (no earlier `pe-mujoco {command}` run there: no "
+                              f"{MARKER_NAME} nor {signature}); drop --resume to start one")
+    if kind != command:
+        raise ResumeMismatch(f"--resume: {out} holds the outputs of `pe-mujoco {kind}`, not of `pe-mujoco {command}`; "
+                             f"resume it with `pe-mujoco {kind} --resume`, or choose another --out")
+
+
+@contextmanager
+def door(out, command: str, *, settings=None, resume: bool | None = False, log=None):
+    """The one way into an output folder, for every subcommand that writes one (see the module doc).
+
+    Validate everything else BEFORE entering. Then: `out` is checked (writable, creatable); with
+    resume=True it must hold an earlier run of `command` (:func:`check_resume`, before anything is
+    created); the lock is taken for the duration; a fresh run (resume=False, or resume=None and the
+    folder holds another subcommand's outputs) moves every earlier pe-mujoco output aside into
+    out/previous-<UTC time>/; resume=None (the studies' API default) otherwise continues what is
+    there (a run of the same subcommand, or job files of no known run);
+    and the marker (out/pe-mujoco.json: the subcommand and its settings) is written."""
+    out = check_folder(out)
+    if resume:
+        check_resume(out, command)
+    with owned(out, command):
+        kind = folder_kind(out)
+        if resume:
+            check_resume(out, command)                  # again, under the lock
+        continuing = bool(resume) or (resume is None and kind in (None, command))   # None: unless another's
+        if not continuing:
+            move_aside(out, ALL_OUTPUTS, log)
+        if not continuing or not (out / MARKER_NAME).is_file():
+            from ...core.files import jsonable, write_json
+            write_json(out / MARKER_NAME, {"command": command, "settings": jsonable(settings),
+                                           "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        yield out
+
+
 # --- configurations and fingerprints -------------------------------------------------------------------
 def config_fingerprint(config: RunConfig) -> str:
     """A hash of everything in `config` that can change results (all but physics.threads)."""
@@ -276,6 +383,7 @@ def resume_conflicts(saved: RunConfig, given: dict) -> list[str]:
     return conflicts
 
 
-__all__ = ["COMPARE_OUTPUTS", "LOCK_NAME", "OutputFolderError", "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file",
-           "check_folder", "config_differences", "config_fingerprint", "load_run_config", "move_aside", "owned",
+__all__ = ["ALL_OUTPUTS", "COMPARE_OUTPUTS", "LOCK_NAME", "MARKER_NAME", "NothingToResume", "OUTPUTS", "OutputFolderError",
+           "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file", "check_folder", "check_resume", "door", "folder_kind",
+           "config_differences", "config_fingerprint", "load_run_config", "move_aside", "owned",
            "resume_conflicts"]

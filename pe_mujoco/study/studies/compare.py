@@ -211,18 +211,28 @@ def study_jobs(study: Path, seeds: int, scale: str, horizon_plays: int, override
 
 
 # --- aggregation ----------------------------------------------------------------------------------
-def divergence_between(first_files, second_files, keys) -> dict:
-    """{key: {"mean_m": mean_ci, "max_m": max}} between the trajectories of two lists of evaluation
-    files (one per seed, paired in order), for each controller key."""
+def divergence_between(first_files, second_files, keys, first_failed=None, second_failed=None) -> dict:
+    """{key: {"mean_m": mean_ci, "max_m": max or None, "failed": games left out, "games": all}} between
+    the trajectories of two lists of evaluation files (one per seed, paired in order), for each
+    controller key. A game that failed in either evaluation (`first_failed`, `second_failed`: one
+    {key: (B,) bool} per file) has no path to compare: it is left out and counted in "failed"."""
     pairs = [(storage.read_npz(a), storage.read_npz(b)) for a, b in zip(first_files, second_files)]
     divergence = {}
     for key in keys:
-        means, maxima = [], []
-        for a, b in pairs:
+        means, maxima, failed = [], [], 0
+        for i, (a, b) in enumerate(pairs):
             m, x = stats.path_distance_while_both_play(a[key], a[tech.plays_key(key)], b[key], b[tech.plays_key(key)])
-            means.append(m)
-            maxima.append(x)
-        divergence[key] = {"mean_m": stats.mean_ci(np.concatenate(means)), "max_m": float(np.max(np.concatenate(maxima)))}
+            bad = np.zeros(len(m), dtype=bool)
+            for flags in (first_failed, second_failed):
+                if flags is not None and key in flags[i]:
+                    bad |= np.asarray(flags[i][key], dtype=bool)
+            failed += int(bad.sum())
+            means.append(np.asarray(m)[~bad])
+            maxima.append(np.asarray(x)[~bad])
+        kept = np.concatenate(maxima)
+        divergence[key] = {"mean_m": stats.mean_ci(np.concatenate(means)),
+                           "max_m": float(np.max(kept)) if kept.size else None,
+                           "failed": failed, "games": failed + int(kept.size)}
     return divergence
 
 
@@ -279,7 +289,9 @@ def aggregate(study: Path, seeds: int, train_results: list[dict], eval_results: 
         (first, r1), (second, r2) = slots
         divergence = divergence_between(
             [study / "jobs" / eval_name(first, s, r1) / "trajectories.npz" for s in range(seeds)],
-            [study / "jobs" / eval_name(second, s, r2) / "trajectories.npz" for s in range(seeds)], keys)
+            [study / "jobs" / eval_name(second, s, r2) / "trajectories.npz" for s in range(seeds)], keys,
+            [by_eval[(first, r1, s)].get("failed", {}) for s in range(seeds)],
+            [by_eval[(second, r2, s)].get("failed", {}) for s in range(seeds)])
     curves, learning = {}, {}
     for result in train_results:
         key = tech.controller_key(result["trainer"], result["mode"])
@@ -378,6 +390,9 @@ def plan(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED,
         raise ConfigError(f"modes must be some of {list(MODES)}, got {list(modes)}")
     config = study_config(scale, 0, "kinematic", overrides)
     horizon_plays = validation.check_horizon(horizon_s, config.game.control_period)
+    if "physics" in modes:                               # the physics jobs' timestep and batches, before any work
+        config.physics.substeps(config.game.control_period)
+    validation.check_batches(config, modes)
     out = outdir.check_folder(out)
     threads = max(1, job_runner.default_workers() // max(1, workers))
     settings = {"seeds": seeds, "scale": scale, "horizon_s": horizon_s, "modes": list(modes), "techniques": techniques,
@@ -393,6 +408,7 @@ def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
     the CLI prints. Nothing is run, created or written, and no lock is taken."""
     study = plan(out, **arguments)
     if resume:
+        outdir.check_resume(study.out, "compare")
         check_resumable(study.out, study.settings)
         job_runner.check_results(study.train + study.evaluate, study.out)
     return study
@@ -400,22 +416,23 @@ def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
 
 def run(out: Path, *, seeds: int = 5, scale: str = "quick", techniques=LEARNED, modes=MODES, backend: str = "local",
         address: str | None = None, workers: int | None = None, horizon_s: float = 60.0, overrides: dict | None = None,
-        quiet: bool = True, resume: bool = True, log=print, before_jobs=None) -> dict:
-    """The whole study: train, evaluate, aggregate, report. With resume (the default here) the
-    finished jobs in `out` are kept, if they were made under these settings; without, the earlier
-    outputs there are moved aside first. Every argument is checked before anything is touched.
+        quiet: bool = True, resume: bool | None = None, log=print, before_jobs=None) -> dict:
+    """The whole study: train, evaluate, aggregate, report. With resume=True (--resume) `out` must
+    hold an earlier study, whose finished jobs are kept if they were made under these settings;
+    resume=None (the default here) does the same when there is one; resume=False moves the
+    earlier outputs aside first (see :func:`outdir.door`). Every argument is checked before anything is touched.
     before_jobs: called with the Plan once the folder is the study's, before the first job (the
     CLI prints the estimated time there). `log` also gets a line per finished job with the ETA."""
     study = plan(out, seeds=seeds, scale=scale, techniques=techniques, modes=modes, backend=backend, address=address,
                  workers=workers, horizon_s=horizon_s, overrides=overrides)
     out, modes, techniques, workers = study.out, study.modes, study.techniques, study.workers
     train, evaluate, settings, config = study.train, study.evaluate, study.settings, study.config
-    with outdir.owned(out, "compare"):
-        if resume:
+    if resume:
+        outdir.check_resume(out, "compare")             # before the folder is touched
+    with outdir.door(out, "compare", settings=settings, resume=resume, log=log):
+        if resume is not False:
             check_resumable(out, settings)
             job_runner.check_results(train + evaluate, out)
-        else:
-            outdir.move_aside(out, outdir.COMPARE_OUTPUTS, log)
         if before_jobs is not None:
             before_jobs(study)
         storage.write_json(out / "study.json", {**settings, "backend": backend, "config": config.to_dict()})

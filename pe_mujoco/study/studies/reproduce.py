@@ -58,9 +58,8 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, log=print, video: d
                                         f"this run's differs in {', '.join(differing)}; drop those settings, or "
                                         "start over without --resume")
         config = RunConfig.from_dict({**resumed.to_dict(), "physics": config.to_dict()["physics"]})
-    with outdir.owned(out, "reproduce"):
+    with outdir.door(out, "reproduce", settings=config.to_dict(), resume=resume, log=log):
         if not resume:
-            outdir.move_aside(out, outdir.REPRODUCE_OUTPUTS, log)
             storage.write_json(out / "config.json", config.to_dict())
         return _run(config, out, quiet=quiet, log=log, video=video, resume=resume)
 
@@ -68,6 +67,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, log=print, video: d
 def resume_config(out: Path) -> RunConfig:
     """The saved configuration of the run in `out` (ConfigError naming a bad key; FileNotFoundError
     when there is none)."""
+    outdir.check_resume(out, "reproduce")                # a folder of another subcommand is refused
     saved = Path(out) / "config.json"
     if not saved.is_file():
         raise FileNotFoundError(f"nothing to resume in {out}: no config.json")
@@ -129,15 +129,19 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
         "phase1_capture_rate": phase1.capture_rate,             # failed episodes (physics) apart
         "phase1_failed_episodes": int(phase1.episode_failed.sum()),
         "stage1_mse_final": {ROLES[r]: float(stage1.best_mse[-1, r]) for r in (PURSUER, EVADER)},
-        "path_gap_to_classical_m": {name: mean_path_distance(paths[name], paths["classical"]) for name in tech.LEARNED},
+        # a failed game has no path to compare: no gap (None) where it or the classical game failed
+        "path_gap_to_classical_m": {name: None if name in failures or "classical" in failures
+                                    else mean_path_distance(paths[name], paths["classical"]) for name in tech.LEARNED},
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
     if video is not None:
-        from ...envs.render import write_chase_video
+        from ...envs import render
         seconds = video.pop("max_seconds", None) or 60.0
         name = f"qlbgfc_{config.mode}.mp4"
-        write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)], labels=("QLBGFC", "QLBGFC"),
-                          game=game, physics=config.physics, max_seconds=seconds, **video)
+        with play.writing_video(out / name):
+            render.write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)],
+                                     labels=("QLBGFC", "QLBGFC"), game=game, physics=config.physics, max_seconds=seconds,
+                                     **video)
         results["video"] = name
         log(f"wrote {out / name}")
     storage.write_json(out / "results.json", results)
