@@ -41,6 +41,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
+from ...core import files as storage
 from ...core.config import ConfigError, RunConfig
 from ...core.errors import UserError
 from .checkpoint import fingerprint
@@ -383,7 +384,32 @@ def resume_conflicts(saved: RunConfig, given: dict) -> list[str]:
     return conflicts
 
 
+def check_saved_settings(path: Path, settings: dict, flags: dict[str, str], *, what: str) -> None:
+    """--resume: the settings saved in `path` (when it exists) equal `settings` on every key of `flags`
+    {key: the option that sets it}, else ResumeMismatch naming each option that differs."""
+    if not path.is_file():
+        return
+    saved = storage.read_json(path)
+    if not isinstance(saved, dict):
+        raise storage.CorruptFileError(f"{path} is not a {what} description")
+    new = storage.jsonable(settings)
+    differing = [f"{flag} {_shown(new[key])} (the {what} has {_shown(saved.get(key))})"
+                 for key, flag in flags.items() if saved.get(key) != new[key]]
+    if differing:
+        raise ResumeMismatch(f"--resume continues the {what} in {path.parent} with its own settings, and these flags "
+                             f"differ from them: {'; '.join(differing)}. Drop them, or start over without "
+                             "--resume (the earlier outputs are moved aside)")
+
+
+def _shown(value) -> str:
+    if isinstance(value, list):
+        return ",".join(str(v) for v in value)
+    if isinstance(value, dict):
+        return " ".join(f"{k}={v}" for k, v in value.items()) or "(none)"
+    return str(value)
+
+
 __all__ = ["ALL_OUTPUTS", "COMPARE_OUTPUTS", "LOCK_NAME", "MARKER_NAME", "NothingToResume", "OUTPUTS", "OutputFolderError",
-           "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file", "check_folder", "check_resume", "door", "folder_kind",
-           "config_differences", "config_fingerprint", "load_run_config", "move_aside", "owned",
+           "REPRODUCE_OUTPUTS", "ResumeMismatch", "check_file", "check_folder", "check_resume", "check_saved_settings",
+           "config_differences", "config_fingerprint", "door", "folder_kind", "load_run_config", "move_aside", "owned",
            "resume_conflicts"]

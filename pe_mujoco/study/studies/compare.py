@@ -326,30 +326,8 @@ SETTINGS_FLAGS = {"seeds": "--seeds", "scale": "--scale", "horizon_s": "--horizo
 
 
 def check_resumable(out: Path, settings: dict) -> None:
-    """resume: the study in `out` (study.json, when there) has these settings: else ResumeMismatch
-    naming the flags that differ."""
-    from ...core.files import jsonable
-    path = Path(out) / "study.json"
-    if not path.is_file():
-        return
-    saved = storage.read_json(path)
-    if not isinstance(saved, dict):
-        raise storage.CorruptFileError(f"{path} is not a study description")
-    new = jsonable(settings)
-    differing = [f"{flag} {_show(new[key])} (the study has {_show(saved.get(key))})"
-                 for key, flag in SETTINGS_FLAGS.items() if saved.get(key) != new[key]]
-    if differing:
-        raise outdir.ResumeMismatch(f"--resume continues the study in {out} with its own settings, and these flags "
-                                    f"differ from them: {'; '.join(differing)}. Drop them, or start over without "
-                                    "--resume (the earlier outputs are moved aside)")
-
-
-def _show(value) -> str:
-    if isinstance(value, list):
-        return ",".join(str(v) for v in value)
-    if isinstance(value, dict):
-        return " ".join(f"{k}={v}" for k, v in value.items()) or "(none)"
-    return str(value)
+    """resume: the study in `out` (study.json, when there) has these settings, else ResumeMismatch."""
+    outdir.check_saved_settings(Path(out) / "study.json", settings, SETTINGS_FLAGS, what="study")
 
 
 @dataclass(frozen=True)
