@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 from .config import MODES, ConfigError, GameConfig, PhysicsConfig
-from .period import game_rules, period_batch, start_batch
+from .period import game_rules, period_batch, start_batch, start_rows
 
 
 @dataclass
@@ -76,12 +76,14 @@ def check_steering(name: str, value, batch_size: int, ignore: np.ndarray | None 
 
 
 @njit(cache=True)
-def _close_period(poses, fraction, active, plays, rules, delta, delta_rate, distance, previous_reward, reward,
+def _close_period(poses, fraction, active, plays, max_plays, rules, delta, delta_rate, distance, previous_reward, reward,
                   captured_now, capture_time, simulator_failed, failed, captured, done):
-    """:func:`~pe_mujoco.core.period.period_batch` for the period the simulator just played, then,
-    unless an active game may have failed in it (its simulator says so, or its poses are not
-    finite), the period's captures into `captured` and `done`. Returns True when a game may have
-    failed: then captured and done are left for the caller's full bookkeeping."""
+    """:func:`~pe_mujoco.core.period.period_batch` for the period the simulator just played
+    (`plays` (B,): each game's periods, incremented for the active ones), then, unless an active
+    game may have failed in it (its simulator says so, or its poses are not finite), the period's
+    captures into `captured` and `done`, and `done` for the active games that reached `max_plays`.
+    Returns True when a game may have failed: then captured and done are left for the caller's
+    full bookkeeping."""
     period_batch(poses, fraction, active, plays, rules, delta, delta_rate, distance, previous_reward, reward,
                  captured_now, capture_time)
     for b in range(poses.shape[0]):
@@ -95,6 +97,8 @@ def _close_period(poses, fraction, active, plays, rules, delta, delta_rate, dist
     for b in range(poses.shape[0]):
         if captured_now[b]:
             captured[b] = True
+            done[b] = True
+        if active[b] and plays[b] >= max_plays:
             done[b] = True
     return False
 
@@ -119,7 +123,8 @@ class BatchedGame:
         self.delta_rate = np.zeros((b, 2))
         self.distance = np.zeros(b)
         self.previous_reward = np.zeros(b)       # each game's last eq. (8) value (pursuer's), for game.reward = "difference"
-        self.plays = 0
+        self.plays = 0                            # periods since the last reset() (the batch's clock)
+        self.game_plays = np.zeros(b, dtype=np.int64)   # (B,) periods each game has played since its own start
         self.max_plays = 0
         self.done = np.ones(b, dtype=bool)
         self.captured = np.zeros(b, dtype=bool)
@@ -132,19 +137,22 @@ class BatchedGame:
         self._never_failed = np.zeros(b, dtype=bool)       # the failures of a simulator that has none
 
     # -- starts ---------------------------------------------------------------------------
-    def start_poses(self, evader_positions: np.ndarray, pursuer_poses: np.ndarray | None = None) -> np.ndarray:
-        """Poses (B, 2, 3) from evader positions (B, 2) or poses (B, 3); pursuer at the config's start."""
+    def start_poses(self, evader_positions: np.ndarray, pursuer_poses: np.ndarray | None = None,
+                    count: int | None = None) -> np.ndarray:
+        """Poses (B, 2, 3) (or (count, 2, 3)) from evader positions (B, 2) or poses (B, 3); pursuer
+        at the config's start."""
+        count = self.batch_size if count is None else count
         evader = np.asarray(evader_positions, dtype=float)
         if evader.ndim == 1:
-            evader = np.broadcast_to(evader, (self.batch_size, evader.shape[0]))
-        if evader.shape not in ((self.batch_size, 2), (self.batch_size, 3)) or not np.isfinite(evader).all():
-            raise ValueError(f"evader_starts must be finite with shape ({self.batch_size}, 2) or ({self.batch_size}, 3), "
+            evader = np.broadcast_to(evader, (count, evader.shape[0]))
+        if evader.shape not in ((count, 2), (count, 3)) or not np.isfinite(evader).all():
+            raise ValueError(f"evader_starts must be finite with shape ({count}, 2) or ({count}, 3), "
                              f"got {evader.shape}")
-        poses = np.empty((self.batch_size, 2, 3))
+        poses = np.empty((count, 2, 3))
         if pursuer_poses is not None:
             pursuer_poses = np.asarray(pursuer_poses, dtype=float)
-            if pursuer_poses.shape not in ((3,), (self.batch_size, 3)) or not np.isfinite(pursuer_poses).all():
-                raise ValueError(f"pursuer_starts must be finite (x, y, theta) with shape ({self.batch_size}, 3), "
+            if pursuer_poses.shape not in ((3,), (count, 3)) or not np.isfinite(pursuer_poses).all():
+                raise ValueError(f"pursuer_starts must be finite (x, y, theta) with shape ({count}, 3), "
                                  f"got {pursuer_poses.tolist()!r}")
         poses[:, 0] = self.config.pursuer_start if pursuer_poses is None else pursuer_poses
         poses[:, 1, :2] = evader[:, :2]
@@ -168,12 +176,42 @@ class BatchedGame:
         self.simulator.set_poses(poses)
         self.max_plays = int(max_plays)
         self.plays = 0
+        self.game_plays[:] = 0
         start_batch(self.simulator.poses, self.rules, self.delta, self.delta_rate, self.distance,
                     self.previous_reward, self.captured, self.capture_time)        # a game may be captured at the start
         self.done[:] = self.captured
         self.failed[:] = False
         self.failure_reason[:] = ""
         return self.observation()
+
+    def reset_games(self, rows, evader_starts, pursuer_starts=None) -> None:
+        """Start the games `rows` (n,) anew from evader starts (n, 2) or (n, 3) (and pursuer
+        starts (n, 3), by default the config's), in place: the other games go on untouched. The
+        restarted games are as reset() leaves a game (captured at time 0 if they start within
+        the capture radius), their clocks `game_plays` at 0; max_plays is the last reset()'s."""
+        if self.max_plays == 0:
+            raise RuntimeError("call reset() before reset_games()")
+        rows = np.asarray(rows, dtype=np.intp).reshape(-1)
+        if rows.size == 0:
+            return
+        if rows.min() < 0 or rows.max() >= self.batch_size or np.unique(rows).size != rows.size:
+            raise ValueError(f"rows must be distinct game indices in [0, {self.batch_size}), got {rows.tolist()}")
+        poses = self.start_poses(evader_starts, pursuer_starts, count=rows.size)
+        simulator = self.simulator
+        if rows.size == self.batch_size and np.array_equal(rows, np.arange(self.batch_size)):
+            simulator.set_poses(poses)
+        elif hasattr(simulator, "set_poses_at"):
+            simulator.set_poses_at(rows, poses)
+        else:
+            raise ValueError(f"this {self.mode} simulator restarts all its games at once; rows must be all of them")
+        start_rows(simulator.poses, rows, self.rules, self.delta, self.delta_rate, self.distance,
+                   self.previous_reward, self.captured, self.capture_time)
+        self.game_plays[rows] = 0
+        self.done[rows] = self.captured[rows]
+        self.failed[rows] = False
+        self.failure_reason[rows] = ""
+        self._reward[rows] = 0.0
+        self._captured_now[rows] = False
 
     def observation(self) -> Observation:
         return Observation(self.simulator.poses.copy(), self.delta.copy(), self.delta_rate.copy(), self.distance.copy())
@@ -206,19 +244,17 @@ class BatchedGame:
         # the simulator's (B,) failures (no copy of a bool array); a simulator without any never fails
         simulator_failed = np.asarray(getattr(self.simulator, "failed", self._never_failed), dtype=bool)
         failed_now = None
-        if _close_period(poses, fraction, active, self.plays, self.rules, self.delta, self.delta_rate, self.distance,
-                         self.previous_reward, reward, captured_now, self.capture_time, simulator_failed, self.failed,
-                         self.captured, self.done):
+        if _close_period(poses, fraction, active, self.game_plays, self.max_plays, self.rules, self.delta,
+                         self.delta_rate, self.distance, self.previous_reward, reward, captured_now, self.capture_time,
+                         simulator_failed, self.failed, self.captured, self.done):
             failed_now = self._failures(poses, active)
             if failed_now is not None:       # a failure is an outcome of its own: no capture, no reward
                 captured_now[failed_now] = False
                 self.capture_time[failed_now] = np.nan
                 reward[failed_now] = 0.0
             self.captured |= captured_now
-            self.done |= captured_now | self.failed
+            self.done |= captured_now | self.failed | (active & (self.game_plays >= self.max_plays))
         self.plays += 1
-        if self.plays >= self.max_plays:
-            self.done[:] = True
         return failed_now
 
     @property
@@ -258,6 +294,7 @@ class BatchedGame:
             raise ValueError(f"plays must have shape ({self.batch_size},) and be <= max_plays")
         self.simulator.set_poses(poses)
         self.plays = int(plays.max())
+        self.game_plays[:] = plays
         self.delta[:] = delta
         self.delta_rate[:] = delta_rate
         self.distance[:] = distance

@@ -96,6 +96,10 @@ class KinematicSimulator:
     def set_poses(self, poses: np.ndarray) -> None:
         self.poses[:] = poses
 
+    def set_poses_at(self, rows: np.ndarray, poses: np.ndarray) -> None:
+        """Start the games `rows` (n,) anew at poses (n, 2, 3); the others are not touched."""
+        self.poses[rows] = poses
+
     def advance(self, steering: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """steering (B, 2) held for one period; returns poses (B, 2, 3) and capture fraction (B,), -1 = none."""
         advance_batch(self.poses, steering, active, self.params, self._fraction)

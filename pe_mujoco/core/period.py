@@ -102,11 +102,25 @@ def start_batch(poses, rules, delta, delta_rate, distance, previous_reward, capt
 
 
 @njit(cache=True)
+def start_rows(poses, rows, rules, delta, delta_rate, distance, previous_reward, captured, capture_time):
+    """:func:`start_batch` for the games `rows` (n,) only (a restart in place of some games)."""
+    for i in range(rows.shape[0]):
+        b = rows[i]
+        delta[b, 0], delta[b, 1], distance[b], captured[b] = start_rules(poses, b, rules)
+        delta_rate[b, 0] = 0.0
+        delta_rate[b, 1] = 0.0
+        previous_reward[b] = 0.0
+        capture_time[b] = 0.0 if captured[b] else math.nan
+
+
+@njit(cache=True)
 def period_batch(poses, fraction, active, plays, rules, delta, delta_rate, distance, previous_reward,
                  reward, captured_now, capture_time):
     """:func:`period_rules` for every active game, in place: delta, delta_rate, distance,
     previous_reward (this period's eq. (8) value), and capture_time where captured; fills reward
-    (B, 2) [pursuer, evader] (0 for inactive games) and captured_now (B,)."""
+    (B, 2) [pursuer, evader] (0 for inactive games) and captured_now (B,). plays (B,) int: the
+    periods each game played before this one (since its own start); an active game's count is
+    incremented."""
     for b in range(poses.shape[0]):
         if not active[b]:
             reward[b, 0] = 0.0
@@ -115,7 +129,8 @@ def period_batch(poses, fraction, active, plays, rules, delta, delta_rate, dista
             continue
         (delta[b, 0], delta[b, 1], delta_rate[b, 0], delta_rate[b, 1], distance[b], r, previous_reward[b],
          caught, time) = period_rules(poses, b, delta[b, 0], delta[b, 1], distance[b], previous_reward[b],
-                                      fraction[b], plays, rules)
+                                      fraction[b], plays[b], rules)
+        plays[b] += 1
         reward[b, 0] = r
         reward[b, 1] = -r
         captured_now[b] = caught

@@ -250,6 +250,20 @@ class PhysicsSimulator(_CarWorlds):
         self.failed[:] = False
         self.steer_now[:] = 0.0
 
+    def set_poses_at(self, rows: np.ndarray, poses: np.ndarray) -> None:
+        """Start the worlds `rows` (n,) anew at poses (n, 2, 3), as :meth:`set_poses` starts every
+        world; the other worlds are not touched."""
+        rows = np.asarray(rows, dtype=np.intp)
+        self.worlds.reset(ids=rows, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
+        qpos, qvel = self._qpos, self._qvel
+        for row, pose in zip(rows.tolist(), poses):
+            for car, car_pose, speed in zip(self.cars, pose, self.speeds):
+                car.write_pose(qpos[row], qvel[row], car_pose[0], car_pose[1], car_pose[2], speed, 0.0)
+        self.worlds.forward(ids=rows)
+        self.poses[rows] = poses
+        self.failed[rows] = False
+        self.steer_now[rows] = 0.0
+
     # -- one control period -------------------------------------------------------------------
     def advance(self, steering: np.ndarray, active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """steering (B, 2) held for one period; returns poses (B, 2, 3) and capture fraction (B,), -1 = none."""

@@ -76,7 +76,8 @@ def _register() -> None:
     for name, learner in (("PursuerChase-v0", "pursuer"), ("EvaderChase-v0", "evader")):
         env_id = f"pe_mujoco/{name}"
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="pe_mujoco.gym:ChaseEnv", kwargs={"learner": learner})
+            gymnasium.register(id=env_id, entry_point="pe_mujoco.gym:ChaseEnv", kwargs={"learner": learner},
+                               vector_entry_point="pe_mujoco.vector:ChaseVectorEnv")
 
 
 _register()
