@@ -39,25 +39,27 @@ autoreset modes and per-game restarts.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
 import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 
 from ..core.config import ROLES, ConfigError, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame, check_steering
-from .adapters import (OBSERVATIONS, RENDER_MODES, RESET_OPTIONS, check_keywords, observation_bounds,
-                       resolve_opponent)
+from .adapters import OBSERVATIONS, RENDER_MODES, RESET_OPTIONS, check_keywords, observation_bounds, resolve_opponent
 from .chase import DEFAULT_TIME_LIMIT
 
-AUTORESET_MODES = ("next_step", "same_step", "disabled")
-_GYMNASIUM_NAMES = {"NextStep": "next_step", "SameStep": "same_step", "Disabled": "disabled"}   # AutoresetMode values
+AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
+                   "disabled": AutoresetMode.DISABLED}
 MAX_PLAYS = 2 ** 62          # the game never ends by its own clock: the time limit truncates (as the single env)
 VECTOR_KEYWORDS = ("pursuer_start", "evader_start", "time_limit", "control_timestep", "physics", "model")
 
 
 def _game_fields() -> tuple[str, ...]:
-    import dataclasses
     return tuple(f.name for f in dataclasses.fields(GameConfig) if f.name != "control_period")
 
 
@@ -97,8 +99,8 @@ class _ChaseBatch:
         dtype = np.dtype(dtype)
         if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ConfigError(f"dtype must be numpy.float32 or numpy.float64, got {dtype}")
-        mode_name = getattr(autoreset_mode, "value", autoreset_mode)
-        mode_name = _GYMNASIUM_NAMES.get(mode_name, mode_name) if isinstance(mode_name, str) else mode_name
+        by_value = {value: name for name, value in AUTORESET_MODES.items()}
+        mode_name = by_value.get(autoreset_mode, autoreset_mode)       # an AutoresetMode or its name
         if mode_name not in AUTORESET_MODES:
             raise ConfigError(f"autoreset_mode must be one of {list(AUTORESET_MODES)}, got {autoreset_mode!r}")
         if render_mode not in (None, "rgb_array"):
@@ -126,6 +128,7 @@ class _ChaseBatch:
         self.evader_start = None if evader_start is None else _check_start("evader_start", evader_start, 1)[0].copy()
         self.time_limit, self.control_timestep = time_limit, control_timestep
         self._step_limit = float("inf") if time_limit == float("inf") else time_limit / control_timestep
+        self._cycle_limit = float("inf")        # the multi-agent view's max_cycles (a capture on it is a capture)
         self.observation_kind, self.normalize_actions, self.dtype = observation, bool(normalize_actions), dtype
         self.autoreset_name = mode_name
         self.episode_statistics = bool(episode_statistics)
@@ -264,11 +267,10 @@ class _ChaseBatch:
         game.advance_checked(steering)
         steps = self._steps
         steps += stepped
-        at_limit = stepped & (steps >= self._step_limit)
-        captured = stepped & game.captured
+        at_time_limit = stepped & (steps >= self._step_limit)      # the time limit wins over a capture (dm_control's)
         failed = stepped & game.failed
-        terminated = captured & ~at_limit
-        truncated = at_limit | (stepped & failed & ~captured)
+        terminated = stepped & game.captured & ~at_time_limit
+        truncated = (at_time_limit | failed | (stepped & (steps >= self._cycle_limit))) & ~terminated
         ended = terminated | truncated
         game.done |= ended
         self._returns[stepped] += game.last_reward[stepped]
@@ -350,7 +352,6 @@ class _ChaseBatch:
         return out if self.dtype == np.float64 else out.astype(self.dtype)
 
     def _single_spaces(self, role: str):
-        from gymnasium import spaces
         low, high = observation_bounds(self.observation_kind)
         observation = spaces.Box(low.astype(self.dtype), high.astype(self.dtype), dtype=self.dtype)
         limit = 1.0 if self.normalize_actions else self.game_config.steer_limits[ROLES.index(role)]
@@ -391,15 +392,11 @@ class _ChaseBatch:
             self._renderer = (ChaseRenderer(width=width, height=height, game=self.game_config, physics=self.physics_config)
                               if model is None else
                               ChaseRenderer(width=width, height=height, game=self.game_config, model=model))
-        renderer, simulator = self._renderer, self.game.simulator
+        renderer, poses = self._renderer, self.game.simulator.poses
         frames = []
         for row in rows:
-            qpos = getattr(simulator, "_qpos", None)
-            if qpos is not None and hasattr(simulator, "worlds"):          # a batch world: its whole scene
-                renderer.data.qpos[:] = qpos[row]
-                renderer._place()
-            else:
-                renderer.set_poses(simulator.poses[row], self._steering[row])
+            renderer.set_poses(poses[row], self._steering[row])
+            renderer._distance = None               # the follow camera fits each game afresh (no smoothing across games)
             frames.append(renderer.scene_frame(text=[f"env {row}   t = {self._steps[row] * self.control_timestep:5.1f} s"]))
         if len(frames) == 1:
             return frames[0]
@@ -430,24 +427,12 @@ class _ChaseBatch:
         self.game.close()
 
 
-def _gymnasium():
-    import gymnasium
-    from gymnasium.vector import AutoresetMode, VectorEnv
-    from gymnasium.vector.utils import batch_space
-    return gymnasium, VectorEnv, AutoresetMode, batch_space
-
-
-_, _VectorEnv, _AutoresetMode, _batch_space = _gymnasium()
-_AUTORESET = {"next_step": _AutoresetMode.NEXT_STEP, "same_step": _AutoresetMode.SAME_STEP,
-              "disabled": _AutoresetMode.DISABLED}
-
-
-class ChaseVectorEnv(_ChaseBatch, _VectorEnv):
+class ChaseVectorEnv(_ChaseBatch, VectorEnv):
     """B chases of one BatchedGame as a Gymnasium VectorEnv: the learner steers `learner`'s robot
     in every game, the other robot is driven by `opponent` (one batched call per step). The
     options are the single Gymnasium view's (see the module's docstring for what it adds)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": _AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, learner: str = "pursuer", mode: str = "kinematic", opponent="classical",
                  render_mode: str | None = None, *, observation: str = "absolute", normalize_actions: bool = False,
@@ -464,10 +449,10 @@ class ChaseVectorEnv(_ChaseBatch, _VectorEnv):
         self.opponent = resolve_opponent(opponent, 1 - self.role, self.game_config)
         self.limit = self.game_config.steer_limits[self.role]
         self.single_observation_space, self.single_action_space = self._single_spaces(learner)
-        self.observation_space = _batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = _batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.control_timestep,
-                         "autoreset_mode": _AUTORESET[self.autoreset_name]}
+                         "autoreset_mode": AUTORESET_MODES[self.autoreset_name]}
 
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         """`seed`: None, an int (sub-environment i gets seed + i) or a list of B; `options`:
@@ -532,7 +517,7 @@ class MultiAgentChaseBatch(_ChaseBatch):
                           render_width=render_width, render_height=render_height, options=dict(options))
         self.max_cycles = max_cycles
         if max_cycles is not None:
-            self._step_limit = min(self._step_limit, max_cycles)
+            self._cycle_limit = max_cycles
         self.agents = list(ROLES)
         spaces = {role: self._single_spaces(role) for role in ROLES}
         self.observation_spaces = {role: pair[0] for role, pair in spaces.items()}
