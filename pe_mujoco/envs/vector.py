@@ -47,6 +47,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import njit
 
 from ..core.config import ROLES, ConfigError, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame, check_steering
@@ -57,6 +58,46 @@ AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetM
                    "disabled": AutoresetMode.DISABLED}
 MAX_PLAYS = 2 ** 62          # the game never ends by its own clock: the time limit truncates (as the single env)
 VECTOR_KEYWORDS = ("pursuer_start", "evader_start", "time_limit", "control_timestep", "physics", "model")
+
+
+@njit(cache=True)
+def _before_period(ended, done, steering, limits):
+    """The games whose episode ended (B,) sit this period out: frozen in the game (`done`), their
+    steering (B, 2) 0; the others' steering is clipped to the limits (2,)."""
+    for b in range(ended.shape[0]):
+        if ended[b]:
+            done[b] = True
+            steering[b, 0] = 0.0
+            steering[b, 1] = 0.0
+        else:
+            for r in range(2):
+                steering[b, r] = min(max(steering[b, r], -limits[r]), limits[r])
+
+
+@njit(cache=True)
+def _after_period(ended, steps, step_limit, cycle_limit, captured, game_failed, done, reward, returns,
+                  stepped, terminated, truncated, failed):
+    """The episodes' bookkeeping after a period: `ended` (B,) in: the games that sat it out, out:
+    the episodes that ended in it. The played games' step counts, returns (B, 2) (+ reward),
+    and `stepped`, `terminated` (captured before the time limit: dm_control's precedence),
+    `truncated` (the time limit, a failure, or cycle_limit without a capture), `failed` (B,);
+    an ended game is frozen in the game (`done`)."""
+    for b in range(ended.shape[0]):
+        played = not ended[b]
+        stepped[b] = played
+        if not played:
+            terminated[b] = truncated[b] = failed[b] = ended[b] = False
+            continue
+        steps[b] += 1
+        at_time_limit = steps[b] >= step_limit
+        failed[b] = game_failed[b]
+        terminated[b] = captured[b] and not at_time_limit
+        truncated[b] = (at_time_limit or game_failed[b] or steps[b] >= cycle_limit) and not terminated[b]
+        ended[b] = terminated[b] or truncated[b]
+        if ended[b]:
+            done[b] = True
+        returns[b, 0] += reward[b, 0]
+        returns[b, 1] += reward[b, 1]
 
 
 def _game_fields() -> tuple[str, ...]:
@@ -255,27 +296,19 @@ class _ChaseBatch:
         if not self._started:
             raise RuntimeError("step() before the first reset(): call reset() first")
         game = self.game
-        restart = self._ended.copy()
+        restart = self._ended
         if self.autoreset_name == "disabled" and restart.any():
             rows = np.flatnonzero(restart)
             raise RuntimeError(f"step() on sub-environment(s) {rows[:8].tolist()} whose episode ended, with "
                                "autoreset_mode='disabled': reset them first, reset(options={'reset_mask': mask})")
-        stepped = ~restart
-        game.done |= restart                     # a game that ended by the time limit is frozen too
-        np.clip(steering, -self.limits, self.limits, out=steering)
-        steering[restart] = 0.0
+        _before_period(restart, game.done, steering, self.limits)
+        restart = restart.copy()
         game.advance_checked(steering)
-        steps = self._steps
-        steps += stepped
-        at_time_limit = stepped & (steps >= self._step_limit)      # the time limit wins over a capture (dm_control's)
-        failed = stepped & game.failed
-        terminated = stepped & game.captured & ~at_time_limit
-        truncated = (at_time_limit | failed | (stepped & (steps >= self._cycle_limit))) & ~terminated
-        ended = terminated | truncated
-        game.done |= ended
-        self._returns[stepped] += game.last_reward[stepped]
-        self._ended = ended
-        if self.autoreset_name == "next_step":
+        b = self.num_envs
+        stepped, terminated, truncated, failed = (np.empty(b, dtype=bool) for _ in range(4))
+        _after_period(self._ended, self._steps, self._step_limit, self._cycle_limit, game.captured, game.failed,
+                      game.done, game.last_reward, self._returns, stepped, terminated, truncated, failed)
+        if self.autoreset_name == "next_step" and restart.any():
             self._restart(np.flatnonzero(restart))
         return stepped, terminated, truncated, failed
 
@@ -296,10 +329,13 @@ class _ChaseBatch:
             infos[f"_{key}"] = mask
         return infos
 
-    def _episode_infos(self, infos: dict, ended: np.ndarray, returns: np.ndarray, lengths: np.ndarray) -> None:
+    def _episode_infos(self, infos: dict, ended: np.ndarray, returns: np.ndarray) -> None:
+        """RecordEpisodeStatistics' infos["episode"] {"r", "l", "t"} and mask "_episode" for the
+        episodes that ended in this step; returns (B,) or (B, 2) (both robots')."""
         if self.episode_statistics and ended.any():
             wall = np.round(time.perf_counter() - self._episode_start, 6)
-            infos["episode"] = {"r": np.where(ended, returns, 0.0), "l": np.where(ended, lengths, 0),
+            mask = ended if returns.ndim == 1 else ended[:, None]
+            infos["episode"] = {"r": np.where(mask, returns, 0.0), "l": np.where(ended, self._steps, 0),
                                 "t": np.where(ended, wall, 0.0)}
             infos["_episode"] = ended.copy()
 
@@ -335,21 +371,23 @@ class _ChaseBatch:
         return observations, infos
 
     # -- observations ----------------------------------------------------------------------------
-    def _observations(self) -> np.ndarray:
-        """(B, 2, D) both robots' observation vectors, [pursuer, evader], as the single views make them."""
+    def _observations(self, role: int | None = None) -> np.ndarray:
+        """(B, D) robot `role`'s observation vectors, or (B, 2, D) both robots' [pursuer, evader]
+        (role None), as the single views make them: absolute (delta, delta_rate, distance, own
+        pose, opponent position) or relative (delta, delta_rate, distance, opponent heading minus
+        own, wrapped to [-pi, pi))."""
+        if role is None:
+            return np.stack([self._observations(0), self._observations(1)], axis=1)
         game = self.game
-        delta, rate, distance, poses = game.delta, game.delta_rate, game.distance, game.simulator.poses
-        if self.observation_kind == "relative":
-            out = np.empty((self.num_envs, 2, 4))
-            out[:, :, 0], out[:, :, 1], out[:, :, 2] = delta, rate, distance[:, None]
-            out[:, 0, 3] = (poses[:, 1, 2] - poses[:, 0, 2] + math.pi) % (2 * math.pi) - math.pi
-            out[:, 1, 3] = (poses[:, 0, 2] - poses[:, 1, 2] + math.pi) % (2 * math.pi) - math.pi
+        poses = game.simulator.poses
+        size = 4 if self.observation_kind == "relative" else 8
+        out = np.empty((self.num_envs, size), dtype=self.dtype)
+        out[:, 0], out[:, 1], out[:, 2] = game.delta[:, role], game.delta_rate[:, role], game.distance
+        if size == 4:
+            out[:, 3] = (poses[:, 1 - role, 2] - poses[:, role, 2] + math.pi) % (2 * math.pi) - math.pi
         else:
-            out = np.empty((self.num_envs, 2, 8))
-            out[:, :, 0], out[:, :, 1], out[:, :, 2] = delta, rate, distance[:, None]
-            out[:, 0, 3:6], out[:, 0, 6:8] = poses[:, 0], poses[:, 1, :2]
-            out[:, 1, 3:6], out[:, 1, 6:8] = poses[:, 1], poses[:, 0, :2]
-        return out if self.dtype == np.float64 else out.astype(self.dtype)
+            out[:, 3:6], out[:, 6:8] = poses[:, role], poses[:, 1 - role, :2]
+        return out
 
     def _single_spaces(self, role: str):
         low, high = observation_bounds(self.observation_kind)
@@ -459,7 +497,7 @@ class ChaseVectorEnv(_ChaseBatch, VectorEnv):
         {"evader_start", "pursuer_start"} ((3,) or (B, 3), this episode only) and "reset_mask"
         (B,) bool (restart only those games)."""
         self._reset_batch(seed, options)
-        return self._observations()[:, self.role], {}
+        return self._observations(self.role), {}
 
     def step(self, actions):
         b = self.num_envs
@@ -474,16 +512,11 @@ class ChaseVectorEnv(_ChaseBatch, VectorEnv):
         rewards = np.where(stepped, game.last_reward[:, role], 0.0)
         ended = terminated | truncated
         infos = self._step_infos(stepped, terminated, failed)
-        returns = self._returns[:, role].copy()
-        lengths = self._steps.copy()
-        observations = self._observations()[:, role]
-        if self.autoreset_name == "next_step":           # the restarted games' episodes began anew
-            restarted = ~stepped
-            returns[restarted], lengths[restarted] = 0.0, 0
-        self._episode_infos(infos, ended, returns, lengths)
+        self._episode_infos(infos, ended, self._returns[:, role])
+        observations = self._observations(role)
         observations, infos = self._same_step(ended, infos, observations)
         if self.autoreset_name == "same_step" and ended.any():
-            observations = self._observations()[:, role]
+            observations = self._observations(role)
         return observations, rewards, terminated, truncated, infos
 
     def state(self) -> np.ndarray:
@@ -556,13 +589,7 @@ class MultiAgentChaseBatch(_ChaseBatch):
         rewards = np.where(stepped[:, None], self.game.last_reward, 0.0)
         ended = terminated | truncated
         infos = self._step_infos(stepped, terminated, failed)
-        returns, lengths = self._returns.copy(), self._steps.copy()
-        if self.autoreset_name == "next_step":
-            restarted = ~stepped
-            returns[restarted], lengths[restarted] = 0.0, 0
-        if self.episode_statistics and ended.any():
-            self._episode_infos(infos, ended, np.zeros(b), lengths)
-            infos["episode"]["r"] = np.where(ended[:, None], returns, 0.0)
+        self._episode_infos(infos, ended, self._returns)
         observations = self._observations()
         observations, infos = self._same_step(ended, infos, observations)
         if self.autoreset_name == "same_step" and ended.any():
