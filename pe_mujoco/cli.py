@@ -375,13 +375,21 @@ def _bench_arguments(parser) -> None:
     parser.add_argument("--first-run", action="store_true",
                         help="only time `pe-mujoco reproduce --out DIR` (at --scale) twice, the first time with an empty "
                              "numba cache (kernels compiled), and print the ratio (target <= 2x)")
+    parser.add_argument("--vector", action="store_true",
+                        help="only the vector environments: env-steps/s of pe_mujoco.vector against B in both modes, "
+                             "beside gymnasium.make_vec of the single env and open-loop mujoco.batch (a few minutes)")
 
 
 @subcommand("bench", "time each learning stage against the paper's, and the fast paths as ratios",
-            "pe-mujoco bench --scale paper", "pe-mujoco bench --first-run --scale quick", arguments=_bench_arguments)
+            "pe-mujoco bench --scale paper", "pe-mujoco bench --first-run --scale quick", "pe-mujoco bench --vector",
+            arguments=_bench_arguments)
 def cmd_bench(args) -> int:
     if args.first_run:
         return _bench_first_run(args)
+    if args.vector:
+        from .study.bench.vector import format_vector_rates, vector_rates
+        print(format_vector_rates(vector_rates(physics=_config(args, args.scale).physics, log=_log(args))))
+        return 0
     from .envs import gl
     try:
         gl.configure("auto")

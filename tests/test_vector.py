@@ -297,3 +297,21 @@ def test_multi_agent_batch_is_b_parallel_envs_in_the_agents_order(mode, atol):
     batch.close()
     for env in singles:
         env.close()
+
+
+# -- the bench ----------------------------------------------------------------------------------
+def test_bench_vector_measures_both_modes_against_make_vec_and_open_loop(monkeypatch, capsys):
+    import mujoco
+
+    from pe_mujoco import cli
+    from pe_mujoco.study.bench import vector as bench
+    rows = bench.vector_rates(kinematic_sizes=(2, 3), physics_sizes=(2,), steps=4, rounds=2)
+    assert [(row["mode"], row["num_envs"]) for row in rows] == [("kinematic", 2), ("kinematic", 3), ("physics", 2)]
+    for row in rows:
+        assert row["vector_steps_per_s"] > 0 and row["make_vec_steps_per_s"] > 0 and row["over_make_vec"] > 0
+    assert rows[2]["over_open_loop"] > 0 and rows[2]["substeps"] >= 1
+    table = bench.format_vector_rates(rows)
+    assert f"MuJoCo {mujoco.__version__}" in table and table.count("\n| kinematic |") == 2
+    monkeypatch.setattr(bench, "vector_rates", lambda **options: rows)          # the CLI prints the table
+    assert cli.main(["bench", "--vector", "--quiet"]) == 0
+    assert "| physics | 2 |" in capsys.readouterr().out

@@ -9,9 +9,9 @@ included, finished games restarted in place), against the two things a user coul
 
 Every figure of one B is measured in the same run, in `rounds` rounds that take turns, and
 reported as the median over the rounds; a ratio is the median of its per-round ratios. The
-learner's actions are drawn uniformly within its limits (one (B, 1) array per step, drawn
-before the clock starts); the games start at random (seeded) and run their 60 s time limit,
-so some restart during the timing, as in training.
+learner's actions are made before the clock starts (:func:`_actions`: by default the classical
+pursuer's smooth steering); the games start at random (seeded) and run to capture or their 60 s
+time limit, so some restart during the timing, as in training.
 """
 from __future__ import annotations
 
@@ -29,9 +29,20 @@ def _median(values) -> float:
     return float(np.median(np.asarray(values, dtype=float)))
 
 
-def _actions(space, steps: int, seed: int = 0) -> np.ndarray:
-    low, high = space.low, space.high
-    return np.random.default_rng(seed).uniform(low, high, (steps, *low.shape)).astype(space.dtype)
+STEERINGS = ("classical", "random")
+
+
+def _actions(vector, steps: int, steering: str, seed: int = 0) -> np.ndarray:
+    """(steps, B, 1) the learner's (pursuer's) actions: "classical" replays the classical pursuer's
+    steering of a kinematic game (:func:`pe_mujoco.study.bench.envs._actions`: smooth, as a played
+    game; the same in every game), "random" draws them uniformly within the limits (bang-bang:
+    MuJoCo's solver works harder)."""
+    space = vector.action_space
+    if steering == "random":
+        return np.random.default_rng(seed).uniform(space.low, space.high, (steps, *space.shape)).astype(space.dtype)
+    from .envs import _actions as played
+    pursuer = played(steps, vector.unwrapped.game_config, "classical")[:, 0]
+    return np.broadcast_to(pursuer[:, None, None], (steps, *space.shape)).astype(space.dtype)
 
 
 def _time_steps(env, actions: np.ndarray) -> float:
@@ -43,12 +54,16 @@ def _time_steps(env, actions: np.ndarray) -> float:
 
 
 def _open_loop(vector, steps: int):
-    """A timer of `steps` periods of the vector env's own worlds (model) stepped open-loop by mujoco.batch."""
+    """A timer of `steps` periods of the vector env's own worlds stepped open-loop by mujoco.batch:
+    a Batch of the same model and thread count, started from the worlds' state and servo
+    targets now (cars driving), held constant."""
     from mujoco import batch as mujoco_batch
     simulator = vector.game.simulator
     worlds = mujoco_batch.Batch(simulator.model, nsim=vector.num_envs, nthread=simulator.threads)
+    worlds.state[:] = simulator.worlds.state
+    worlds.bind("ctrl")[:] = simulator.worlds.bind("ctrl")
+    worlds.forward()
     substeps = simulator.substeps
-    worlds.step(nstep=substeps)                                       # warm-up
 
     def run() -> float:
         start = time.perf_counter()
@@ -58,7 +73,8 @@ def _open_loop(vector, steps: int):
     return run, substeps, simulator.threads
 
 
-def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: bool, physics=None) -> dict:
+def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: bool, physics=None,
+               steering: str = "classical") -> dict:
     """Env-steps/s of the vector env at B = num_envs (and of make_vec / open-loop mujoco.batch
     beside it), medians of alternating rounds."""
     import gymnasium
@@ -66,12 +82,12 @@ def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: b
     from ...envs import gym as _gym  # noqa: F401  (registers the ids and their vector entry point)
     options = {"mode": mode} if physics is None else {"mode": mode, "physics": physics}
     vector = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point", **options)
-    actions = _actions(vector.action_space, steps)
+    actions = _actions(vector, steps, steering)
     vector.reset(seed=0)
     _time_steps(vector, actions[:3])                                   # warm-up (numba kernels, thread pool)
     timers = {"vector": lambda: _time_steps(vector, actions)}
     closers = [vector.close]
-    out = {"num_envs": num_envs, "mode": mode}
+    out = {"num_envs": num_envs, "mode": mode, "steering": steering}
     if make_vec:
         sync = gymnasium.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="sync", **options)
         sync.reset(seed=0)
@@ -102,28 +118,40 @@ def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: b
 
 
 def vector_rates(*, kinematic_sizes=KINEMATIC_SIZES, physics_sizes=PHYSICS_SIZES, steps: int = 50, rounds: int = 3,
-                 physics=None, log=None) -> list[dict]:
+                 physics=None, steering: str = "classical", log=None) -> list[dict]:
     """:func:`size_rates` for each B of each mode; make_vec beside it up to MAKE_VEC_MAX[mode]."""
     rows = []
     for mode, sizes in (("kinematic", kinematic_sizes), ("physics", physics_sizes)):
-        for num_envs in sizes:
+        measured = None                   # the largest B's make_vec row: its rate does not grow with B
+        for num_envs in sorted(sizes):
             if log:
                 log(f"vector bench: {mode}, B = {num_envs}")
-            rows.append(size_rates(mode, num_envs, steps=steps, rounds=rounds, physics=physics,
-                                   make_vec=num_envs <= MAKE_VEC_MAX[mode]))
+            row = size_rates(mode, num_envs, steps=steps, rounds=rounds, physics=physics, steering=steering,
+                             make_vec=num_envs <= MAKE_VEC_MAX[mode])
+            if "make_vec_steps_per_s" in row:
+                measured = row
+            elif measured is not None:    # B copies stepped one at a time: make_vec's env-steps/s at a smaller B
+                row["over_make_vec_at"] = measured["num_envs"]
+                row["over_make_vec"] = row["vector_steps_per_s"] / measured["make_vec_steps_per_s"]
+            rows.append(row)
     return rows
 
 
 def format_vector_rates(rows: list[dict]) -> str:
     """A markdown table: mode, B, env-steps/s, make_vec's and the ratio, open-loop mujoco.batch and the share."""
     import mujoco
-    lines = [f"vector environments (pe_mujoco.vector.ChaseVectorEnv, classical opponent), MuJoCo {mujoco.__version__}, "
-             "medians of alternating rounds:",
+    steering = rows[0]["steering"] if rows else "classical"
+    lines = [f"vector environments (pe_mujoco.vector.ChaseVectorEnv, classical opponent, {steering} learner steering), "
+             f"MuJoCo {mujoco.__version__}, medians of alternating rounds:",
              "| mode | B | env-steps/s | make_vec (sync) env-steps/s | gain | open-loop mujoco.batch env-steps/s | "
              "of open loop |", "|---|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
-        make_vec = (f"{row['make_vec_steps_per_s']:,.0f} | {row['over_make_vec']:.0f}x" if "over_make_vec" in row
-                    else "not measured | -")
+        if "make_vec_steps_per_s" in row:
+            make_vec = f"{row['make_vec_steps_per_s']:,.0f} | {row['over_make_vec']:.0f}x"
+        elif "over_make_vec" in row:
+            make_vec = f"(as at B = {row['over_make_vec_at']}) | ~{row['over_make_vec']:.0f}x"
+        else:
+            make_vec = "not measured | -"
         open_loop = (f"{row['open_loop_steps_per_s']:,.0f} | {row['over_open_loop']:.0%}" if "over_open_loop" in row
                      else "- | -")
         lines.append(f"| {row['mode']} | {row['num_envs']} | {row['vector_steps_per_s']:,.0f} | {make_vec} | {open_loop} |")
