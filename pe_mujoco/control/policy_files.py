@@ -81,6 +81,9 @@ def load_policy(spec: str, role: int, game: GameConfig):
         return SharpTurnEvader(game)
     path = Path(spec)
     if not path.exists():
+        if path.suffix or len(path.parts) > 1:             # it names a file: say that the file is missing
+            raise PolicyFileError(f"no such file: {spec!r} (a policy is one of {list(BUILTIN_POLICIES)} or a saved "
+                                  "policy file)")
         raise PolicyFileError(f"unknown policy {spec!r}: expected one of {list(BUILTIN_POLICIES)} or a saved policy file")
     try:
         data = read_json(path)

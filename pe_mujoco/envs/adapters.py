@@ -4,16 +4,13 @@ normalised to [-1, 1], float64 or float32), per-episode starts, rendering (rgb_a
 MuJoCo's live viewer) and the closed state."""
 from __future__ import annotations
 
-import dataclasses
-import difflib
-import inspect
 import math
 import os
 
 import numpy as np
 
-from ..core.config import ROLES, GameConfig
-from .chase import OBSERVATION_KEYS, OBSERVATION_SIZE, observation_values
+from ..core.config import ROLES
+from .chase import OBSERVATION_KEYS, OBSERVATION_SIZE, check_keywords, observation_values, task_option_names
 from .chase import load as load_chase
 
 RELATIVE_OBSERVATION_SIZE = 4  # delta, delta_rate, distance, opponent heading relative to own
@@ -21,29 +18,6 @@ OBSERVATIONS = ("absolute", "relative")
 STATE_SIZE = 11               # pursuer pose (3), evader pose (3), delta, delta_rate of each, distance
 RESET_OPTIONS = ("evader_start", "pursuer_start")
 RENDER_MODES = ("human", "rgb_array")
-
-
-def task_option_names() -> tuple[str, ...]:
-    """The keyword arguments the chase task takes: `suite.load`'s own ones and the GameConfig fields
-    (control_period is set through control_timestep)."""
-    own = [name for name, p in inspect.signature(load_chase).parameters.items()
-           if name not in ("task", "mode") and p.kind is not inspect.Parameter.VAR_KEYWORD]
-    fields = [f.name for f in dataclasses.fields(GameConfig) if f.name != "control_period"]
-    return tuple(own + fields)
-
-
-def check_keywords(caller: str, given, allowed) -> None:
-    """TypeError naming each unknown keyword (with the nearest allowed one) and listing the allowed ones."""
-    allowed = list(allowed)
-    unknown = [name for name in given if name not in allowed]
-    if not unknown:
-        return
-    parts = []
-    for name in unknown:
-        near = difflib.get_close_matches(name, allowed, n=1)
-        parts.append(f"{name!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
-    raise TypeError(f"{caller}() got an unknown keyword argument {', '.join(parts)}; "
-                    f"allowed: {', '.join(sorted(allowed))}")
 
 
 def flatten(agent_observation, dtype=np.float64) -> np.ndarray:
@@ -76,7 +50,7 @@ def observation_bounds(observation: str = "absolute") -> tuple[np.ndarray, np.nd
 def seed_task(env, seed: int | None) -> None:
     """Re-seed the dm_control task's random starts (as `random=seed` at load would)."""
     if seed is not None:
-        env.task._random = np.random.RandomState(seed)
+        env.task.seed(seed)
 
 
 def check_action(name: str, value) -> np.ndarray:

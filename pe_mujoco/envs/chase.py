@@ -33,6 +33,9 @@ building the observation dicts (the Gymnasium and PettingZoo views read the game
 from __future__ import annotations
 
 import collections
+import dataclasses
+import difflib
+import inspect
 import math
 import warnings
 
@@ -158,6 +161,8 @@ class Chase(base.Task):
         """`model`: in physics mode, the compiled scene the simulator starts on (the environment's
         `Physics` model; the task binds to whatever Physics it is given at each step)."""
         super().__init__(random=random)
+        if random is None:
+            self._random = None            # drawn from the OS at the first reset: each copy of the env its own
         self.game_config = game or GameConfig()
         self.mode = mode
         self.physics_config = PhysicsConfig.coerce(physics)
@@ -224,10 +229,28 @@ class Chase(base.Task):
 
     _bound = None            # physics mode: the Physics data wrapper the simulator was last bound to
 
+    _random_from_os = False      # the start generator was drawn from the OS (never seeded)
+
+    @property
+    def random(self) -> np.random.RandomState:
+        """The generator of the random starts: the seed given (`random=` at load, or reset's
+        seed), else one drawn from the OS when first needed."""
+        if self._random is None:
+            self._random = np.random.RandomState()
+            self._random_from_os = True
+        return self._random
+
+    def seed(self, seed) -> None:
+        """Start the random starts' generator anew from `seed` (as `random=seed` at load)."""
+        self._random = np.random.RandomState(seed)
+        self._random_from_os = False
+
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state.pop("_bound", None)            # a copy binds afresh to its own Physics
         state["_scene"] = None               # and indexes its own model
+        if self._random_from_os:             # unseeded: a copy draws its own (copies never play the same starts)
+            state["_random"], state["_random_from_os"] = None, False
         return state
 
     def _bind(self, physics: Physics) -> None:
@@ -358,6 +381,7 @@ def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.
     the compiled one. In physics mode `env.physics` is the simulation itself."""
     if task != "chase":
         raise ValueError(f"task must be 'chase', got {task!r}")
+    check_keywords("suite.load", overrides, [*task_option_names(), "agent", "opponent"])
     game = GameConfig(control_period=control_timestep, **overrides)
     physics = PhysicsConfig.coerce(physics)
     if model is None:
@@ -366,3 +390,26 @@ def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.
     chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random, physics=physics,
                   model=scene.model.ptr)
     return ChaseEnvironment(scene, chase, time_limit=time_limit, control_timestep=control_timestep)
+
+
+def task_option_names() -> tuple[str, ...]:
+    """The keyword arguments the chase task takes: `suite.load`'s own ones and the GameConfig fields
+    (control_period is set through control_timestep)."""
+    own = [name for name, p in inspect.signature(load).parameters.items()
+           if name not in ("task", "mode") and p.kind is not inspect.Parameter.VAR_KEYWORD]
+    fields = [f.name for f in dataclasses.fields(GameConfig) if f.name != "control_period"]
+    return tuple(dict.fromkeys(own + fields))         # pursuer_start is both: listed once
+
+
+def check_keywords(caller: str, given, allowed) -> None:
+    """TypeError naming each unknown keyword (with the nearest allowed one) and listing the allowed ones."""
+    allowed = list(dict.fromkeys(allowed))
+    unknown = [name for name in given if name not in allowed]
+    if not unknown:
+        return
+    parts = []
+    for name in unknown:
+        near = difflib.get_close_matches(name, allowed, n=1)
+        parts.append(f"{name!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+    raise TypeError(f"{caller}() got an unknown keyword argument {', '.join(parts)}; "
+                    f"allowed: {', '.join(sorted(allowed))}")

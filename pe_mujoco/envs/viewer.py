@@ -8,6 +8,7 @@ DISPLAY. `run_viewer` plays one game between two policies in it, as ``pe-mujoco 
 from __future__ import annotations
 
 import os
+import socket
 import sys
 import threading
 import time
@@ -23,11 +24,47 @@ class ViewerUnavailable(Unavailable):
     """MuJoCo's viewer cannot open here (no display)."""
 
 
+_INSTEAD = "run it on a desktop, under xvfb-run, or use render_mode='rgb_array' / --video instead"
+
+
+def x_server_answers(display: str, timeout: float = 1.0) -> bool:
+    """Whether an X server listens at `display` ("[host]:N[.screen]"): the local socket
+    /tmp/.X11-unix/XN (Linux's abstract one too) for ":N" and "unix:N", TCP port 6000 + N on
+    the host otherwise (an ssh-forwarded "localhost:10.0"). True when `display` cannot be parsed."""
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return True
+    sockets = []
+    if host in ("", "unix"):
+        if os.path.exists(f"/tmp/.X11-unix/X{number}"):
+            return True
+        if sys.platform.startswith("linux"):
+            sockets.append((socket.AF_UNIX, f"\0/tmp/.X11-unix/X{number}"))
+    else:
+        sockets.append((socket.AF_INET, (host, 6000 + int(number))))
+    for family, address in sockets:
+        try:
+            with socket.socket(family, socket.SOCK_STREAM) as probe:
+                probe.settimeout(timeout)
+                probe.connect(address)
+                return True
+        except OSError:
+            continue
+    return False
+
+
 def check_display() -> None:
-    """Raise ViewerUnavailable (one line) unless an X or Wayland display is set (Linux) ."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise ViewerUnavailable("MuJoCo's viewer needs a display, and DISPLAY is not set: run it on a desktop, "
-                                "under xvfb-run, or use render_mode='rgb_array' / --video instead")
+    """Raise ViewerUnavailable (one line) unless an X or Wayland display is set (Linux) and,
+    for X, a server answers there (a stale DISPLAY would print GLFW's three lines instead)."""
+    if not sys.platform.startswith("linux") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    display = os.environ.get("DISPLAY")
+    if not display:
+        raise ViewerUnavailable(f"MuJoCo's viewer needs a display, and DISPLAY is not set: {_INSTEAD}")
+    if not x_server_answers(display):
+        raise ViewerUnavailable(f"MuJoCo's viewer cannot open DISPLAY={display}: no X server answers there "
+                                f"(a stale DISPLAY?): {_INSTEAD}")
 
 
 _ACTIVE: list = []        # the one open LiveViewer: GLFW cannot run two viewers' render loops at once
@@ -55,19 +92,34 @@ class LiveViewer:
                                                     show_left_ui=show_ui, show_right_ui=show_ui)
         self._threads = [t for t in set(threading.enumerate()) - before if "_launch_internal" in t.name]
         self._last = None
+        self.following = True                      # the camera follows both cars until the user moves it
         _ACTIVE.append(self)
         self._place_camera()
 
+    _placed = None            # (lookat x, y, distance) the camera was last given by _place_camera
+    _syncs = 0
+
     def _place_camera(self) -> None:
-        """Start from a top view over both cars; the user's mouse moves it from there."""
+        """A top view over both cars, followed as they drive (the video's ``--camera follow``: the
+        centre of the two, the distance that frames them, eased); once the user moves the camera
+        with the mouse it stays theirs (Esc gives a free camera)."""
         physics = self.physics
         points = np.array([physics.car_pose(role)[:2] for role in ("pursuer", "evader")])
         center, distance = follow_camera_target(points, 4 / 3)
         with self._handle.lock():
             cam = self._handle.cam
+            placed = self._placed
+            if placed is not None and self._syncs > 1 and (
+                    cam.type != self._mujoco.mjtCamera.mjCAMERA_FREE
+                    or not np.allclose([cam.lookat[0], cam.lookat[1], cam.distance], placed, atol=1e-6)):
+                self.following = False                 # the user took the camera
+                return
+            if placed is not None and self._syncs > 1:
+                distance = placed[2] + 0.15 * (distance - placed[2])
             cam.type = self._mujoco.mjtCamera.mjCAMERA_FREE
             cam.lookat[:] = [center[0], center[1], 0.0]
             cam.distance, cam.elevation, cam.azimuth = distance, -90.0, 90.0
+            self._placed = (float(cam.lookat[0]), float(cam.lookat[1]), float(cam.distance))
 
     def is_running(self) -> bool:
         return self._handle is not None and self._handle.is_running()
@@ -80,7 +132,10 @@ class LiveViewer:
             delay = self._last + self.period - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
+        if self.following:
+            self._place_camera()
         self._handle.sync()
+        self._syncs += 1
         self._last = time.perf_counter()
 
     def close(self) -> None:

@@ -57,11 +57,19 @@ def _open_loop(vector, steps: int):
     """A timer of `steps` periods of the vector env's own worlds stepped open-loop by mujoco.batch:
     a Batch of the same model and thread count, started from the worlds' state and servo
     targets now (cars driving), held constant."""
+    import mujoco
     from mujoco import batch as mujoco_batch
     simulator = vector.game.simulator
-    worlds = mujoco_batch.Batch(simulator.model, nsim=vector.num_envs, nthread=simulator.threads)
-    worlds.state[:] = simulator.worlds.state
-    worlds.bind("ctrl")[:] = simulator.worlds.bind("ctrl")
+    threads = getattr(simulator, "threads", 1)
+    worlds = mujoco_batch.Batch(simulator.model, nsim=vector.num_envs, nthread=threads)
+    if hasattr(simulator, "worlds"):
+        worlds.state[:] = simulator.worlds.state
+        worlds.bind("ctrl")[:] = simulator.worlds.bind("ctrl")
+    else:                                   # B = 1: the game's one MjData
+        state = np.empty(mujoco.mj_stateSize(simulator.model, mujoco.mjtState.mjSTATE_INTEGRATION))
+        mujoco.mj_getState(simulator.model, simulator.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        worlds.state[:] = state
+        worlds.bind("ctrl")[:] = simulator.data.ctrl
     worlds.forward()
     substeps = simulator.substeps
 
@@ -70,7 +78,7 @@ def _open_loop(vector, steps: int):
         for _ in range(steps):
             worlds.step(nstep=substeps)
         return time.perf_counter() - start
-    return run, substeps, simulator.threads
+    return run, substeps, threads
 
 
 def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: bool, physics=None,
@@ -137,6 +145,10 @@ def vector_rates(*, kinematic_sizes=KINEMATIC_SIZES, physics_sizes=PHYSICS_SIZES
     return rows
 
 
+def _times(ratio: float) -> str:
+    return f"{ratio:.2f}x" if ratio < 10 else f"{ratio:,.0f}x"
+
+
 def format_vector_rates(rows: list[dict]) -> str:
     """A markdown table: mode, B, env-steps/s, make_vec's and the ratio, open-loop mujoco.batch and the share."""
     import mujoco
@@ -147,9 +159,9 @@ def format_vector_rates(rows: list[dict]) -> str:
              "of open loop |", "|---|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         if "make_vec_steps_per_s" in row:
-            make_vec = f"{row['make_vec_steps_per_s']:,.0f} | {row['over_make_vec']:.0f}x"
+            make_vec = f"{row['make_vec_steps_per_s']:,.0f} | {_times(row['over_make_vec'])}"
         elif "over_make_vec" in row:
-            make_vec = f"(as at B = {row['over_make_vec_at']}) | ~{row['over_make_vec']:.0f}x"
+            make_vec = f"(as at B = {row['over_make_vec_at']}) | ~{_times(row['over_make_vec'])}"
         else:
             make_vec = "not measured | -"
         open_loop = (f"{row['open_loop_steps_per_s']:,.0f} | {row['over_open_loop']:.0%}" if "over_open_loop" in row
