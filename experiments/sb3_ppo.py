@@ -5,7 +5,12 @@ classical pursuer, in either mode. Saves a policy file of kind "sb3" that `play`
     pip install -e ".[rl]"
     python experiments/sb3_ppo.py --learner pursuer --mode kinematic --eval-mode kinematic physics \
         --out runs/sb3/ppo_pursuer.json --compare classical runs/paper/policies/qlbgfc_pursuer.json
-    python experiments/sb3_ppo.py --learner evader --mode physics --envs 8 --subproc --out runs/sb3/ppo_evader.json
+    python experiments/sb3_ppo.py --learner evader --mode physics --envs 1024 --n-steps 16 --out runs/sb3/ppo_evader.json
+
+The games run as one BatchedGame (`--vec batched`, the default: pe_mujoco.vector.SB3VecEnv, B chases
+stepped as arrays); `--vec dummy` and `--vec subproc` run B copies of the single Gymnasium env in
+SB3's DummyVecEnv / SubprocVecEnv instead (the same games from the same seeds, stepped one at a time).
+Every input (the opponent, the --compare policies, the --out folder) is checked before training.
 
 It checks that the saved file acts as `model.predict(..., deterministic=True)`, then scores the
 saved file, loaded as `play` loads it, on held-out random starts (reset seeds EVAL_SEED + i, never
@@ -26,6 +31,49 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+VEC_KINDS = ("batched", "dummy", "subproc")
+
+
+def check_inputs(args, role: int, game) -> list[int]:
+    """Every input used after training, checked before it (a SystemExit naming the bad one); returns
+    the hidden layer sizes of --net."""
+    from pe_mujoco.control.policy_files import load_policy
+    from pe_mujoco.core.errors import UserError
+    if args.timesteps < 1 or args.envs < 1 or args.eval_starts < 1:
+        raise SystemExit("--timesteps, --envs and --eval-starts must be >= 1")
+    try:
+        net = [int(size) for size in args.net.split(",") if size]
+    except ValueError:
+        raise SystemExit(f"--net must be comma-separated layer sizes such as 64,64, got {args.net!r}") from None
+    for flag, spec, spec_role in [("--opponent", args.opponent, 1 - role), *[("--compare", spec, role) for spec in args.compare]]:
+        try:
+            load_policy(spec, spec_role, game)
+        except UserError as error:
+            raise SystemExit(f"{flag} {spec}: {error}") from None
+    out = Path(args.out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise SystemExit(f"--out {args.out}: cannot make its folder ({error})") from None
+    if out.is_dir():
+        raise SystemExit(f"--out {args.out} is a folder: give the policy file's path, e.g. {out / 'ppo_policy.json'}")
+    return net
+
+
+def make_vec(args, train_time_limit: float):
+    """The training VecEnv of --vec, seeded: game i starts from reset(seed=SEED + i)."""
+    if args.vec == "batched":
+        from pe_mujoco.vector import SB3VecEnv
+        venv = SB3VecEnv(num_envs=args.envs, learner=args.learner, mode=args.mode, opponent=args.opponent,
+                         normalize_actions=True, observation=args.observation, dtype=np.float32,
+                         time_limit=train_time_limit)
+        venv.seed(args.seed)
+        return venv
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    return make_vec_env(make_env_fn(args.learner, args.mode, args.opponent, train_time_limit, args.seed, args.observation),
+                        n_envs=args.envs, seed=args.seed, vec_env_cls=SubprocVecEnv if args.vec == "subproc" else DummyVecEnv)
 
 
 def make_env_fn(learner: str, mode: str, opponent: str, time_limit: float, seed: int, observation: str = "relative"):
@@ -91,7 +139,10 @@ def main(argv=None) -> int:
     parser.add_argument("--opponent", default="classical", help="the other robot: classical, sharp-turn or a policy file")
     parser.add_argument("--timesteps", type=int, default=120_000)
     parser.add_argument("--envs", type=int, default=4, help="vector environments")
-    parser.add_argument("--subproc", action="store_true", help="SubprocVecEnv instead of DummyVecEnv")
+    parser.add_argument("--vec", choices=VEC_KINDS, default="batched",
+                        help="batched: the B games as one BatchedGame (pe_mujoco.vector.SB3VecEnv); dummy / subproc: "
+                             "B single envs in SB3's DummyVecEnv / SubprocVecEnv")
+    parser.add_argument("--subproc", action="store_true", help="the same as --vec subproc")
     parser.add_argument("--n-steps", type=int, default=1024, help="PPO rollout length per environment")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--n-epochs", type=int, default=10)
@@ -119,10 +170,11 @@ def main(argv=None) -> int:
     parser.add_argument("--compare", nargs="*", default=["classical"], metavar="POLICY",
                         help="policies for the learner's robot scored on the same held-out starts (names or files)")
     args = parser.parse_args(argv)
+    if args.subproc:
+        args.vec = "subproc"
     try:
         from stable_baselines3 import PPO
-        from stable_baselines3.common.env_util import make_vec_env
-        from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+        from stable_baselines3.common.vec_env import VecNormalize
     except ImportError:
         print("this example needs the [rl] extra: pip install -e \".[rl]\" (stable-baselines3 and torch)", file=sys.stderr)
         return 2
@@ -130,12 +182,10 @@ def main(argv=None) -> int:
     from pe_mujoco.core.config import ROLES, GameConfig
 
     role = ROLES.index(args.learner)
-    vec_cls = SubprocVecEnv if args.subproc else DummyVecEnv
+    game = GameConfig()                  # the game the environments run (no overrides here)
+    net = check_inputs(args, role, game)
     train_time_limit = args.time_limit if args.train_time_limit is None else args.train_time_limit
-    venv = make_vec_env(make_env_fn(args.learner, args.mode, args.opponent, train_time_limit, args.seed, args.observation),
-                        n_envs=args.envs, seed=args.seed, vec_env_cls=vec_cls)
-    venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=args.gamma)
-    net = [int(size) for size in args.net.split(",") if size]
+    venv = VecNormalize(make_vec(args, train_time_limit), norm_obs=True, norm_reward=True, gamma=args.gamma)
     model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,
                 gamma=args.gamma, gae_lambda=args.gae_lambda, learning_rate=args.learning_rate, ent_coef=args.ent_coef,
                 use_sde=args.use_sde, sde_sample_freq=args.sde_sample_freq if args.use_sde else -1,
@@ -144,11 +194,11 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     model.learn(total_timesteps=args.timesteps)
     learning_time = time.perf_counter() - start
-    game = GameConfig()                  # the game the environments run (no overrides here)
     out = save_sb3_policy(Path(args.out), role, model, game, observation=args.observation, normalize_actions=True,
                           vec_normalize=venv, technique="ppo")
     std = float(np.exp(model.policy.log_std.detach().cpu().numpy()).mean())
-    print(f"trained PPO for the {args.learner} ({args.mode}) for {args.timesteps} steps in {learning_time:.1f} s "
+    print(f"trained PPO for the {args.learner} ({args.mode}, {args.envs} games, --vec {args.vec}) for {args.timesteps} "
+          f"steps in {learning_time:.1f} s "
           f"(final {'gSDE ' if args.use_sde else ''}exp(log_std) {std:.3f}); saved {out}")
 
     from pe_mujoco.control.policy_files import load_policy
