@@ -603,9 +603,3 @@ class MultiAgentChaseBatch(_ChaseBatch):
     def close(self) -> None:
         self._close_batch()
 
-
-def __getattr__(name: str):
-    if name == "SB3VecEnv":                  # needs stable-baselines3 (the [rl] extra): imported on use
-        from .sb3_vec import SB3VecEnv
-        return SB3VecEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
