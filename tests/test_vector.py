@@ -253,7 +253,18 @@ def test_render_draws_one_game_or_a_grid():
     vector.render_envs = (0, 1)
     np.testing.assert_array_equal(vector.render(), side_by_side(frames))
     assert not np.array_equal(frames[0], frames[1])
+    vector.render_envs = (0, 1, 2)
+    grid = vector.render()
+    assert grid.shape == (48, 3 * 64 + 2 * 4, 3)
     vector.close()
+
+
+def test_a_grid_of_more_than_four_games_wraps_into_rows():
+    from pe_mujoco.envs.render import frame_grid
+    frames = [np.full((6, 8, 3), k, dtype=np.uint8) for k in range(1, 6)]
+    grid = frame_grid(frames, columns=4)
+    assert grid.shape == (2 * 6 + 4, 4 * 8 + 3 * 4, 3)
+    assert (grid[:6, :8] == 1).all() and (grid[10:, :8] == 5).all() and (grid[10:, 12:20] == 0).all()
 
 
 # -- the multi-agent batch ----------------------------------------------------------------------

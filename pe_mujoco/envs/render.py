@@ -272,6 +272,22 @@ def side_by_side(frames, gap: int = 4) -> np.ndarray:
     return np.concatenate(parts, axis=1)
 
 
+def frame_grid(frames, columns: int = 4, gap: int = 4) -> np.ndarray:
+    """Frames (each (H, W, 3), the same size) in rows of up to `columns`, side by side (see
+    :func:`side_by_side`), the rows `gap` pixels apart; the last row padded with black frames.
+    One frame is returned as it is."""
+    frames = list(frames)
+    if len(frames) == 1:
+        return frames[0]
+    columns = min(columns, len(frames))
+    frames += [np.zeros_like(frames[0])] * (-len(frames) % columns)
+    rows = [side_by_side(frames[k:k + columns], gap=gap) for k in range(0, len(frames), columns)]
+    parts = [rows[0]]
+    for row in rows[1:]:
+        parts += [np.zeros((gap, row.shape[1], 3), dtype=np.uint8), row]
+    return np.concatenate(parts, axis=0)
+
+
 def write_video(path, frames, fps: float) -> tuple[Path, int]:
     """Write frames to .mp4 (ffmpeg, H.264) or .gif; returns the path and the frame count."""
     import imageio.v2 as imageio

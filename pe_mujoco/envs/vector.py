@@ -436,18 +436,8 @@ class _ChaseBatch:
             renderer.set_poses(poses[row], self._steering[row])
             renderer._distance = None               # the follow camera fits each game afresh (no smoothing across games)
             frames.append(renderer.scene_frame(text=[f"env {row}   t = {self._steps[row] * self.control_timestep:5.1f} s"]))
-        if len(frames) == 1:
-            return frames[0]
-        columns = min(4, len(frames))
-        blank = np.zeros_like(frames[0])
-        frames += [blank] * (-len(frames) % columns)
-        from .render import side_by_side
-        lines = [side_by_side(frames[k:k + columns]) for k in range(0, len(frames), columns)]
-        gap = np.zeros((4, lines[0].shape[1], 3), dtype=np.uint8)
-        parts = [lines[0]]
-        for line in lines[1:]:
-            parts += [gap, line]
-        return np.concatenate(parts, axis=0)
+        from .render import frame_grid
+        return frame_grid(frames, columns=4)
 
     # -- closing ---------------------------------------------------------------------------------
     def _check_open(self, method: str) -> None:
