@@ -172,6 +172,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.subproc:
         args.vec = "subproc"
+    from pe_mujoco.core.config import ROLES, GameConfig
+    role = ROLES.index(args.learner)
+    game = GameConfig()                  # the game the environments run (no overrides here)
+    net = check_inputs(args, role, game)  # before anything slow: a bad input never costs a training run
     try:
         from stable_baselines3 import PPO
         from stable_baselines3.common.vec_env import VecNormalize
@@ -179,11 +183,6 @@ def main(argv=None) -> int:
         print("this example needs the [rl] extra: pip install -e \".[rl]\" (stable-baselines3 and torch)", file=sys.stderr)
         return 2
     from pe_mujoco.control.policy_files import save_sb3_policy
-    from pe_mujoco.core.config import ROLES, GameConfig
-
-    role = ROLES.index(args.learner)
-    game = GameConfig()                  # the game the environments run (no overrides here)
-    net = check_inputs(args, role, game)
     train_time_limit = args.time_limit if args.train_time_limit is None else args.train_time_limit
     venv = VecNormalize(make_vec(args, train_time_limit), norm_obs=True, norm_reward=True, gamma=args.gamma)
     model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.n_epochs,

@@ -80,7 +80,7 @@ def test_sb3_ppo_checks_its_compare_files_before_training(tmp_path):
                              str(tmp_path / "missing.json"), "--out", str(tmp_path / "ppo.json")],
                             capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert result.returncode != 0
-    assert "no such file" in result.stderr or "needs the [rl] extra" in result.stderr
+    assert "no such file" in result.stderr          # checked before SB3 is even imported
     assert "trained PPO" not in result.stdout
 
 
