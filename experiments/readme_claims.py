@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from pe_mujoco.core import files as storage
+from pe_mujoco.study.pipeline.techniques import LABELS
 from pe_mujoco.study.reports.format import percent, plus_minus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,10 +85,8 @@ def claims(summary: dict) -> list[tuple[str, str]]:
     nearest = min(gaps, key=lambda name: gaps[name]["mean"])
     at_start = seeds_where(summary, lambda e: min(
         (v, n) for n, v in e["path_gap_to_classical_m"]["eval_start"].items() if v is not None)[1] == nearest)
-    out.append(("the technique whose held-out paths lie nearest the classical ones, on average",
-                "QLBGFC's held-out paths lie nearest the classical ones on average "
-                f"({', '.join(f'{gaps[n]['mean']:.2f}' for n in ('qlbgfc', 'reward_ga', 'qlambda'))} m" if nearest == "qlbgfc"
-                else f"nearest on average: {nearest}"))
+    means = ", ".join(f"{LABELS[name]} {gaps[name]['mean']:.2f}" for name in sorted(gaps, key=lambda n: gaps[n]["mean"]))
+    out.append(("held-out path gaps to the classical paths, nearest first", f"nearest first: {means} m"))
     out.append(("... and from (6, 7), in how many seeds", f"from (6, 7) in {len(at_start)} of {k} seeds"))
     return out
 

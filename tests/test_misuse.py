@@ -692,3 +692,89 @@ def test_a_batch_beyond_the_memory_is_refused_before_any_work(tmp_path, monkeypa
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "GiB (half the memory) allowed here" in lines[0], lines
     assert not out.exists()
+
+
+# --- environments refuse what is not a steering angle (issue 26, point 7) ----------------------
+NOT_A_STEERING_ANGLE = [                       # (action, the message's words); each was accepted before
+    ("0.1", "got the string '0.1'"),
+    (0.1 + 0j, "got complex numbers"),
+    (True, "got booleans"),
+    (np.array([True]), "got booleans"),
+    (np.zeros((1, 1)), r"must have shape \(1,\), got \(1, 1\)"),
+    (np.zeros(2), r"must have shape \(1,\), got \(2,\)"),
+    ([np.nan], "must be finite"),
+    (None, "real numbers"),
+]
+
+
+def _views():
+    import gymnasium as gym
+
+    import pe_mujoco.gym  # noqa: F401
+    from pe_mujoco import suite
+    return {"dm_control": lambda: suite.load(),
+            "single agent": lambda: suite.load(agent="pursuer"),
+            "gymnasium": lambda: gym.make("pe_mujoco/PursuerChase-v0")}
+
+
+def _step(view: str, env, action):
+    if view == "dm_control":
+        return env.step([action, np.zeros(1)])
+    return env.step(action)
+
+
+@pytest.mark.parametrize("view", ["dm_control", "single agent", "gymnasium"])
+@pytest.mark.parametrize("action, message", NOT_A_STEERING_ANGLE)
+def test_every_view_refuses_what_is_not_a_steering_angle_and_goes_on(view, action, message):
+    env = _views()[view]()
+    env.reset(seed=0) if view == "gymnasium" else env.reset()
+    with pytest.raises(ValueError, match=message):
+        _step(view, env, action)
+    _step(view, env, np.array([0.1]))                   # nothing changed: the env still steps
+    env.close()
+
+
+def test_the_vector_env_refuses_what_is_not_a_steering_angle_naming_the_rows():
+    from pe_mujoco.vector import ChaseVectorEnv
+    envs = ChaseVectorEnv(4)
+    envs.reset(seed=0)
+    for action, message in [(np.zeros(4), r"shape \(4, 1\)"), (np.zeros((4, 1), dtype=complex), "complex"),
+                            (np.full((4, 1), True), "booleans")]:
+        with pytest.raises(ValueError, match=message):
+            envs.step(action)
+    bad = np.zeros((4, 1))
+    bad[2] = np.nan
+    with pytest.raises(ValueError, match=r"finite .*sub-environment\(s\) \[2\]"):
+        envs.step(bad)
+    envs.step(np.zeros((4, 1)))
+    envs.close()
+
+
+@pytest.mark.parametrize("call", ["step", "reset"])
+def test_the_dm_control_env_refuses_to_run_after_close(call):
+    from pe_mujoco import suite
+    env = suite.load()
+    env.reset()
+    env.close()
+    with pytest.raises(RuntimeError, match=f"{call}\\(\\) after close"):
+        env.step([np.zeros(1), np.zeros(1)]) if call == "step" else env.reset()
+
+
+@pytest.mark.parametrize("time_limit", [0, -1, float("nan"), "60", True])
+def test_a_time_limit_that_is_not_a_positive_number_is_refused(time_limit):
+    from pe_mujoco import suite
+    with pytest.raises(ConfigError, match="time_limit must be a number of seconds > 0"):
+        suite.load(time_limit=time_limit)
+
+
+def test_the_aec_env_refuses_a_bad_pursuer_action_on_its_own_turn():
+    from pe_mujoco.pettingzoo import env as aec_env
+    env = aec_env()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="pursuer action must be finite"):
+        env.step(np.array([np.nan]))
+    assert env.agent_selection == "pursuer"              # not jammed: the pursuer acts again
+    env.step(np.array([0.1]))
+    env.step(np.array([0.0]))
+    assert env.agent_selection == "pursuer" and env.rewards["pursuer"] == -env.rewards["evader"]
+    env.close()

@@ -75,6 +75,32 @@ def check_steering(name: str, value, batch_size: int, ignore: np.ndarray | None 
     return array
 
 
+def steering_action(name: str, value, shape: tuple[int, ...], row_name: str = "row") -> np.ndarray:
+    """A user's steering action as a float64 array of exactly `shape` (a lone number where `shape`
+    holds one value), or a ValueError naming `name` and what is allowed. Stricter than
+    :func:`check_steering`, which takes a policy's output: strings, booleans and complex numbers are
+    refused rather than converted, and so is any other shape (a (1, 1) action for a (1,) one). A
+    non-finite action names its rows (`row_name`, e.g. "sub-environment")."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name} must be a steering angle in rad (a real number), got the string {value!r}")
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):
+        array = np.asarray(None)
+    if array.dtype.kind not in "iuf":
+        got = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(
+            array.dtype.kind, type(value).__name__)
+        raise ValueError(f"{name} must be steering angles in rad (real numbers) of shape {shape}, got {got}")
+    if array.shape != shape and not (array.ndim == 0 and math.prod(shape) == 1):
+        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
+    array = array.astype(np.float64).reshape(shape)
+    if not np.isfinite(array).all():
+        rows = np.flatnonzero(~np.isfinite(array.reshape(shape[0], -1)).all(axis=1)) if len(shape) > 1 or shape[0] > 1 else []
+        where = f": {row_name}(s) {rows[:8].tolist()}" + (" ..." if len(rows) > 8 else "") if len(rows) else ""
+        raise ValueError(f"{name} must be finite (no NaN or inf){where}")
+    return array
+
+
 @njit(cache=True)
 def _close_period(poses, fraction, active, plays, max_plays, rules, delta, delta_rate, distance, previous_reward, reward,
                   captured_now, capture_time, simulator_failed, failed, captured, done):

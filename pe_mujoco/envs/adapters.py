@@ -10,6 +10,7 @@ import os
 import numpy as np
 
 from ..core.config import ROLES
+from ..core.game import steering_action
 from .chase import OBSERVATION_KEYS, OBSERVATION_SIZE, check_keywords, observation_values, task_option_names
 from .chase import load as load_chase
 
@@ -54,13 +55,9 @@ def seed_task(env, seed: int | None) -> None:
 
 
 def check_action(name: str, value) -> np.ndarray:
-    """A (1,) steering action; beyond the limit is clipped by the task, NaN and wrong shapes are refused."""
-    array = np.asarray(value, dtype=np.float64).reshape(-1)
-    if array.shape != (1,):
-        raise ValueError(f"{name} action must have shape (1,), got {np.shape(value)}")
-    if not np.isfinite(array).all():
-        raise ValueError(f"{name} action must be finite (no NaN or inf)")
-    return array
+    """A (1,) steering action; beyond the limit is clipped by the task; NaN, wrong shapes, strings,
+    booleans and complex numbers are refused (:func:`~pe_mujoco.core.game.steering_action`)."""
+    return steering_action(f"{name} action", value, (1,))
 
 
 def action_value(name: str, value) -> float:

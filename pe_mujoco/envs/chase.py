@@ -49,8 +49,8 @@ from dm_control.rl import control  # noqa: E402
 from dm_control.suite import base  # noqa: E402
 from dm_env import specs  # noqa: E402
 
-from ..core.config import EVADER, PURSUER, ROLES, GameConfig, PhysicsConfig  # noqa: E402
-from ..core.game import BatchedGame, check_steering  # noqa: E402
+from ..core.config import EVADER, PURSUER, ROLES, ConfigError, GameConfig, PhysicsConfig  # noqa: E402
+from ..core.game import BatchedGame, steering_action  # noqa: E402
 from ..core.physics import SingleWorldSimulator  # noqa: E402
 
 DEFAULT_TIME_LIMIT = 60.0        # s: the GA stages' 600-play games at T = 0.1 s
@@ -89,15 +89,15 @@ def observation_values(game: BatchedGame) -> list[float]:
 
 
 def _steering_value(name: str, value) -> float:
-    """A steering action of shape (1,) (or a number) as a finite float, or check_steering's ValueError."""
+    """A steering action of shape (1,) (or a number) as a finite float, or steering_action's ValueError."""
     if type(value) is float:                 # the adapters' (checked already)
         if math.isfinite(value):
             return value
     elif type(value) is np.ndarray and value.shape == (1,) and value.dtype == np.float64:
-        number = float(value[0])             # the common case, without check_steering's conversions
+        number = float(value[0])             # the common case, without steering_action's conversions
         if math.isfinite(number):
             return number
-    return float(check_steering(name, value, 1)[0])
+    return float(steering_action(name, value, (1,))[0])
 
 
 @njit(cache=True)
@@ -324,6 +324,9 @@ class ChaseEnvironment(control.Environment):
     timestep divides the period; kinematic mode never integrates the scene)."""
 
     def __init__(self, physics, task, *, time_limit: float = float("inf"), control_timestep: float):
+        if isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) or not time_limit > 0:
+            raise ConfigError(f"time_limit must be a number of seconds > 0 (inf: no limit), got {time_limit!r}")
+        self._closed = False
         super().__init__(physics, task, time_limit=time_limit, n_sub_steps=1)
         self._control_timestep = float(control_timestep)
         self._step_limit = float("inf") if time_limit == float("inf") else time_limit / self._control_timestep
@@ -335,9 +338,14 @@ class ChaseEnvironment(control.Environment):
     def reward_spec(self):
         return self.task.reward_spec()
 
+    def reset(self):
+        self._check_open("reset")
+        return super().reset()
+
     def step(self, action):
         """One control period (control.Environment.step's order; the task advances the scene, so
         dm_control's substep loop is not run)."""
+        self._check_open("step")
         if self._reset_next_step:
             return self.reset()
         reward, discount = self.advance(action)
@@ -354,6 +362,7 @@ class ChaseEnvironment(control.Environment):
         (reward [pursuer, evader], discount), discount None while the episode goes on. For
         adapters that read the game's state themselves (the Gymnasium and PettingZoo views);
         refused where step would start a new episode."""
+        self._check_open("advance")
         if self._reset_next_step:
             raise RuntimeError("advance() after the last step or before reset(): call reset() first")
         task, physics = self._task, self._physics
@@ -367,8 +376,13 @@ class ChaseEnvironment(control.Environment):
         return reward, discount
 
     def close(self) -> None:
+        self._closed = True
         self.task.game.close()
         super().close()
+
+    def _check_open(self, call: str) -> None:
+        if self._closed:
+            raise RuntimeError(f"{call}() after close(): this environment's simulator is freed; load a new one")
 
 
 def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.0, 0.0), evader_start=None,

@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import conversions, wrappers
 
 from ..core.config import ROLES
-from .adapters import ChaseAdapter
+from .adapters import ChaseAdapter, action_value
 
 PURSUER_NAME, EVADER_NAME = ROLES
 _BOTH = frozenset(ROLES)
@@ -122,6 +122,8 @@ class ChaseAECEnv(conversions.parallel_to_aec_wrapper):
         if self.terminations[agent] or self.truncations[agent]:
             super().step(action)                         # a dead step: the generic wrapper's
             return
+        if agent != EVADER_NAME:
+            action_value(agent, action)                   # refused on its own turn, before anything changes
         self._actions[agent] = action
         if agent != EVADER_NAME:                          # the pursuer acts first: rewards clear, the evader is next
             self._clear_rewards()

@@ -16,6 +16,7 @@ import numpy as np
 from dm_env import specs
 
 from ..core.config import PURSUER, ROLES
+from ..core.game import steering_action
 from .adapters import resolve_opponent
 from .chase import load as load_chase
 
@@ -74,7 +75,7 @@ class SingleAgentChase(dm_env.Environment):
     def step(self, action) -> dm_env.TimeStep:
         if self._reset_next_step:            # dm_env: a step after LAST starts a new episode
             return self.reset()
-        own = np.asarray(action, dtype=np.float64).reshape(-1)
+        own = steering_action("action", action, (1,))
         other = np.asarray(self.opponent(self._env.task.game.observation()), dtype=np.float64).reshape(1)
         timestep = self._env.step([own, other] if self.role == PURSUER else [other, own])
         self._reset_next_step = timestep.last()

@@ -50,7 +50,7 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from ..core.config import ROLES, ConfigError, GameConfig, PhysicsConfig
-from ..core.game import BatchedGame, check_steering
+from ..core.game import BatchedGame, check_steering, steering_action
 from .adapters import OBSERVATIONS, RENDER_MODES, RESET_OPTIONS, check_keywords, observation_bounds, resolve_opponent
 from .chase import DEFAULT_TIME_LIMIT
 
@@ -272,20 +272,8 @@ class _ChaseBatch:
 
     # -- steps ---------------------------------------------------------------------------------
     def _check_actions(self, name: str, value, shape: tuple) -> np.ndarray:
-        try:
-            array = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a numeric array of shape {shape}, got {type(value).__name__}") from None
-        if array.shape != shape:
-            if array.size == math.prod(shape) and array.ndim <= len(shape) + 1:
-                array = array.reshape(shape)
-            else:
-                raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
-        if not np.isfinite(array).all():
-            bad = np.flatnonzero(~np.isfinite(array).reshape(shape[0], -1).all(axis=1))
-            raise ValueError(f"{name} must be finite (no NaN or inf): sub-environment(s) {bad[:8].tolist()}"
-                             + (" ..." if bad.size > 8 else ""))
-        return array
+        """The batch's actions as (shape) float64: exactly that shape, real and finite (the rows at fault named)."""
+        return steering_action(name, value, shape, row_name="sub-environment")
 
     def _play(self, steering: np.ndarray) -> tuple:
         """One period of every game still in play (steering (B, 2) in rad, finite where it matters),
@@ -569,7 +557,8 @@ class MultiAgentChaseBatch(_ChaseBatch):
         normalize_actions). Returns observations (B, 2, D), rewards (B, 2), terminations (B,),
         truncations (B,), infos (arrays (B,) with `_key` masks)."""
         b = self.num_envs
-        both = self._check_actions("actions", actions, (b, 2))
+        shape = (b, 2, 1) if np.ndim(actions) == 3 else (b, 2)          # the documented two layouts
+        both = self._check_actions("actions", actions, shape).reshape(b, 2)
         steering = self._steering
         if self.normalize_actions:
             np.multiply(both, self._scales, out=steering)
