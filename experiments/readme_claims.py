@@ -5,7 +5,8 @@
 
 Every figure that the README's "Results across seeds" quotes is computed here from summary.json,
 with the reports' own formatters (one rounding rule: `pe_mujoco.study.reports.format`), and
-printed beside the claim that quotes it. A claim passes when the README holds its text exactly;
+printed beside the claim that quotes it. A claim passes when the README holds its text exactly
+(wherever its lines wrap);
 the per-seed table passes when each of its rows is the row summary.md writes for that seed.
 Exit status 1 when any claim fails, each failure printed with what the data says.
 """
@@ -16,7 +17,6 @@ import sys
 from pathlib import Path
 
 from pe_mujoco.core import files as storage
-from pe_mujoco.study.pipeline.techniques import LABELS
 from pe_mujoco.study.reports.format import percent, plus_minus
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +36,10 @@ def seeds_where(summary: dict, test) -> list[int]:
 
 
 def listed(seeds: list[int]) -> str:
-    return ", ".join(str(s) for s in seeds) if seeds else "none"
+    """"seed 4", "seeds 2, 4, 6, 7" or "no seed"."""
+    if not seeds:
+        return "no seed"
+    return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(str(s) for s in seeds)
 
 
 def claims(summary: dict) -> list[tuple[str, str]]:
@@ -71,23 +74,26 @@ def claims(summary: dict) -> list[tuple[str, str]]:
     faster = seeds_where(summary, lambda e: e["capture_time_s"]["qlbgfc"] is not None
                          and e["capture_time_s"]["qlbgfc"] < classical)
     out.append(("seeds whose QLBGFC pair from (6, 7) ends before the classical pair's",
-                f"below the classical {classical:.2f} s from (6, 7) (seeds {listed(faster)})"))
+                f"below the classical {classical:.2f} s from (6, 7) ({listed(faster)})"))
     never = seeds_where(summary, lambda e: e["heldout"]["classical_vs_qlbgfc"]["capture_rate"] == 0.0)
-    out.append(("seeds whose QLBGFC evader the classical pursuer never catches", f"never catches it (seeds {listed(never)})"))
+    out.append(("seeds whose QLBGFC evader the classical pursuer never catches", f"never catches it from any held-out start ({listed(never)})"))
     sel = summary["aggregate"]["selection"]
     last = [e["selection"]["heldout"]["last"]["reward_ga_vs_classical"]["capture_rate"] for e in summary["per_seed"]]
     zero = seeds_where(summary, lambda e: e["selection"]["heldout"]["last"]["reward_ga_vs_classical"]["capture_rate"] == 0)
     out.append(("reward-based GA pursuer under select = last",
                 f"against {percent(sel['last']['reward_ga_vs_classical']['capture_rate']['mean'])} for `last` "
-                f"({len(zero)} seed{'s' if len(zero) != 1 else ''} at 0%: {listed(zero)})"))
+                f"({len(zero)} at 0%: {listed(zero)})"))
     assert len(last) == k
-    gaps = summary["aggregate"]["path_gap_to_classical_m"]["heldout"]
-    nearest = min(gaps, key=lambda name: gaps[name]["mean"])
-    at_start = seeds_where(summary, lambda e: min(
-        (v, n) for n, v in e["path_gap_to_classical_m"]["eval_start"].items() if v is not None)[1] == nearest)
-    means = ", ".join(f"{LABELS[name]} {gaps[name]['mean']:.2f}" for name in sorted(gaps, key=lambda n: gaps[n]["mean"]))
-    out.append(("held-out path gaps to the classical paths, nearest first", f"nearest first: {means} m"))
-    out.append(("... and from (6, 7), in how many seeds", f"from (6, 7) in {len(at_start)} of {k} seeds"))
+    gaps = summary["aggregate"]["path_gap_to_classical_m"]
+    start = {name: entry["mean"] for name, entry in gaps["eval_start"].items()}
+    nearest_at_start = seeds_where(summary, lambda e: min(
+        (v, n) for n, v in e["path_gap_to_classical_m"]["eval_start"].items() if v is not None)[1] == "qlbgfc")
+    out.append(("path gaps from (6, 7), mean over seeds, and the seeds where QLBGFC's is the smallest",
+                f"{start['qlbgfc']:.2f} m against {start['reward_ga']:.2f} m (reward-based GA) and {start['qlambda']:.2f} m "
+                f"(Q(λ)), but it is the nearest in only {len(nearest_at_start)} of {k} seeds ({listed(nearest_at_start)})"))
+    held = {name: entry["mean"] for name, entry in gaps["heldout"].items()}
+    out.append(("path gaps over the held-out starts, mean over seeds",
+                f"over the held-out starts {held['qlbgfc']:.2f}, {held['reward_ga']:.2f} and {held['qlambda']:.2f} m"))
     return out
 
 
@@ -99,14 +105,14 @@ def per_seed_rows(summary_md: str) -> list[str]:
 
 def check(study: Path, readme: Path) -> int:
     summary = storage.read_json(study / "summary.json")
-    text = readme.read_text()
+    text = " ".join(readme.read_text().split())         # a sentence may wrap anywhere
     failures = 0
     for what, expected in claims(summary):
         ok = expected in text
         failures += not ok
         print(f"{'ok  ' if ok else 'FAIL'} {what}: {expected}")
     for row in per_seed_rows((study / "summary.md").read_text()):
-        ok = row in text
+        ok = " ".join(row.split()) in text
         failures += not ok
         print(f"{'ok  ' if ok else 'FAIL'} per-seed row: {row}")
     print(f"{failures} claim(s) fail" if failures else "every claim holds")
