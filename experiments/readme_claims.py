@@ -76,7 +76,8 @@ def claims(summary: dict) -> list[tuple[str, str]]:
     out.append(("seeds whose QLBGFC pair from (6, 7) ends before the classical pair's",
                 f"below the classical {classical:.2f} s from (6, 7) ({listed(faster)})"))
     never = seeds_where(summary, lambda e: e["heldout"]["classical_vs_qlbgfc"]["capture_rate"] == 0.0)
-    out.append(("seeds whose QLBGFC evader the classical pursuer never catches", f"never catches it from any held-out start ({listed(never)})"))
+    out.append(("seeds whose QLBGFC evader the classical pursuer never catches",
+                f"never catches it from any held-out start ({listed(never)})"))
     sel = summary["aggregate"]["selection"]
     last = [e["selection"]["heldout"]["last"]["reward_ga_vs_classical"]["capture_rate"] for e in summary["per_seed"]]
     zero = seeds_where(summary, lambda e: e["selection"]["heldout"]["last"]["reward_ga_vs_classical"]["capture_rate"] == 0)

@@ -60,3 +60,66 @@ def test_sweep_dry_run_is_compare_dry_run_and_writes_nothing(tmp_path):
     assert result.stdout.startswith("sweep --dry-run (2 seeds, quick, qlbgfc, reward_ga in kinematic): estimated ")
     assert "6 jobs (4 training, 2 evaluation)" in result.stdout and "nothing was run or written" in result.stdout
     assert not (tmp_path / "never").exists()
+
+
+def _descendants(root: int) -> set[int]:
+    """Every live process started, directly or not, by `root` (Linux /proc)."""
+    from pathlib import Path
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parents[int(entry.name)] = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    found, grew = {root}, True
+    while grew:
+        more = {pid for pid, parent in parents.items() if parent in found} - found
+        found |= more
+        grew = bool(more)
+    return found - {root}
+
+
+def _alive(pid: int) -> bool:
+    from pathlib import Path
+    try:
+        return (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+@pytest.mark.slow
+def test_a_killed_ray_driver_leaves_no_job_result_and_no_ray_process_and_resumes_to_the_same_results(tmp_path):
+    """After SIGKILL of the driver of a local Ray study: no job result is written afterwards, no
+    process of its Ray session is alive 5 s later, and --resume gives the uninterrupted results."""
+    import os
+    import signal
+    import time
+    from pathlib import Path
+    pytest.importorskip("ray")
+    if not Path("/proc").is_dir():
+        pytest.skip("the Ray watchdog reads /proc (Linux)")
+    sets = [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+    argv = [sys.executable, "-m", "pe_mujoco", "sweep", "--seeds", "2", "--techniques", "qlbgfc,reward_ga", "--modes",
+            "kinematic", "--horizon", "10", "--quiet", "--out", str(tmp_path / "ray"), *sets, "--backend", "ray"]
+    driver = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline, started = time.time() + 120, False
+    while time.time() < deadline and not started:                  # the local Ray is up and its jobs started
+        started = (tmp_path / "ray" / "jobs").is_dir() and any((tmp_path / "ray" / "jobs").iterdir())
+        time.sleep(0.2)
+    assert started, "the Ray study did not start"
+    time.sleep(1.0)
+    ray_processes = _descendants(driver.pid)                       # its servers, workers and agents
+    assert ray_processes
+    os.kill(driver.pid, signal.SIGKILL)
+    driver.wait()
+    results = lambda: sorted((tmp_path / "ray" / "jobs").glob("*/result.json"))   # noqa: E731
+    written = results()
+    time.sleep(5)
+    assert results() == written                                  # nothing finished for a dead driver
+    assert [pid for pid in ray_processes if _alive(pid)] == []
+    resumed = subprocess.run([*argv, "--resume"], capture_output=True, text=True, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr
+    local = sweep(tmp_path / "local", "--backend", "local", "--jobs", "1")
+    assert local.returncode == 0, local.stderr
+    assert without_times(tmp_path / "ray" / "results.json") == without_times(tmp_path / "local" / "results.json")

@@ -29,6 +29,7 @@ import importlib
 import math
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -129,8 +130,10 @@ def is_done(out: Path, job: Job) -> bool:
     return result_path(out, job).is_file()
 
 
-def execute(job: Job, out: str) -> dict:
-    """Run one job (in whatever process) and write its result file; returns the result."""
+def execute(job: Job, out: str, *, write: bool = True) -> dict:
+    """Run one job (in whatever process) and write its result file (unless not `write`: the Ray
+    backend's driver writes it, so a job finishing after its driver died leaves no result); returns
+    the result."""
     module, _, name = job.function.partition(":")
     function = getattr(importlib.import_module(module), name)
     folder = job_dir(Path(out), job)
@@ -140,8 +143,14 @@ def execute(job: Job, out: str) -> dict:
     result = dict(result, job=job.name, wall_time_s=time.perf_counter() - start)
     if job.fingerprint is not None:
         result["fingerprint"] = job.fingerprint
-    storage.write_json(result_path(Path(out), job), result)
+    if write:
+        storage.write_json(result_path(Path(out), job), result)
     return result
+
+
+def execute_unwritten(job: Job, out: str) -> dict:
+    """:func:`execute` without writing the result (a Ray task's body)."""
+    return execute(job, out, write=False)
 
 
 def read_result(out: Path, job: Job) -> dict:
@@ -258,14 +267,72 @@ def ray_submitter(address: str | None, *, quiet: bool = True, desc: str = "jobs 
             raise Unavailable('the ray backend needs Ray: pip install "pe-mujoco[ray]"') from None
         if not ray.is_initialized():
             ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
-        task = ray.remote(num_cpus=1)(execute)
+            if address is None:
+                watch_local_ray(ray)
+        task = ray.remote(num_cpus=1)(execute_unwritten)
         jobs = {task.remote(job, str(out)): job for job in pending}
         waiting = list(jobs)
         while waiting:
             done, waiting = ray.wait(waiting, num_returns=1)
             for ref, result in zip(done, ray.get(done)):     # re-raises a job's error here
+                storage.write_json(result_path(Path(out), jobs[ref]), result)    # by the driver, while it lives
                 on_finish(jobs[ref], result)
     return submit
+
+
+# A process of its own that outlives a killed driver by at most ~0.5 s, then kills the local Ray
+# the driver started: its server processes and every process they started (the raylet's workers
+# and agents, which rename themselves "ray::..."), tracked while the driver lives since an orphan
+# loses its parent. Ray's own clean-up on a driver's exit does not run after a SIGKILL.
+RAY_WATCHDOG = """
+import os, signal, sys, time
+driver, known = int(sys.argv[1]), {int(p) for p in sys.argv[2:]}
+
+def children():
+    found = {}
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                with open(f"/proc/{name}/stat") as f:
+                    found[int(name)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    return found
+
+while True:
+    parents = children()
+    grew = True
+    while grew:
+        more = {pid for pid, parent in parents.items() if parent in known} - known
+        known |= more
+        grew = bool(more)
+    try:
+        os.kill(driver, 0)
+    except ProcessLookupError:
+        break
+    except PermissionError:
+        pass
+    time.sleep(0.5)
+for pid in known:
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except OSError:
+        pass
+"""
+
+
+def watch_local_ray(ray) -> subprocess.Popen | None:
+    """Start :data:`RAY_WATCHDOG` for the local Ray this driver just started (Linux; elsewhere None)."""
+    if not Path("/proc").is_dir():
+        return None
+    try:
+        node = ray._private.worker._global_node
+        pids = [str(info.process.pid) for infos in node.all_processes.values() for info in infos]
+    except AttributeError:                      # a Ray whose internals moved: no watchdog rather than a wrong one
+        return None
+    return subprocess.Popen([sys.executable, "-c", RAY_WATCHDOG, str(os.getpid()), *pids],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
 
 
 def submitter(backend: str, address: str | None = None, *, quiet: bool = True):
