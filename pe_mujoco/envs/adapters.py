@@ -9,7 +9,7 @@ import os
 
 import numpy as np
 
-from ..core.config import ROLES
+from ..core.config import ROLES, ConfigError
 from ..core.game import steering_action
 from .chase import OBSERVATION_KEYS, OBSERVATION_SIZE, check_keywords, observation_values, task_option_names
 from .chase import load as load_chase
@@ -52,6 +52,18 @@ def seed_task(env, seed: int | None) -> None:
     """Re-seed the dm_control task's random starts (as `random=seed` at load would)."""
     if seed is not None:
         env.task.seed(seed)
+
+
+def check_view_options(observation: str, normalize_actions, dtype) -> np.dtype:
+    """The options every Gymnasium and PettingZoo view (single or vector) shares, checked; returns the dtype."""
+    if observation not in OBSERVATIONS:
+        raise ConfigError(f"observation must be one of {list(OBSERVATIONS)}, got {observation!r}")
+    if not isinstance(normalize_actions, (bool, np.bool_)):
+        raise ConfigError(f"normalize_actions must be True or False, got {normalize_actions!r}")
+    dtype = np.dtype(dtype)
+    if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+        raise ConfigError(f"dtype must be numpy.float32 or numpy.float64, got {dtype}")
+    return dtype
 
 
 def check_action(name: str, value) -> np.ndarray:
@@ -108,13 +120,7 @@ class ChaseAdapter:
         check_keywords(caller, task_options, [*task_option_names(), *extra_keywords])
         if render_mode not in (None, *RENDER_MODES):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation must be one of {list(OBSERVATIONS)}, got {observation!r}")
-        if not isinstance(normalize_actions, (bool, np.bool_)):
-            raise ValueError(f"normalize_actions must be True or False, got {normalize_actions!r}")
-        dtype = np.dtype(dtype)
-        if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
-            raise ValueError(f"dtype must be numpy.float32 or numpy.float64, got {dtype}")
+        dtype = check_view_options(observation, normalize_actions, dtype)
         self.env = load_chase(mode=mode, **task_options)
         self.mode, self.render_mode = mode, render_mode
         self.observation_kind, self.normalize_actions, self.dtype = observation, bool(normalize_actions), dtype

@@ -51,7 +51,7 @@ from numba import njit
 
 from ..core.config import ROLES, ConfigError, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame, check_steering, steering_action
-from .adapters import OBSERVATIONS, RENDER_MODES, RESET_OPTIONS, check_keywords, observation_bounds, resolve_opponent
+from .adapters import RENDER_MODES, RESET_OPTIONS, check_keywords, check_view_options, observation_bounds, resolve_opponent
 from .chase import DEFAULT_TIME_LIMIT
 
 AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -133,13 +133,7 @@ class _ChaseBatch:
                      render_height: int, options: dict, extra_keywords=()) -> None:
         check_keywords(caller, options, [*VECTOR_KEYWORDS, *_game_fields(), *extra_keywords])
         self.num_envs = _check_count("num_envs", num_envs)
-        if observation not in OBSERVATIONS:
-            raise ConfigError(f"observation must be one of {list(OBSERVATIONS)}, got {observation!r}")
-        if not isinstance(normalize_actions, (bool, np.bool_)):
-            raise ConfigError(f"normalize_actions must be True or False, got {normalize_actions!r}")
-        dtype = np.dtype(dtype)
-        if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
-            raise ConfigError(f"dtype must be numpy.float32 or numpy.float64, got {dtype}")
+        dtype = check_view_options(observation, normalize_actions, dtype)
         by_value = {value: name for name, value in AUTORESET_MODES.items()}
         mode_name = by_value.get(autoreset_mode, autoreset_mode)       # an AutoresetMode or its name
         if mode_name not in AUTORESET_MODES:
@@ -434,13 +428,12 @@ class _ChaseBatch:
                                "make a new one to play again")
 
     def _close_batch(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self.game.close()
+        if not self._closed:
+            self._closed = True
+            renderer, self._renderer = self._renderer, None
+            for resource in (renderer, self.game):       # what holds GL contexts and MuJoCo worlds
+                if resource is not None:
+                    resource.close()
 
 
 class ChaseVectorEnv(_ChaseBatch, VectorEnv):
