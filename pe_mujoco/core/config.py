@@ -220,14 +220,19 @@ class PhysicsConfig:
     solver_tolerance: float = 1e-8      # and its tolerance (0: always run every iteration)
     wheel_geometry: str = "sphere"      # collision wheels: sphere (one point contact) or cylinder
     rear_axle: str = "differential"     # two rear wheels on a differential, or one rigid axle (a body and joint fewer)
+    # where a car's full-lock circle needs more grip than the step resolves (SLIDING_STEPS): "refine" steps
+    # at the finer step the rule gives (a notice says so), "refuse" raises a ConfigError naming the options,
+    # "allow" keeps `timestep` as it is (wrong where tyres slide: `pe-mujoco models` measures how wrong)
+    sliding: str = "refine"
 
-    CONES = ("elliptic", "pyramidal")            # not fields: the options of cone, wheel_geometry, rear_axle
+    CONES = ("elliptic", "pyramidal")            # not fields: the options of cone, wheel_geometry, rear_axle, sliding
     WHEEL_GEOMETRIES = ("sphere", "cylinder")
     REAR_AXLES = ("differential", "rigid")
+    SLIDINGS = ("refine", "refuse", "allow")
 
     def __post_init__(self) -> None:
         for name, allowed in (("cone", self.CONES), ("wheel_geometry", self.WHEEL_GEOMETRIES),
-                              ("rear_axle", self.REAR_AXLES)):
+                              ("rear_axle", self.REAR_AXLES), ("sliding", self.SLIDINGS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"physics.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
         _check_count("physics.solver_iterations", self.solver_iterations)
@@ -258,6 +263,50 @@ class PhysicsConfig:
                               f"number of steps, got {self.timestep!r}")
         return int(round(ratio))
 
+    def demand(self, game: GameConfig) -> tuple[float, str]:
+        """(the largest lateral demand of either car's full-lock circle at its speed over what friction
+        gives, v^2 tan(u_max) / (L mu g); that car's role)."""
+        ratios = [(speed ** 2 * math.tan(limit) / (wheelbase * self.friction * G), role)
+                  for speed, limit, wheelbase, role in zip(game.speeds, game.steer_limits, game.wheelbases, ROLES)]
+        return max(ratios)
+
+    def step_needed(self, game: GameConfig) -> float:
+        """The coarsest step that gives the converged steady state (within 5% of its radius and speed, measured
+        by `pe-mujoco models` on its grid) at this game's lateral demand (:data:`SLIDING_STEPS`)."""
+        demand, _ = self.demand(game)
+        for limit, step in SLIDING_STEPS:
+            if demand <= limit:
+                return step
+        return SLIDING_STEPS[-1][1]
+
+    def for_game(self, game: GameConfig) -> PhysicsConfig:
+        """These options as a run of `game` steps them: with sliding = "refine" and a timestep coarser than
+        :meth:`step_needed`, the largest step that divides the control period and is no coarser than that one;
+        with "refuse", a ConfigError naming the options to set; with "allow", as they are."""
+        needed = self.step_needed(game)
+        if self.sliding == "allow" or self.timestep <= needed * (1 + 1e-9):
+            return self
+        demand, role = self.demand(game)
+        finer = game.control_period / math.ceil(game.control_period / needed - 1e-9)    # a whole number per period
+        why = (f"the {role}'s full-lock circle needs v^2 tan(u)/L = {demand * self.friction * G:.2f} m/s^2, "
+               f"{demand:.2f} x mu g at physics.friction = {self.friction:g}: a {self.timestep * 1000:g} ms step is wrong "
+               f"where tyres slide")
+        if self.sliding == "refuse":
+            raise ConfigError(f"physics.sliding = refuse: {why}; set physics.timestep={finer:g} (or physics.sliding=refine "
+                              f"to step so, physics.sliding=allow to keep {self.timestep:g} s)")
+        return dataclasses.replace(self, timestep=finer)
+
+    def sliding_notice(self, game: GameConfig) -> str | None:
+        """One line saying what :meth:`for_game` changes (None: nothing)."""
+        resolved = self.for_game(game)
+        if resolved.timestep == self.timestep:
+            return None
+        demand, role = self.demand(game)
+        return (f"physics.sliding = refine: the {role}'s full-lock circle needs {demand:.2f} x mu g at physics.friction = "
+                f"{self.friction:g}, so this run steps at {resolved.timestep * 1000:g} ms instead of "
+                f"{self.timestep * 1000:g} ms ({self.timestep / resolved.timestep:.3g}x the MuJoCo steps; "
+                f"physics.sliding=allow keeps the coarse step, which is wrong there)")
+
     @classmethod
     def preset(cls, name: str, **changes) -> PhysicsConfig:
         """The named preset of :data:`PHYSICS_PRESETS` ("default" or "exact") with `changes` on top."""
@@ -283,12 +332,22 @@ class PhysicsConfig:
         raise ConfigError(f"physics must be a PhysicsConfig, a dict of its fields or None, got {type(value).__name__}")
 
 
-# Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, the most
-# faithful measured (10 ms steps, impratio 10, stiff steering servos) at twice the cost.
+G = 9.81                 # m/s^2
+
+# Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, closest to eq. (1)
+# where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and no more
+# right than the default where they slide; "converged" the reference of `pe-mujoco models`: the step
+# at which halving it changes no steady radius or speed of the grid by more than 1%.
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
+    "converged": {"timestep": 0.001},
 }
+
+# The sliding rule (physics.sliding): (lateral demand v^2 tan(u_max) / (L mu g) of the more demanding
+# car, at most; the coarsest step that gives the converged steady state there), measured by
+# `pe-mujoco models` on its grid (MuJoCo 4.1.0).
+SLIDING_STEPS: tuple[tuple[float, float], ...] = ((0.5, 0.02), (math.inf, 0.002))
 
 
 @dataclass(frozen=True)

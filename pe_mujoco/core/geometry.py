@@ -88,3 +88,14 @@ def first_hit_along(relative, radius, active, fraction):
             if s >= 0.0:
                 fraction[b] = (k + s) / segments
                 break
+
+
+def fitted_circle(xy: np.ndarray) -> tuple[float, float, float]:
+    """(centre x, centre y, radius) of the least-squares circle (Kasa fit) through points (N, 2).
+    The fit's r^2 is the mean squared distance from the fitted centre, never negative but for
+    rounding: a track that does not move (all points equal) gives 0, not a math domain error.
+    The project's one circle fit (:func:`pe_mujoco.study.metrics.fitted_circle_radius` is its radius)."""
+    xy = np.asarray(xy, dtype=float)
+    a = np.c_[2 * xy[:, 0], 2 * xy[:, 1], np.ones(len(xy))]
+    cx, cy, k = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
+    return float(cx), float(cy), float(math.sqrt(max(k + cx * cx + cy * cy, 0.0)))

@@ -9,6 +9,7 @@ the dm_control task's `Physics` and the renderer all compile `arena_mjcf(...)`.
 from __future__ import annotations
 
 import math
+import warnings
 from importlib import resources
 from pathlib import Path
 
@@ -35,6 +36,10 @@ WHEEL_RADIUS = 0.2       # m
 CHASSIS_HEIGHT = 0.2     # m, height of the reference site (rear axle centre)
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 MIN_DRIVE_RANGE = 3.0    # m/s: the drive's ctrlrange is at least +-this, and always covers the car's speed
+
+
+class SlidingNotice(UserWarning):
+    """A run whose physics steps finer than configured, because a car's full-lock circle slides (physics.sliding)."""
 
 
 def drive_range(speed: float) -> float:
@@ -96,12 +101,18 @@ def arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | N
                **options) -> mjcf.RootElement:
     """The arena with both cars attached, as a dm_control MJCF element. `options` are
     PhysicsConfig fields (e.g. timestep=0.005, collide_cars=True) on top of `physics`;
-    each car takes its wheelbase and speed from `game` (default: the paper's)."""
+    each car takes its wheelbase and speed from `game` (default: the paper's). The step is
+    :meth:`PhysicsConfig.for_game`'s: finer than `physics.timestep` where a car's full-lock circle
+    slides and `physics.sliding` is "refine" (with a :class:`SlidingNotice`), refused with "refuse"."""
     physics = PhysicsConfig.coerce(physics)
     if options:
         import dataclasses
         physics = PhysicsConfig.coerce({**dataclasses.asdict(physics), **options})
     game = game or GameConfig()
+    notice = physics.sliding_notice(game)          # physics.sliding: a finer step where tyres slide, or a refusal
+    if notice:
+        warnings.warn(notice, SlidingNotice, stacklevel=3)
+    physics = physics.for_game(game)
     arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
     arena.option.timestep = physics.timestep
     arena.option.cone, arena.option.impratio = physics.cone, physics.impratio

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from ..core.geometry import fitted_circle
+
 # two-sided 95% Student-t quantiles for 1-30 degrees of freedom (standard tables); beyond 30 a
 # Cornish-Fisher expansion around the normal quantile is accurate to better than 1e-4
 _T975_SMALL = dict(enumerate([12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
@@ -103,12 +105,9 @@ def mean_larger_robot_distance_while_both_play(a: dict, b: dict) -> np.ndarray:
 
 # --- the circle a car turns on ------------------------------------------------------------------
 def fitted_circle_radius(xy: np.ndarray) -> float:
-    """Radius (m) of the least-squares circle (Kasa fit) through points (N, 2). The fit's r^2 is the
-    mean squared distance from the fitted centre, never negative but for rounding: a track that
-    does not move (all points equal) gives 0, not a math domain error."""
-    a = np.c_[2 * xy[:, 0], 2 * xy[:, 1], np.ones(len(xy))]
-    cx, cy, k = np.linalg.lstsq(a, (xy ** 2).sum(axis=1), rcond=None)[0]
-    return float(math.sqrt(max(k + cx * cx + cy * cy, 0.0)))
+    """Radius (m) of the least-squares circle (Kasa fit) through points (N, 2)
+    (:func:`pe_mujoco.core.geometry.fitted_circle`: a track that does not move gives 0)."""
+    return fitted_circle(xy)[2]
 
 
 # --- the shape of a Q(lambda) run's tables (experiments/q_ablations.py) -----------------------

@@ -29,6 +29,7 @@ import numpy as np
 
 from ...control.policies import ClassicalPolicy, random_fuzzy_players
 from ...control.rollout import play_games
+from ...core import steady
 from ...core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
 from ...core.game import BatchedGame
 from ..metrics import fitted_circle_radius
@@ -235,3 +236,137 @@ def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: Gam
                      "cost_ratio": None if here is None or there is None else there / here,
                      "bounds": bounds, "holds": all(bounds["holds"].values())})
     return {"rows": rows, "reference": reference, "bounds": BOUNDS}
+
+
+# --- the steady states of the grid against the converged reference (`pe-mujoco models --steady`) -------
+STEADY_TOLERANCE = 0.05            # a model "gives the converged steady state": the same class, radius and speed within 5%
+REFERENCE = "converged"
+
+
+def _relative(value, reference) -> float | None:
+    if value is None or reference is None or not math.isfinite(value) or not math.isfinite(reference) or reference == 0:
+        return None
+    return abs(value / reference - 1.0)
+
+
+def point_label(point: dict) -> str:
+    force = "unlimited drive" if point["force_limit"] is None else f"drive ≤ {point['force_limit']:g} N"
+    return f"{point['role']}, μ = {point['friction']:g}, {point['speed_command']:g} m/s, u = {point['steer']:g}, {force}"
+
+
+def steady_errors(points: list[dict], reference: list[dict]) -> dict:
+    """Each point against the reference's same point: its radius and speed errors, and whether it gives the
+    reference's steady state ("right": the same class and, where the reference is steady, radius and speed
+    within STEADY_TOLERANCE; a refused point is neither right nor wrong). The summary: "right", "wrong",
+    "refused", "count", "same_class", "worst_radius", "worst_speed", "worst_at" (over the steady points)."""
+    rows, right, wrong, refused, same = [], 0, 0, 0, 0
+    worst, worst_at = (0.0, 0.0), None
+    for point, ref in zip(points, reference):
+        radius, speed = _relative(point["radius_m"], ref["radius_m"]), _relative(point["speed_m_s"], ref["speed_m_s"])
+        steady = ref["class"] in ("grip", "drift", "spin-out")
+        ok = point["class"] == ref["class"] and (not steady or (radius is not None and speed is not None
+                                                                and max(radius, speed) <= STEADY_TOLERANCE))
+        if point["class"] == "refused":
+            ok = None
+            refused += 1
+        else:
+            right += bool(ok)
+            wrong += not ok
+            same += point["class"] == ref["class"]
+        rows.append({**point, "radius_error": radius, "speed_error": speed, "reference_class": ref["class"],
+                     "right": ok})
+        if steady and radius is not None and speed is not None:
+            if max(radius, speed) > max(worst):
+                worst_at = point_label(point)
+            worst = (max(worst[0], radius), max(worst[1], speed))
+    return {"points": rows, "right": right, "wrong": wrong, "refused": refused, "count": len(rows), "same_class": same,
+            "worst_radius": worst[0], "worst_speed": worst[1], "worst_at": worst_at}
+
+
+def steady_models() -> dict[str, PhysicsConfig]:
+    """The models `pe-mujoco models --steady` measures on the grid: the presets as a run steps them
+    (physics.sliding = refine: a finer step where a full-lock circle slides), and fixed steps
+    (physics.sliding = allow: the step kept wherever the tyres slide)."""
+    allow = {"sliding": "allow"}
+    return {"default (as run: sliding = refine)": PhysicsConfig(),
+            "exact (as run: sliding = refine)": PhysicsConfig.preset("exact"),
+            "default, 20 ms kept (sliding = allow)": PhysicsConfig(**allow),
+            "exact, 10 ms kept (sliding = allow)": PhysicsConfig.preset("exact", **allow),
+            "default at 5 ms (allow)": PhysicsConfig(timestep=0.005, **allow),
+            "default at 2 ms (allow)": PhysicsConfig(timestep=0.002, **allow),
+            "default at 2 ms, impratio 10 (allow)": PhysicsConfig(timestep=0.002, impratio=10.0, **allow),
+            "default at 1 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.001, **allow)}
+
+
+def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: GameConfig | None = None, *,
+                 grid: dict | None = None, halving: bool = False, duration_s: float = steady.DURATION_S,
+                 window_s: float = steady.WINDOW_S, log=None) -> dict:
+    """Every model's steady state at every grid point against the converged reference's:
+    {"reference": {"name", "physics", "points"}, "models": {name: {"physics", **steady_errors}}, "halved": the
+    reference at half its step against it (with `halving`), "simulated": {options: wall seconds}, ...}.
+    A world that two models step with the same options is driven once (the result is the same)."""
+    models = steady_models() if models is None else models
+    game_config = game_config or GameConfig()
+    grid = {**steady.GRID, **(grid or {})}
+    worlds, report = steady.grid_drives(game_config, grid)
+    reference_physics = PhysicsConfig.preset(REFERENCE)
+    named = {REFERENCE: reference_physics}
+    if halving:
+        named[f"{REFERENCE} at half its step"] = dataclasses.replace(reference_physics,
+                                                                     timestep=reference_physics.timestep / 2)
+    named.update(models)
+    options = {name: steady.world_options(physics, worlds, game_config) for name, physics in named.items()}
+    # the distinct (options, world) drives, grouped by options (a world's friction and force limit aside)
+    wanted: dict[PhysicsConfig, set[int]] = {}
+    for per_world in options.values():
+        for w, own in enumerate(per_world):
+            if own is not None:
+                wanted.setdefault(own, set()).add(w)
+    groups: dict[PhysicsConfig, list[tuple[PhysicsConfig, int]]] = {}
+    for own, members in wanted.items():
+        key = dataclasses.replace(own, friction=1.0, drive_force_limit=None)
+        groups.setdefault(key, []).extend((own, w) for w in sorted(members))
+    results: dict[tuple[PhysicsConfig, int], tuple[dict, int]] = {}
+    simulated = {}
+    for key, members in groups.items():
+        if log:
+            log(f"  driving {len(members)} worlds at {key.timestep * 1000:g} ms, impratio {key.impratio:g} "
+                f"for {duration_s:g} s")
+        begin = time.perf_counter()
+        track = steady.drive_worlds([own for own, _ in members], [worlds[w] for _, w in members], game=game_config,
+                                    duration_s=duration_s)
+        simulated[f"{key.timestep * 1000:g} ms, impratio {key.impratio:g}, servos {key.steer_kp:g}/{key.steer_kv:g}"] = {
+            "worlds": len(members), "wall_s": time.perf_counter() - begin}
+        for i, (own, w) in enumerate(members):
+            results[own, w] = (track, i)
+
+    def points(name: str) -> list[dict]:
+        out = []
+        for w, (pair, keep) in enumerate(zip(worlds, report)):
+            own = options[name][w]
+            for r, drive in enumerate(pair):
+                if not keep[r]:
+                    continue
+                if own is None:
+                    point = steady.summarise({"refused": [True], "failed": [True], "timestep": [np.nan], "sample_s": 0.1},
+                                             0, r, drive, game_config.wheelbases[r], window_s)
+                else:
+                    track, i = results[own, w]
+                    point = steady.summarise(track, i, r, drive, game_config.wheelbases[r], window_s)
+                point["speed_scale"] = drive.speed / game_config.speeds[r]
+                out.append(point)
+        return out
+
+    reference = points(REFERENCE)
+    out = {"reference": {"name": REFERENCE, "physics": dataclasses.asdict(reference_physics), "points": reference},
+           "models": {}, "tolerance": STEADY_TOLERANCE, "grid": {k: list(v) for k, v in grid.items()},
+           "duration_s": duration_s, "window_s": window_s, "simulated": simulated}
+    for name, physics in named.items():
+        if name == REFERENCE:
+            continue
+        row = {"physics": dataclasses.asdict(physics), **steady_errors(points(name), reference)}
+        if halving and name == f"{REFERENCE} at half its step":
+            out["halved"] = row
+        else:
+            out["models"][name] = row
+    return out
