@@ -407,37 +407,59 @@ def _bench_first_run(args) -> int:
 
 
 # --- models ---------------------------------------------------------------------------------------
+MODELS_PARTS = ("all", "bounds", "steady")
+
+
 def _models_arguments(parser) -> None:
-    parser.add_argument("--out", default=None, help="also write results.json (every model's options, cost and bounds) "
-                                                    "and table.md into this folder")
+    parser.add_argument("--out", default=None, help="also write results.json (every model's options, cost, bounds and "
+                                                    "steady states) and table.md into this folder")
     parser.add_argument("--rounds", type=int, default=3, help="cost measurements per model, taken in turn (default 3)")
+    parser.add_argument("--part", default="all", help="all (default), bounds (cost and the eq. (1) bounds at the paper's "
+                                                      "speeds, where tyres grip) or steady (every model's steady states "
+                                                      "on the grid against the converged reference)")
+    parser.add_argument("--check", action="store_true", help="steady: also run the converged reference at half its step "
+                                                            "and at 10x its impratio, against itself (the check that it "
+                                                            "is converged)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
 @subcommand("models", "the physics model's cost against its fidelity: each MuJoCo choice changed alone from the "
-            "preset exact, with its throughput and the four fidelity bounds",
-            "pe-mujoco models", "pe-mujoco models --out runs/models --rounds 5", arguments=_models_arguments)
+            "preset exact, with its throughput and the four eq. (1) bounds where tyres grip, and every model's "
+            "steady states on the grid against the converged reference where they slide",
+            "pe-mujoco models", "pe-mujoco models --out runs/models --rounds 5",
+            "pe-mujoco models --part steady --check --out runs/steady", arguments=_models_arguments)
 def cmd_models(args) -> int:
+    import dataclasses
     import platform
 
+    import mujoco
+
     from .core import files as storage
+    from .core.config import GameConfig
     from .study.reports.models import table_markdown
+    from .study.reports.steady import steady_markdown
     from .study.runs import outdir
     from .study.studies import fidelity
     if not isinstance(args.rounds, int) or not 1 <= args.rounds <= 100:
         raise ConfigError(f"--rounds must be an integer in [1, 100], got {args.rounds!r}")
+    if args.part not in MODELS_PARTS:
+        raise ConfigError(f"--part must be one of {list(MODELS_PARTS)}, got {args.part!r}")
+    if args.check and args.part == "bounds":
+        raise ConfigError("--check checks the steady states' reference: drop it with --part bounds")
     out = outdir.check_folder(args.out) if args.out else None
-    table = fidelity.model_table(rounds=args.rounds, log=_log(args))
-    text = table_markdown(table)
+    results, texts = {}, []
+    if args.part in ("all", "bounds"):
+        table = fidelity.model_table(rounds=args.rounds, log=_log(args))
+        results.update({**table, "rounds": args.rounds})
+        texts.append(table_markdown(table))
+    if args.part in ("all", "steady"):
+        results["steady"] = fidelity.steady_table(check=args.check, log=_log(args))
+        texts.append(steady_markdown(results["steady"]))
+    text = "\n".join(texts)
     print(text, end="")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        import dataclasses
-
-        import mujoco
-
-        from .core.config import GameConfig
-        storage.write_json(out / "results.json", {**table, "rounds": args.rounds, "game": dataclasses.asdict(GameConfig()),
+        storage.write_json(out / "results.json", {**results, "part": args.part, "game": dataclasses.asdict(GameConfig()),
                                                   "mujoco": mujoco.__version__, "machine": platform.platform(),
                                                   "cpu_count": os.cpu_count()})
         storage.write_text(out / "table.md", text)

@@ -167,19 +167,9 @@ def test_with_friction_well_above_the_lateral_demand_the_radius_stays_ideal():
     assert radius == pytest.approx(1.0 / math.tan(0.3), rel=0.01)
 
 
-def test_with_friction_well_below_the_lateral_demand_the_car_slides_onto_the_friction_circle():
-    # v = 3 m/s, u = 0.3, mu = 0.1: the ideal circle (3.23 m) needs a = 2.78 m/s^2, friction gives at most
-    # mu g = 0.98 m/s^2. Coulomb: m v^2 / R <= mu m g, so R >= v^2 / (mu g) (about 9 m), whatever the tyres do.
-    # The drive needs well under 1 N of the 26 N of friction, so the car stays near that circle: within 15%.
-    # Sliding at 3 m/s needs the exact model's 10 ms steps: the default 20 ms model loses the speed there
-    # (1.2 m/s; `pe-mujoco models` reports where the default model departs from the exact one).
-    radius, speed = circle_run(GameConfig(pursuer_speed=3.0), {"friction": 0.1, "preset": "exact"}, 0.3, 400)
-    limit_circle = speed ** 2 / (0.1 * G)
-    assert speed == pytest.approx(3.0, rel=0.02)
-    assert radius > 2.5 / math.tan(0.3)                    # far off the ideal 3.23 m
-    assert 0.98 * limit_circle <= radius <= 1.15 * limit_circle
-    _, default_speed = circle_run(GameConfig(pursuer_speed=3.0), {"friction": 0.1}, 0.3, 400)
-    assert default_speed < 0.8 * 3.0                       # the 20 ms default is not for sliding (the README says so)
+# Where the tyres slide eq. (1) is not the reference: tests/test_steady.py checks the sliding points against
+# the converged preset (an earlier test here asserted a drift onto the friction circle at mu = 0.1, 3 m/s,
+# u = 0.3, which was the 10 ms step's artefact: converged physics spins out there).
 
 
 def test_a_wheelbase_of_two_metres_turns_on_a_radius_of_two_over_tan_u():
@@ -254,7 +244,8 @@ def test_a_speed_the_drive_cannot_command_or_hold_is_refused():
 def test_a_user_model_is_what_the_batched_worlds_step():
     from pe_mujoco.core.physics import PhysicsSimulator
     config = GameConfig(pursuer_speed=3.0)
-    model = compile_model(PhysicsConfig.preset("exact"), config)     # sliding at 3 m/s: the 10 ms model
+    exact = {"preset": "exact", "sliding": "allow"}          # one step for both models: the edit alone differs
+    model = compile_model(PhysicsConfig.coerce(exact), config)
     model.geom_friction[:, 0] = 0.1                          # every tyre on ice, edited in the compiled model
     game = BatchedGame(config, 1, "physics", simulator=PhysicsSimulator(config, 1, model=model))
     game.reset(np.array([[40.0, 40.0]]), max_plays=10 ** 6)
@@ -263,9 +254,10 @@ def test_a_user_model_is_what_the_batched_worlds_step():
         game.step([0.3], [0.0])
         poses.append(game.simulator.poses[0, 0, :2].copy())
     radius = fitted_radius(np.array(poses[50:]))
-    assert radius > 2.0 / math.tan(0.3)                      # slides far off the ideal 3.23 m circle
-    # and exactly as a model compiled with physics.friction = 0.1 (the tyres carry the tyre-floor friction)
-    assert radius == pytest.approx(circle_run(config, {"friction": 0.1, "preset": "exact"}, 0.3, 300)[0], rel=1e-9)
+    on_grip, _ = circle_run(config, exact, 0.3, 300)
+    assert abs(radius / on_grip - 1) > 0.5                   # the edit changes the motion ...
+    # ... exactly as a model compiled with physics.friction = 0.1 (the tyres carry the tyre-floor friction)
+    assert radius == pytest.approx(circle_run(config, {**exact, "friction": 0.1}, 0.3, 300)[0], rel=1e-9)
 
 
 # --- the dm_control task: env.physics is the simulation --------------------------------------------

@@ -69,9 +69,7 @@ def test_the_path_measures_are_four_different_figures():
     assert metrics.mean_larger_robot_distance_while_both_play(a, b)[0] == pytest.approx(pursuer[:3].mean())   # 1.0
 
 
-def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path, monkeypatch):
-    monkeypatch.setattr(regimes, "PROBE_PERIODS", 100)           # a shorter probe (in-process: workers=1)
-    monkeypatch.setattr(regimes, "PROBE_SETTLE", 30)
+def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path):
     grid = {"physics.friction": [1.2, 0.1], "speed_scale": [3]}
     study = regimes.run(tmp_path, grid=grid, policies="none", starts=2, horizon_s=6.0, workers=1, log=lambda *a: None)
     saved = json.loads((tmp_path / "results.json").read_text())
@@ -89,9 +87,12 @@ def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path,
         assert (tmp_path / "figures" / name).stat().st_size > 1000
     report = (tmp_path / "report.md").read_text()
     assert "prediction holds" in report and "prediction fails" in report and "μg" in report
-    # the fidelity bounds at each point: at mu = 0.1 and 3x the speeds the cars slide, off the ideal circle
-    assert grippy["bounds"]["this model"]["holds"]["radius"] and not icy["bounds"]["this model"]["holds"]["radius"]
-    assert "## Fidelity bounds at each grid point" in report
+    # the steady state at each point: at mu = 1.2 both full-lock circles grip; at mu = 0.1 and 3x the speeds the
+    # ideal circles need more than mu g, and the run stepped finer (physics.sliding = refine)
+    assert [grippy["probe"][role]["steady_state"] for role in ("pursuer", "evader")] == ["grip", "grip"]
+    assert grippy["probe"]["pursuer"]["timestep"] == 0.02 and icy["probe"]["pursuer"]["timestep"] < 0.02
+    assert all(icy["probe"][role]["steady_state"] != "grip" for role in ("pursuer", "evader"))
+    assert "| steady state |" in report
     job_file = next((tmp_path / "jobs").glob("*/result.json"))
     stamp = job_file.stat().st_mtime_ns
     again = regimes.run(tmp_path, grid=grid, policies="none", starts=2, horizon_s=6.0, workers=1, log=lambda *a: None)

@@ -270,42 +270,41 @@ class PhysicsConfig:
                   for speed, limit, wheelbase, role in zip(game.speeds, game.steer_limits, game.wheelbases, ROLES)]
         return max(ratios)
 
-    def step_needed(self, game: GameConfig) -> float:
-        """The coarsest step that gives the converged steady state (within 5% of its radius and speed, measured
-        by `pe-mujoco models` on its grid) at this game's lateral demand (:data:`SLIDING_STEPS`)."""
+    def sliding_needs(self, game: GameConfig) -> tuple[float, float]:
+        """(the coarsest step, the least impratio) that give the converged steady state (within 5% of its radius
+        and speed, measured by `pe-mujoco models` on its grid) at this game's lateral demand (:data:`SLIDING_STEPS`)."""
         demand, _ = self.demand(game)
-        for limit, step in SLIDING_STEPS:
-            if demand <= limit:
-                return step
-        return SLIDING_STEPS[-1][1]
+        return next((step, impratio) for limit, step, impratio in SLIDING_STEPS if demand <= limit)
 
     def for_game(self, game: GameConfig) -> PhysicsConfig:
-        """These options as a run of `game` steps them: with sliding = "refine" and a timestep coarser than
-        :meth:`step_needed`, the largest step that divides the control period and is no coarser than that one;
-        with "refuse", a ConfigError naming the options to set; with "allow", as they are."""
-        needed = self.step_needed(game)
-        if self.sliding == "allow" or self.timestep <= needed * (1 + 1e-9):
+        """These options as a run of `game` steps them. Where :meth:`sliding_needs` asks for a finer step or a
+        higher impratio than these: with sliding = "refine", the largest step that divides the control period
+        and is no coarser than the one needed, and that impratio; with "refuse", a ConfigError naming the options
+        to set; with "allow" (and everywhere else), the options as they are."""
+        step, impratio = self.sliding_needs(game)
+        if self.sliding == "allow" or (self.timestep <= step * (1 + 1e-9) and self.impratio >= impratio):
             return self
-        demand, role = self.demand(game)
-        finer = game.control_period / math.ceil(game.control_period / needed - 1e-9)    # a whole number per period
-        why = (f"the {role}'s full-lock circle needs v^2 tan(u)/L = {demand * self.friction * G:.2f} m/s^2, "
-               f"{demand:.2f} x mu g at physics.friction = {self.friction:g}: a {self.timestep * 1000:g} ms step is wrong "
-               f"where tyres slide")
+        finer = min(self.timestep, game.control_period / math.ceil(game.control_period / step - 1e-9))
+        harder = max(self.impratio, impratio)
         if self.sliding == "refuse":
-            raise ConfigError(f"physics.sliding = refuse: {why}; set physics.timestep={finer:g} (or physics.sliding=refine "
-                              f"to step so, physics.sliding=allow to keep {self.timestep:g} s)")
-        return dataclasses.replace(self, timestep=finer)
+            demand, role = self.demand(game)
+            raise ConfigError(f"physics.sliding = refuse: the {role}'s full-lock circle needs v^2 tan(u)/L = "
+                              f"{demand:.2f} x mu g at physics.friction = {self.friction:g}, where a {self.timestep * 1000:g} "
+                              f"ms step at impratio {self.impratio:g} is wrong: set physics.timestep={finer:g} and "
+                              f"physics.impratio={harder:g} (or physics.sliding=refine to run so, physics.sliding=allow "
+                              f"to run as configured)")
+        return dataclasses.replace(self, timestep=finer, impratio=harder)
 
     def sliding_notice(self, game: GameConfig) -> str | None:
         """One line saying what :meth:`for_game` changes (None: nothing)."""
         resolved = self.for_game(game)
-        if resolved.timestep == self.timestep:
+        if resolved == self:
             return None
         demand, role = self.demand(game)
         return (f"physics.sliding = refine: the {role}'s full-lock circle needs {demand:.2f} x mu g at physics.friction = "
-                f"{self.friction:g}, so this run steps at {resolved.timestep * 1000:g} ms instead of "
-                f"{self.timestep * 1000:g} ms ({self.timestep / resolved.timestep:.3g}x the MuJoCo steps; "
-                f"physics.sliding=allow keeps the coarse step, which is wrong there)")
+                f"{self.friction:g}, so this run steps at {resolved.timestep * 1000:g} ms, impratio {resolved.impratio:g} "
+                f"instead of {self.timestep * 1000:g} ms, impratio {self.impratio:g} ({self.timestep / resolved.timestep:.3g}x "
+                f"the MuJoCo steps; physics.sliding=allow runs as configured, which is wrong there)")
 
     @classmethod
     def preset(cls, name: str, **changes) -> PhysicsConfig:
@@ -341,13 +340,13 @@ G = 9.81                 # m/s^2
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
-    "converged": {"timestep": 0.001},
+    "converged": {"timestep": 0.001, "impratio": 10.0},
 }
 
-# The sliding rule (physics.sliding): (lateral demand v^2 tan(u_max) / (L mu g) of the more demanding
-# car, at most; the coarsest step that gives the converged steady state there), measured by
-# `pe-mujoco models` on its grid (MuJoCo 4.1.0).
-SLIDING_STEPS: tuple[tuple[float, float], ...] = ((0.5, 0.02), (math.inf, 0.002))
+# The sliding rule (physics.sliding): (the lateral demand v^2 tan(u_max) / (L mu g) of the more demanding car's
+# full-lock circle, at most; the coarsest step and the least impratio that give the converged steady state
+# there, within 5% of its radius and speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0).
+SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, 0.02, 1.0), (math.inf, 0.002, 10.0))
 
 
 @dataclass(frozen=True)

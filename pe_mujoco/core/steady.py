@@ -26,9 +26,9 @@ commanded speed with the steering already set, and after `duration_s` the last `
 * ``drift``: a steady circle off it (the tyres slide, the car still goes round);
 * ``spin-out``: a steady motion with the rear-axle slip above 45 degrees and the rear wheels more
   than 10% faster than the car (power oversteer: the drive holds the wheels' speed, the rear axle
-  breaks away, a "doughnut");
+  breaks away, a "doughnut"; its centre wanders, so only its radius and speed must be steady);
 * ``unsteady``: no steady state (radius or speed change by more than 5% between the halves of the
-  window, or the points lie off their circle by more than 15% of its radius, rms);
+  window, or, but for a spin-out, the points lie off their circle by more than 15% of its radius, rms);
 * ``failed``: the world diverged (an outcome of its own, never a steady state);
 * ``refused``: the configuration refused to run this point (``physics.sliding = "refuse"``).
 """
@@ -39,17 +39,19 @@ import math
 
 import numpy as np
 
-from .config import G, ConfigError, GameConfig, PhysicsConfig
+from .config import ConfigError, G, GameConfig, PhysicsConfig
 from .geometry import fitted_circle
 from .scene import CHASSIS_HEIGHT, CarIndex, compile_model, mujoco
 
 ROLES = ("pursuer", "evader")
 CLASSES = ("grip", "drift", "spin-out", "unsteady", "failed", "refused")
+STEADY_CLASSES = ("grip", "drift", "spin-out")         # a steady state: its radius and speed are the answer
 GRIP_TOLERANCE = 0.05        # grip: radius within 5% of L / tan u and speed within 5% of the command
 SPIN_SLIP_DEG = 45.0         # spin-out: rear-axle slip above this ...
 SPIN_WHEEL_RATIO = 1.1       # ... and the rear wheels this much faster than the car
 STEADY_SPREAD = 0.05         # steady: radius and speed differ by at most 5% between the window's halves
 STEADY_RESIDUAL = 0.15       # ... and the points lie on their circle within 15% of its radius (rms: a spin wobbles)
+STEADY_AGREEMENT = 0.05     # a model "gives the converged steady state": radius and speed within 5% of the reference's
 SAMPLE_S = 0.1               # the track is sampled every 0.1 s
 DURATION_S, WINDOW_S = 80.0, 20.0     # a spin-out settles in 60-80 s (radius and speed then move < 1% to 150 s)
 STARTS = ((-100.0, 0.0), (100.0, 0.0))        # the two cars' starting points: 200 m apart
@@ -244,12 +246,20 @@ def summarise(track: dict, world: int, robot: int, drive: Drive, wheelbase: floa
     return entry
 
 
+def point_label(point: dict) -> str:
+    """A steady state's drive in words: "pursuer, μ = 0.4, 4 m/s, u = 0.5, unlimited drive"."""
+    force = "unlimited drive" if point["force_limit"] is None else f"drive ≤ {point['force_limit']:g} N"
+    return f"{point['role']}, μ = {point['friction']:g}, {point['speed_command']:g} m/s, u = {point['steer']:g}, {force}"
+
+
 def classify(entry: dict) -> str:
     """grip, drift, spin-out or unsteady (see the module's docstring) from :func:`summarise`'s measures."""
-    if entry["spread"] > STEADY_SPREAD or entry["residual"] > STEADY_RESIDUAL:
+    if entry["spread"] > STEADY_SPREAD:
         return "unsteady"
     if entry["slip_deg"] > SPIN_SLIP_DEG and entry["wheel_speed_m_s"] > SPIN_WHEEL_RATIO * entry["speed_m_s"]:
-        return "spin-out"
+        return "spin-out"          # a doughnut's centre wanders: its points need not lie on one circle
+    if entry["residual"] > STEADY_RESIDUAL:
+        return "unsteady"
     if (abs(entry["radius_m"] / entry["radius_ideal_m"] - 1) <= GRIP_TOLERANCE
             and abs(entry["speed_m_s"] / entry["speed_command"] - 1) <= GRIP_TOLERANCE):
         return "grip"

@@ -153,8 +153,11 @@ def point_reading(point: dict) -> str:
             continue
         if p["demand_over_friction"] > 1:
             kept = p["speed_achieved"]
+            how = {"spin-out": "it spins out (the drive holds the rear wheels' speed, the rear axle breaks away)",
+                   "unsteady": "it slides with no steady state", "drift": "it drifts",
+                   "grip": "it still grips"}.get(p.get("steady_state"), "it slides")
             text = (f"the {role}'s ideal circle needs v²/R = {p['lateral_demand_m_s2']:.2f} m/s² > μg = "
-                    f"{p['friction_limit_m_s2']:.2f} m/s²: it slides and turns on {p['radius_m']:.1f} m "
+                    f"{p['friction_limit_m_s2']:.2f} m/s²: {how} and turns on {p['radius_m']:.1f} m "
                     f"(ideal {p['radius_ideal_m']:.2f} m)")
             if abs(p["speed_ratio"] - 1) > 0.02:
                 text += (f", its drive also slips: it keeps {kept:.2f} m/s of its {p['speed']:g} m/s, at which friction "
@@ -245,33 +248,23 @@ def report_markdown(study: dict, figures: list[str] | None = None) -> str:
              "acceleration a = v² tan u / R; tyre friction can give at most μg, so a car whose ideal circle needs "
              "more cannot follow it and slides onto a circle of at least v² / (μg) (Coulomb). A steering-rate limit "
              "r delays every turn: ramping to u costs (v / R)(u tan u + ln cos u) / r of heading. The probe (each "
-             "robot alone at full lock for 30 s in physics mode) measures the friction effect at each grid point; "
-             "the games measure what both do to the chase.", "",
+             "robot alone at full lock in physics mode for 80 s, the last 20 s read: `pe_mujoco.core.steady`) "
+             "measures the friction effect at each grid point and names its steady state (grip: the ideal circle "
+             "within 5%; drift: a steady circle off it; spin-out: rear-axle slip above 45° with the rear wheels "
+             "faster than the car; unsteady: none); the games measure what both do to the chase.", "",
              "## Reading", ""]
     lines += [f"- {point_reading(p)}" for p in points]
     lines += ["", "## Probe: each robot at full lock in physics mode", "",
-              "| point | robot | v [m/s] | a / μg | radius / ideal | speed / command | peak slip [m/s] |",
-              "|---|---|---|---|---|---|---|"]
+              "| point | robot | v [m/s] | a / μg | step [ms] | steady state | radius / ideal | speed / command | "
+              "rear-axle slip [°] |", "|---|---|---|---|---|---|---|---|---|"]
     for p in points:
         values = ", ".join(f"{k}={v}" for k, v in p["values"].items())
         for role in ROLES:
             q = p["probe"][role]
-            lines.append(f"| {values} | {role} | {q['speed']:g} | {q['demand_over_friction']:.2f} | "
-                         f"{_fmt(q['radius_ratio'], '.3f')} | {_fmt(q['speed_ratio'], '.3f')} | {_fmt(q['peak_slip_m_s'], '.3f')} |")
-    if points and "bounds" in points[0]:
-        lines += ["", "## Fidelity bounds at each grid point", "",
-                  "The four bounds of `pe-mujoco models` (radius within 1%, full lock within 2%, open-loop gap "
-                  "within 0.4 m over 20 s, classical capture within 1 s of the ideal model) measured at each point, "
-                  "for the model this study ran and for the other preset's step and servos (`exact`: 10 ms; "
-                  "`default`: 20 ms) at the same point: a bound that fails for both is the physics leaving the ideal "
-                  "model; one that fails for the 20 ms model only is its coarser step.", "",
-                  "| point | model | radius | full lock | open loop [m] | capture [s] |", "|---|---|---|---|---|---|"]
-        for p in points:
-            values = ", ".join(f"{k}={v}" for k, v in p["values"].items())
-            for model, b in p["bounds"].items():
-                lines.append(f"| {values} | {model} | " + " | ".join(
-                    f"{_fmt(b[name], '.1%' if name in ('radius', 'full_lock') else '.2f')} {'✓' if b['holds'][name] else '✗'}"
-                    for name in b["holds"]) + " |")
+            step = None if q.get("timestep") is None else q["timestep"] * 1000
+            lines.append(f"| {values} | {role} | {q['speed']:g} | {q['demand_over_friction']:.2f} | {_fmt(step, 'g')} | "
+                         f"{q.get('steady_state', '–')} | {_fmt(q['radius_ratio'], '.3f')} | {_fmt(q['speed_ratio'], '.3f')} | "
+                         f"{_fmt(q.get('slip_deg'), '.1f')} |")
     lines += ["", "## Games: capture and the kinematic-physics gap", "",
               "| point | pair | capture rate kin / phys | capture time kin [s] (95% CI) | capture time phys [s] (95% CI) | "
               "path gap [m] (max) | same outcome | peak slip phys (p / e) [m/s] |",

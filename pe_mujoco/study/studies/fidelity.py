@@ -239,7 +239,6 @@ def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: Gam
 
 
 # --- the steady states of the grid against the converged reference (`pe-mujoco models --steady`) -------
-STEADY_TOLERANCE = 0.05            # a model "gives the converged steady state": the same class, radius and speed within 5%
 REFERENCE = "converged"
 
 
@@ -249,72 +248,81 @@ def _relative(value, reference) -> float | None:
     return abs(value / reference - 1.0)
 
 
-def point_label(point: dict) -> str:
-    force = "unlimited drive" if point["force_limit"] is None else f"drive ≤ {point['force_limit']:g} N"
-    return f"{point['role']}, μ = {point['friction']:g}, {point['speed_command']:g} m/s, u = {point['steer']:g}, {force}"
+CIRCLES = ("grip", "drift")        # one family: a steady circle, on eq. (1)'s radius (5%) or off it
+
+
+def same_kind(here: str, reference: str) -> bool:
+    """Whether two steady-state classes name the same kind of motion: equal, or both a steady circle (grip and
+    drift part at 5% off eq. (1)'s radius, a line that a 1% difference can cross; their radius decides)."""
+    return here == reference or (here in CIRCLES and reference in CIRCLES)
 
 
 def steady_errors(points: list[dict], reference: list[dict]) -> dict:
     """Each point against the reference's same point: its radius and speed errors, and whether it gives the
-    reference's steady state ("right": the same class and, where the reference is steady, radius and speed
-    within STEADY_TOLERANCE; a refused point is neither right nor wrong). The summary: "right", "wrong",
-    "refused", "count", "same_class", "worst_radius", "worst_speed", "worst_at" (over the steady points)."""
-    rows, right, wrong, refused, same = [], 0, 0, 0, 0
+    reference's steady state ("right": the same kind of motion (:func:`same_kind`) and, where the reference
+    is steady, radius and speed within steady.STEADY_AGREEMENT; a refused point is neither right nor wrong).
+    The summary: "right", "wrong", "refused", "count", "worst_radius", "worst_speed", "worst_at" (over the
+    points where both are steady)."""
+    rows, right, wrong, refused = [], 0, 0, 0
     worst, worst_at = (0.0, 0.0), None
     for point, ref in zip(points, reference):
         radius, speed = _relative(point["radius_m"], ref["radius_m"]), _relative(point["speed_m_s"], ref["speed_m_s"])
-        steady = ref["class"] in ("grip", "drift", "spin-out")
-        ok = point["class"] == ref["class"] and (not steady or (radius is not None and speed is not None
-                                                                and max(radius, speed) <= STEADY_TOLERANCE))
+        settled = ref["class"] in steady.STEADY_CLASSES
+        close = radius is not None and speed is not None and max(radius, speed) <= steady.STEADY_AGREEMENT
+        ok = same_kind(point["class"], ref["class"]) and (not settled or close)
         if point["class"] == "refused":
             ok = None
             refused += 1
         else:
             right += bool(ok)
             wrong += not ok
-            same += point["class"] == ref["class"]
         rows.append({**point, "radius_error": radius, "speed_error": speed, "reference_class": ref["class"],
                      "right": ok})
-        if steady and radius is not None and speed is not None:
+        if settled and point["class"] in steady.STEADY_CLASSES and radius is not None and speed is not None:
             if max(radius, speed) > max(worst):
-                worst_at = point_label(point)
+                worst_at = steady.point_label(point)
             worst = (max(worst[0], radius), max(worst[1], speed))
-    return {"points": rows, "right": right, "wrong": wrong, "refused": refused, "count": len(rows), "same_class": same,
+    return {"points": rows, "right": right, "wrong": wrong, "refused": refused, "count": len(rows),
             "worst_radius": worst[0], "worst_speed": worst[1], "worst_at": worst_at}
 
 
 def steady_models() -> dict[str, PhysicsConfig]:
-    """The models `pe-mujoco models --steady` measures on the grid: the presets as a run steps them
-    (physics.sliding = refine: a finer step where a full-lock circle slides), and fixed steps
-    (physics.sliding = allow: the step kept wherever the tyres slide)."""
+    """The models `pe-mujoco models` measures on the grid: the presets as a run steps them (physics.sliding =
+    refine: a finer step where a full-lock circle slides, :data:`~pe_mujoco.core.config.SLIDING_STEPS`), and
+    fixed steps (physics.sliding = allow: the step kept wherever the tyres slide)."""
     allow = {"sliding": "allow"}
     return {"default (as run: sliding = refine)": PhysicsConfig(),
             "exact (as run: sliding = refine)": PhysicsConfig.preset("exact"),
             "default, 20 ms kept (sliding = allow)": PhysicsConfig(**allow),
             "exact, 10 ms kept (sliding = allow)": PhysicsConfig.preset("exact", **allow),
             "default at 5 ms (allow)": PhysicsConfig(timestep=0.005, **allow),
-            "default at 2 ms (allow)": PhysicsConfig(timestep=0.002, **allow),
-            "default at 2 ms, impratio 10 (allow)": PhysicsConfig(timestep=0.002, impratio=10.0, **allow),
-            "default at 1 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.001, **allow)}
+            "default at 2 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.002, **allow)}
+
+
+def convergence_checks(reference: PhysicsConfig) -> dict[str, PhysicsConfig]:
+    """The reference refined once more, each way alone: at half its step, and at ten times its impratio (the
+    frictional-to-normal impedance ratio: how hard the tyres' friction is, which a finer step does not change)."""
+    return {f"{REFERENCE} at half its step ({reference.timestep * 500:g} ms)":
+            dataclasses.replace(reference, timestep=reference.timestep / 2),
+            f"{REFERENCE} at 10x its impratio ({reference.impratio * 10:g})":
+            dataclasses.replace(reference, impratio=reference.impratio * 10)}
 
 
 def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: GameConfig | None = None, *,
-                 grid: dict | None = None, halving: bool = False, duration_s: float = steady.DURATION_S,
+                 grid: dict | None = None, check: bool = False, duration_s: float = steady.DURATION_S,
                  window_s: float = steady.WINDOW_S, log=None) -> dict:
     """Every model's steady state at every grid point against the converged reference's:
-    {"reference": {"name", "physics", "points"}, "models": {name: {"physics", **steady_errors}}, "halved": the
-    reference at half its step against it (with `halving`), "simulated": {options: wall seconds}, ...}.
-    A world that two models step with the same options is driven once (the result is the same)."""
+    {"reference": {"name", "physics", "points"}, "models": {name: {"physics", **steady_errors}}, "checks": the
+    reference refined once more against it (with `check`: :func:`convergence_checks`), "simulated":
+    {options: worlds and wall seconds}, ...}. A world that two models step with the same options is driven once
+    (the result is the same)."""
     models = steady_models() if models is None else models
     game_config = game_config or GameConfig()
     grid = {**steady.GRID, **(grid or {})}
     worlds, report = steady.grid_drives(game_config, grid)
     reference_physics = PhysicsConfig.preset(REFERENCE)
-    named = {REFERENCE: reference_physics}
-    if halving:
-        named[f"{REFERENCE} at half its step"] = dataclasses.replace(reference_physics,
-                                                                     timestep=reference_physics.timestep / 2)
-    named.update(models)
+    checks = convergence_checks(reference_physics) if check else {}
+    named = {REFERENCE: reference_physics, **checks, **models}
     options = {name: steady.world_options(physics, worlds, game_config) for name, physics in named.items()}
     # the distinct (options, world) drives, grouped by options (a world's friction and force limit aside)
     wanted: dict[PhysicsConfig, set[int]] = {}
@@ -359,14 +367,11 @@ def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: Ga
 
     reference = points(REFERENCE)
     out = {"reference": {"name": REFERENCE, "physics": dataclasses.asdict(reference_physics), "points": reference},
-           "models": {}, "tolerance": STEADY_TOLERANCE, "grid": {k: list(v) for k, v in grid.items()},
+           "checks": {}, "models": {}, "tolerance": steady.STEADY_AGREEMENT, "grid": {k: list(v) for k, v in grid.items()},
            "duration_s": duration_s, "window_s": window_s, "simulated": simulated}
     for name, physics in named.items():
         if name == REFERENCE:
             continue
         row = {"physics": dataclasses.asdict(physics), **steady_errors(points(name), reference)}
-        if halving and name == f"{REFERENCE} at half its step":
-            out["halved"] = row
-        else:
-            out["models"][name] = row
+        out["checks" if name in checks else "models"][name] = row
     return out

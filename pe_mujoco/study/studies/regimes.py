@@ -1,15 +1,16 @@
 """`pe-mujoco regimes`: where the ideal model fails.
 
 A grid over any parameters (``physics.NAME``, ``game.NAME`` or ``speed_scale``, which multiplies
-both speeds and so keeps their ratio, the game's geometry), on the physics preset "exact" (10 ms
-steps: the default 20 ms model keeps its fidelity bounds at the paper's speeds only; ``--set
-physics.preset=default`` runs it instead, and every point reports the bounds of both). At every
-grid point:
+both speeds and so keeps their ratio, the game's geometry), on the default physics as a run steps it
+(``physics.sliding = "refine"``: a finer step where a full-lock circle needs more grip than the 20 ms
+step resolves, so every point runs the converged steady state; ``--set physics.preset=exact`` or
+``--grid physics.drive_force_limit=null,5`` change the model). At every grid point:
 
-* a **probe**: each robot at full lock for 30 s in physics mode; its achieved turning radius
-  against the ideal R / tan(u_max), its speed against the command, the peak sideways speed of its
-  rear axle, and the lateral acceleration the ideal circle needs, a = v^2 tan(u_max) / R, against
-  the most friction can give, mu g (a Coulomb bound: a car cannot turn tighter than v^2 / (mu g));
+* a **probe**: each robot alone at full lock in physics mode (:func:`pe_mujoco.core.steady.steady_states`):
+  its steady state (grip, drift, spin-out or none), turning radius against the ideal R / tan(u_max), speed
+  against the command and rear-axle slip angle, and the lateral acceleration the ideal circle needs,
+  a = v^2 tan(u_max) / R, against the most friction can give, mu g (a Coulomb bound: a car cannot turn
+  tighter than v^2 / (mu g));
 * **games**: the classical pair and the learned pairs (QLBGFC, reward-based GA, Q(lambda) only)
   from a fixed set of starts in both modes: capture rate, capture time (mean, 95% interval), the
   divergence of the kinematic and physics paths, the peak lateral slip.
@@ -38,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from ...core import files as storage
+from ...core import steady
 from ...core.config import (
     EVADER,
     MODES,
@@ -55,13 +57,10 @@ from .. import metrics as stats
 from ..reports.regimes import NO_POLICIES, draw, report_markdown
 from ..runs import jobs as job_runner
 from ..runs.checkpoint import fingerprint
-from . import fidelity
 
 G = 9.81
 PAIRS_LEARNED = ("qlbgfc", "reward_ga", "qlambda")
 QUICK_GRID = {"physics.friction": [1.2, 0.4, 0.1], "speed_scale": [1, 2, 4]}
-PROBE_PERIODS = 300                  # 30 s at full lock
-PROBE_SETTLE = 50                    # the first 5 s are left out of the circle fit
 HOLDS_RADIUS = 0.01                  # the ideal prediction "holds" within 1% of R / tan(u)
 PRESETS = {"quick": {"starts": 13, "horizon_s": 60.0}, "full": {"starts": 25, "horizon_s": 120.0}}
 TRAINERS = ("qlbgfc", "reward_ga")   # qlbgfc's training also gives the Q(lambda) tables: all of PAIRS_LEARNED
@@ -87,7 +86,7 @@ def parse_grid_item(text: str) -> tuple[str, list]:
     return key, parsed
 
 
-PHYSICS_PRESET = "exact"             # beyond the paper's speeds the default 20 ms model's bounds do not hold
+PHYSICS_PRESET = "default"           # with physics.sliding = refine it steps finer where a full-lock circle slides
 
 
 def point_configs(values: dict, base: dict | None = None) -> tuple[GameConfig, PhysicsConfig]:
@@ -195,41 +194,29 @@ def train_policies(out: Path, config: RunConfig, *, workers=None, quiet=True, su
 
 # --- one grid point -------------------------------------------------------------------------------
 def probe(game: GameConfig, physics: PhysicsConfig) -> dict:
-    """Each robot alone at full lock in physics mode: radius, speed, slip against the ideal model."""
-    from ...core.game import BatchedGame
-    sim_game = BatchedGame(game, 1, "physics", physics)
-    sim_game.reset(np.array([[200.0, 200.0]]), max_plays=PROBE_PERIODS)       # far apart: they never meet
-    limits = game.steer_limits
-    poses, slip = [], []
-    try:
-        for _ in range(PROBE_PERIODS):
-            sim_game.step([limits[PURSUER]], [limits[EVADER]])
-            if sim_game.failed[0]:
-                break
-            poses.append(sim_game.simulator.poses[0].copy())
-            slip.append(sim_game.simulator.lateral_slip()[0].copy())
-    finally:
-        sim_game.close()
-    poses, slip = np.array(poses), np.abs(np.array(slip))
+    """Each robot alone at full lock in physics mode (:func:`pe_mujoco.core.steady.steady_states`, as a run of this
+    point steps it): its steady state's class, radius, speed and rear-axle slip against the ideal model."""
+    drives = tuple(steady.Drive(role, physics.friction, game.speeds[r], game.steer_limits[r], physics.drive_force_limit)
+                   for r, role in enumerate(ROLES))
+    states = steady.steady_states(physics, [drives], game=game)
     out = {}
-    for r, role in enumerate(ROLES):
-        speed, wheelbase, limit = game.speeds[r], game.wheelbases[r], limits[r]
+    for r, (role, state) in enumerate(zip(ROLES, states)):
+        speed, wheelbase, limit = game.speeds[r], game.wheelbases[r], game.steer_limits[r]
         ideal = wheelbase / math.tan(limit)
         demand = speed ** 2 * math.tan(limit) / wheelbase
         entry = {"speed": speed, "wheelbase": wheelbase, "steer": limit, "radius_ideal_m": ideal,
                  "lateral_demand_m_s2": demand, "friction_limit_m_s2": physics.friction * G,
                  "demand_over_friction": demand / (physics.friction * G),
-                 "friction_circle_m": speed ** 2 / (physics.friction * G)}
-        if len(poses) > PROBE_SETTLE + 10:
-            track = poses[PROBE_SETTLE:, r]
-            achieved = float(np.linalg.norm(np.diff(track[:, :2], axis=0), axis=1).mean() / game.control_period)
-            radius = stats.fitted_circle_radius(track[:, :2])
-            entry.update(radius_m=radius, radius_ratio=radius / ideal, speed_achieved=achieved,
-                         speed_ratio=achieved / speed, peak_slip_m_s=float(slip[:, r].max()),
-                         holds=bool(abs(radius / ideal - 1) <= HOLDS_RADIUS))
+                 "friction_circle_m": speed ** 2 / (physics.friction * G), "steady_state": state["class"],
+                 "timestep": state["timestep"]}
+        if state["radius_m"] is not None:
+            entry.update(radius_m=state["radius_m"], radius_ratio=state["radius_m"] / ideal,
+                         speed_achieved=state["speed_m_s"], speed_ratio=state["speed_m_s"] / speed,
+                         slip_deg=state["slip_deg"], wheel_speed_m_s=state["wheel_speed_m_s"],
+                         holds=bool(abs(state["radius_m"] / ideal - 1) <= HOLDS_RADIUS))
         else:
-            entry.update(radius_m=None, radius_ratio=None, speed_achieved=None, speed_ratio=None, peak_slip_m_s=None,
-                         holds=False, diverged=True)
+            entry.update(radius_m=None, radius_ratio=None, speed_achieved=None, speed_ratio=None, slip_deg=None,
+                         wheel_speed_m_s=None, holds=False, diverged=True)
         out[role] = entry
     return out
 
@@ -294,7 +281,7 @@ def point_job(folder: Path, *, values: dict, policies: str | None, starts: list,
     if missing:
         raise RunFailed(f"no policies for {', '.join(missing)} in {policies}")
     result = {"values": values, "game": dataclasses.asdict(game), "physics": dataclasses.asdict(physics),
-              "probe": probe(game, physics), "bounds": fidelity.point_bounds(game, physics), "pairs": {}}
+              "probe": probe(game, physics), "pairs": {}}
     paths = {}
     for name, pair in players.items():
         played = {mode: _play(game, physics, mode, pair, starts, plays) for mode in MODES}

@@ -1,0 +1,174 @@
+"""Steady states where tyres slide (pe_mujoco.core.steady): the converged preset is the reference, the
+default as a run steps it (physics.sliding) gives its answer, and every answer keeps Coulomb's bound.
+
+The expected values are computed here by the converged preset (1 ms steps, at which halving the step
+changes no steady radius or speed of `pe-mujoco models`' grid by more than 1%), never copied from a run;
+each is checked against Coulomb's bound at the centre of mass: a car that turns on a circle of radius R
+at speed v needs v^2 / R of lateral acceleration, and tyres give at most mu g."""
+import dataclasses
+import math
+import warnings
+
+import pytest
+
+from pe_mujoco.core import steady
+from pe_mujoco.core.config import ConfigError, G, GameConfig, PhysicsConfig
+from pe_mujoco.core.scene import SlidingNotice, compile_model
+
+D = steady.Drive
+# two worlds, both cars in each: the issue's sliding points
+#   world 0 (mu 0.1): the pursuer at 3 m/s and u = 0.3 (power oversteer), the evader at 1 m/s and full lock
+#   world 1 (mu 0.4): the pursuer at 4 m/s and u = 0.5 (a drift), the evader at 2 m/s and full lock
+SLIDING = [(D("pursuer", 0.1, 3.0, 0.3), D("evader", 0.1, 1.0, 1.0)),
+           (D("pursuer", 0.4, 4.0, 0.5), D("evader", 0.4, 2.0, 1.0))]
+SPIN_OUT, ICE_FULL_LOCK, DRIFT = 0, 1, 2          # indices into the flat list of steady states
+
+
+@pytest.fixture(scope="module")
+def converged():
+    return steady.steady_states(PhysicsConfig.preset("converged"), SLIDING)
+
+
+@pytest.fixture(scope="module")
+def default_as_run():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SlidingNotice)
+        return steady.steady_states(PhysicsConfig(), SLIDING)
+
+
+def coulomb_holds(point: dict) -> bool:
+    """The centre of mass's lateral acceleration v^2 / R within mu g (1% for the fit)."""
+    return point["com_speed_m_s"] ** 2 / point["com_radius_m"] <= 1.01 * point["friction"] * G
+
+
+@pytest.mark.parametrize("index", [SPIN_OUT, ICE_FULL_LOCK, DRIFT, 3])
+def test_every_converged_steady_state_keeps_coulombs_bound_at_the_centre_of_mass(converged, index):
+    assert coulomb_holds(converged[index])
+
+
+def test_the_ideal_circle_needs_more_than_friction_gives_at_the_sliding_points(converged):
+    for point in converged:
+        ideal = point["speed_command"] ** 2 / point["radius_ideal_m"]
+        assert ideal > point["friction"] * G          # so eq. (1) cannot be the reference here
+
+
+def test_on_ice_at_3_m_s_the_unlimited_drive_spins_the_pursuer_out(converged):
+    # the velocity servo holds the rear wheels at 3 m/s whatever the grip: the rear axle breaks away
+    point = converged[SPIN_OUT]
+    assert point["class"] == "spin-out"
+    assert point["slip_deg"] > steady.SPIN_SLIP_DEG
+    assert point["wheel_speed_m_s"] == pytest.approx(3.0, rel=0.02)
+    assert point["speed_m_s"] < point["wheel_speed_m_s"] / steady.SPIN_WHEEL_RATIO
+    assert point["radius_m"] < point["radius_ideal_m"]          # a doughnut, tighter than the ideal 3.2 m
+
+
+def test_at_mu_0_4_and_4_m_s_the_pursuer_drifts_on_a_wider_circle(converged):
+    point = converged[DRIFT]
+    assert point["class"] == "drift"
+    assert point["slip_deg"] < steady.SPIN_SLIP_DEG
+    assert point["radius_m"] > 1.05 * point["radius_ideal_m"]
+    assert point["com_radius_m"] >= point["com_speed_m_s"] ** 2 / (1.01 * point["friction"] * G)
+
+
+def test_the_evader_at_full_lock_on_ice_turns_wider_than_eq_1_at_a_speed_friction_allows(converged):
+    point = converged[ICE_FULL_LOCK]
+    assert point["class"] == "drift"
+    assert point["radius_m"] > 1.05 * point["radius_ideal_m"]      # the ideal 0.64 m needs 1.6 mu g
+    assert point["speed_m_s"] <= point["speed_command"]
+
+
+@pytest.mark.parametrize("index", [SPIN_OUT, ICE_FULL_LOCK, DRIFT, 3])
+def test_the_default_as_a_run_steps_it_gives_the_converged_steady_state(converged, default_as_run, index):
+    here, reference = default_as_run[index], converged[index]
+    assert here["timestep"] < PhysicsConfig().timestep                    # physics.sliding = refine stepped finer
+    assert here["class"] == reference["class"]
+    assert here["radius_m"] == pytest.approx(reference["radius_m"], rel=steady.STEADY_AGREEMENT)
+    assert here["speed_m_s"] == pytest.approx(reference["speed_m_s"], rel=steady.STEADY_AGREEMENT)
+    assert coulomb_holds(here)
+
+
+# --- the sliding rule (physics.sliding) -----------------------------------------------------------------
+FAST_ICE = GameConfig(pursuer_speed=3.0, evader_speed=1.5)
+
+
+def test_the_papers_game_on_good_grip_keeps_the_configured_step():
+    physics = PhysicsConfig()
+    assert physics.demand(GameConfig())[0] < 0.1
+    assert physics.for_game(GameConfig()) == physics and physics.sliding_notice(GameConfig()) is None
+
+
+def test_where_a_full_lock_circle_slides_refine_steps_finer_and_says_so():
+    physics = PhysicsConfig(friction=0.1)
+    demand, role = physics.demand(FAST_ICE)
+    assert role == "pursuer" and demand == pytest.approx(9.0 * math.tan(0.5) / (0.1 * G))
+    resolved = physics.for_game(FAST_ICE)
+    step, impratio = physics.sliding_needs(FAST_ICE)
+    assert resolved.timestep == pytest.approx(step) and resolved.timestep < physics.timestep
+    assert resolved.impratio == max(impratio, physics.impratio)
+    assert dataclasses.replace(resolved, timestep=physics.timestep, impratio=physics.impratio) == physics   # nothing else
+    assert resolved.substeps(FAST_ICE.control_period) * resolved.timestep == pytest.approx(FAST_ICE.control_period)
+    notice = physics.sliding_notice(FAST_ICE)
+    assert "physics.sliding" in notice and "\n" not in notice
+    with pytest.warns(SlidingNotice, match="physics.sliding"):
+        model = compile_model(physics, FAST_ICE)
+    assert model.opt.timestep == pytest.approx(resolved.timestep)
+
+
+def test_refuse_raises_one_line_naming_the_options_and_allow_keeps_the_step():
+    with pytest.raises(ConfigError, match="physics.timestep") as error:
+        compile_model(PhysicsConfig(friction=0.1, sliding="refuse"), FAST_ICE)
+    assert "physics.sliding" in str(error.value) and "\n" not in str(error.value)
+    assert compile_model(PhysicsConfig(friction=0.1, sliding="allow"), FAST_ICE).opt.timestep == 0.02
+    step, impratio = PhysicsConfig(friction=0.1).sliding_needs(FAST_ICE)
+    fine = PhysicsConfig(friction=0.1, sliding="refuse", timestep=step, impratio=impratio)
+    assert compile_model(fine, FAST_ICE).opt.timestep == fine.timestep        # options fine enough are not refused
+
+
+def test_a_bad_sliding_value_is_refused_naming_the_parameter():
+    with pytest.raises(ConfigError, match=r"physics.sliding must be one of \['refine', 'refuse', 'allow'\]"):
+        PhysicsConfig(sliding="ignore")
+
+
+# --- the classification, on measures written by hand ----------------------------------------------------
+def entry(**changes):
+    base = {"spread": 0.0, "residual": 0.0, "slip_deg": 2.0, "wheel_speed_m_s": 1.0, "speed_m_s": 1.0,
+            "speed_command": 1.0, "radius_m": 1.83, "radius_ideal_m": 1.83}
+    return {**base, **changes}
+
+
+@pytest.mark.parametrize("changes, expected", [
+    ({}, "grip"),
+    ({"radius_m": 2.5}, "drift"),
+    ({"speed_m_s": 0.8, "wheel_speed_m_s": 0.8}, "drift"),
+    ({"slip_deg": 60.0, "wheel_speed_m_s": 3.0}, "spin-out"),
+    ({"slip_deg": 60.0, "wheel_speed_m_s": 1.0, "radius_m": 2.5}, "drift"),   # sideways, the wheels rolling with the car
+    ({"spread": 0.2}, "unsteady"),
+    ({"residual": 0.5}, "unsteady"),                                  # off its circle
+    ({"residual": 0.3, "slip_deg": 60.0, "wheel_speed_m_s": 3.0}, "spin-out"),   # a doughnut whose centre wanders
+    ({"spread": 0.2, "slip_deg": 60.0, "wheel_speed_m_s": 3.0}, "unsteady"),
+])
+def test_each_steady_state_class_is_named_from_its_measures(changes, expected):
+    assert steady.classify(entry(**changes)) == expected
+
+
+def test_a_drive_outside_its_domain_is_refused_naming_the_field():
+    with pytest.raises(ConfigError, match="Drive.role"):
+        D("chaser", 0.4, 1.0, 0.3)
+    with pytest.raises(ConfigError, match="Drive.friction"):
+        D("pursuer", 0.0, 1.0, 0.3)
+    with pytest.raises(ConfigError, match="Drive.force_limit"):
+        D("pursuer", 0.4, 1.0, 0.3, force_limit=-5.0)
+
+
+# --- the whole grid (slow: about 10 min on 2 cores) -------------------------------------------------------
+@pytest.mark.slow
+def test_on_the_whole_grid_the_default_as_run_gives_the_converged_steady_state():
+    from pe_mujoco.study.studies import fidelity
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SlidingNotice)
+        table = fidelity.steady_table({"default": PhysicsConfig()})
+    row = table["models"]["default"]
+    assert row["wrong"] == 0 and row["refused"] == 0, [p for p in row["points"] if not p["right"]]
+    for point in table["reference"]["points"]:
+        if point["class"] in ("grip", "drift", "spin-out"):
+            assert coulomb_holds(point)
