@@ -48,15 +48,6 @@ def test_a_coarser_step_with_the_stiff_servos_breaks_the_open_loop_bound():
     assert np.median(gaps) > fidelity.BOUNDS["open_loop"]
 
 
-def test_the_bounds_are_measured_at_a_study_point_for_the_model_and_for_exact():
-    fast_game = GameConfig(pursuer_speed=3.0, evader_speed=1.5)
-    bounds = fidelity.point_bounds(fast_game, PhysicsConfig(friction=0.1))
-    assert set(bounds) == {"this model", "exact"}
-    for measured in bounds.values():          # mu g = 0.98 m/s^2 cannot hold the ideal circles at 3 m/s
-        assert measured["holds"]["radius"] is False
-    assert set(fidelity.point_bounds(GameConfig(), PhysicsConfig.preset("exact"))) == {"this model", "default"}
-
-
 def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
     models = fidelity.table_models()
     exact = PhysicsConfig.preset("exact")
@@ -64,7 +55,9 @@ def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
     changes = {name: {f for f in PhysicsConfig.__dataclass_fields__ if getattr(physics, f) != getattr(exact, f)}
                for name, physics in models.items()}
     combined = {"solver 10 iterations, tol 1e-6": 2, "solver 3 iterations, tol 1e-4": 2, "20 ms + impratio 1": 2,
-                "default (20 ms, impratio 1, servos 200/12)": 4}
+                "default (20 ms, impratio 1, servos 200/12)": 4,
+                "default as refined where tyres slide (2 ms, impratio 10)": 3,
+                "default as refined with a force limit (1 ms, impratio 10)": 3}
     for name, changed in changes.items():
         assert len(changed) == (0 if name == "exact (preset)" else combined.get(name, 1)), (name, changed)
     assert set(PHYSICS_PRESETS["exact"]) <= set(PhysicsConfig.__dataclass_fields__)
@@ -81,7 +74,7 @@ def test_the_models_command_prints_the_table_and_writes_it(tmp_path, monkeypatch
     from pe_mujoco import cli
     monkeypatch.setattr(fidelity, "table_models", lambda: {"exact (preset)": PhysicsConfig.preset("exact"),
                                                            "default": PhysicsConfig()})
-    assert cli.main(["models", "--out", str(tmp_path / "models"), "--rounds", "1", "--quiet"]) == 0
+    assert cli.main(["models", "--part", "bounds", "--out", str(tmp_path / "models"), "--rounds", "1", "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "| exact (preset) | 10 |" in printed and "| default | 5 |" in printed
     saved = json.loads((tmp_path / "models" / "results.json").read_text())

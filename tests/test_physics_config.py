@@ -40,7 +40,7 @@ def test_a_preset_is_a_starting_point_for_other_options_and_unknown_presets_are_
     assert (physics.timestep, physics.friction, physics.steer_kp) == (0.01, 0.3, 400.0)
     config = with_overrides(RunConfig(), {"physics.friction": 0.5, "physics.preset": "exact"})   # order does not matter
     assert (config.physics.timestep, config.physics.friction) == (0.01, 0.5)
-    with pytest.raises(ConfigError, match=r"physics.preset must be one of \['default', 'exact'\]"):
+    with pytest.raises(ConfigError, match=r"physics.preset must be one of \['default', 'exact', 'converged'\]"):
         PhysicsConfig.preset("precise")
     with pytest.raises(ConfigError, match="physics.preset"):
         with_overrides(RunConfig(), {"physics.preset": "precise"})
@@ -104,7 +104,7 @@ def test_physics_is_saved_in_config_json_and_set_by_dotted_overrides():
 
 def test_each_option_reaches_the_compiled_model():
     physics = PhysicsConfig(friction=0.25, chassis_mass=35.0, drive_force_limit=80.0, steer_kp=900.0, steer_kv=45.0,
-                            drive_kv=500.0, timestep=0.005)
+                            drive_kv=500.0, timestep=0.005, sliding="allow")      # allow: the step as set
     game = GameConfig(pursuer_wheelbase=2.0, evader_wheelbase=0.7, pursuer_speed=6.0, evader_speed=3.0)
     model = compile_model(physics, game)
     assert model.opt.timestep == 0.005
@@ -157,7 +157,7 @@ def test_the_command_lines_set_takes_a_preset_and_resume_sees_no_conflict_with_t
     given = {"physics.friction": 0.5, "physics.preset": "exact"}
     config = apply_overrides(RunConfig(), given)                      # what every subcommand's --set goes through
     assert (config.physics.timestep, config.physics.friction, config.physics.impratio) == (0.01, 0.5, 10.0)
-    with pytest.raises(ConfigError, match=r"--set physics.preset must be one of \['default', 'exact'\], got 'fast'"):
+    with pytest.raises(ConfigError, match=r"--set physics.preset must be one of \['default', 'exact', 'converged'\], got 'fast'"):
         apply_overrides(RunConfig(), {"physics.preset": "fast"})
     assert outdir.resume_conflicts(config, {"--set": given}) == []
     conflicts = outdir.resume_conflicts(config, {"--set": {"physics.preset": "default", "physics.friction": 0.5}})

@@ -1,4 +1,5 @@
-"""The physics model's fidelity to the ideal model (eq. 1), and its cost: `pe-mujoco models`.
+"""The physics model's fidelity, to the ideal model (eq. 1) where tyres grip and to converged physics where
+they slide, and its cost: `pe-mujoco models`.
 
 Four bounds, each measured against an independent expectation at the game's speeds:
 
@@ -12,6 +13,12 @@ Four bounds, each measured against an independent expectation at the game's spee
   gives 0.21 m, the median of 16 sequences 0.43 m, of 64 0.34 m; p90 and sequence 0 are kept too);
 * ``capture``: the classical pursuer against the classical evader from the evaluation start
   captures within 1 s of the kinematic capture time.
+
+These bounds are eq. (1)'s, and hold only where the tyres grip (at the paper's speeds). Where they
+slide eq. (1) is wrong by design, and :func:`steady_table` measures every model's steady states on the
+grid of :data:`pe_mujoco.core.steady.GRID` against the preset "converged" instead (the same car at a step
+at which halving it no longer changes the answer): each point's class (grip, drift, spin-out, unsteady)
+and its radius and speed within 5% of the reference's.
 
 The cost of a model is the closed-loop throughput of a batch of games (fuzzy controllers playing
 from far apart, so no world stops early), in game-plays per second and in simulated seconds per
@@ -30,7 +37,7 @@ import numpy as np
 from ...control.policies import ClassicalPolicy, random_fuzzy_players
 from ...control.rollout import play_games
 from ...core import steady
-from ...core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
+from ...core.config import EVADER, PURSUER, GameConfig, PhysicsConfig
 from ...core.game import BatchedGame
 from ..metrics import fitted_circle_radius
 
@@ -133,17 +140,6 @@ def measure_fidelity(physics: PhysicsConfig | dict | None = None, game_config: G
             "capture_times": times, "capture_outcomes": outcomes, "holds": {name: bool(values[name] <= BOUNDS[name]) for name in BOUNDS}}
 
 
-def point_bounds(game_config: GameConfig, physics: PhysicsConfig) -> dict:
-    """The bounds at one point of a study: {"this model": ..., and the other preset's step and servos
-    on the same options, "exact" (for a model on the default's) or "default" (for one on exact's)}."""
-    exact = PHYSICS_PRESETS["exact"]
-    default = {name: getattr(PhysicsConfig(), name) for name in exact}
-    on_exact = all(getattr(physics, name) == value for name, value in exact.items())
-    other, values = ("default", default) if on_exact else ("exact", exact)
-    return {"this model": _json_ready(measure_fidelity(physics, game_config)),
-            other: _json_ready(measure_fidelity(dataclasses.replace(physics, **values), game_config))}
-
-
 def _json_ready(measured: dict) -> dict:
     """inf (a failed world) as None, so results.json stays JSON."""
     def clean(value):
@@ -197,7 +193,8 @@ def replace(physics: PhysicsConfig, **changes) -> PhysicsConfig:
 
 # --- the table of `pe-mujoco models`: each choice changed alone from the exact model -------------------
 def table_models() -> dict[str, PhysicsConfig]:
-    """The models of the table: the preset "exact", each option changed alone from it, and the default."""
+    """The models of the table: the preset "exact", each option changed alone from it, the default, and the default
+    at the steps and impratio that physics.sliding = refine runs where tyres slide (their cost)."""
     exact = PhysicsConfig.preset("exact")
     rows = {"exact (preset)": exact,
             "timestep 5 ms": replace(exact, timestep=0.005),
@@ -209,7 +206,9 @@ def table_models() -> dict[str, PhysicsConfig]:
             "cylinder collision wheels": replace(exact, wheel_geometry="cylinder"),
             "rigid rear axle (a body, joint fewer)": replace(exact, rear_axle="rigid"),
             "20 ms + impratio 1": replace(exact, timestep=0.02, impratio=1.0),
-            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig()}
+            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig(),
+            "default as refined where tyres slide (2 ms, impratio 10)": PhysicsConfig(timestep=0.002, impratio=10.0),
+            "default as refined with a force limit (1 ms, impratio 10)": PhysicsConfig(timestep=0.001, impratio=10.0)}
     return rows
 
 
