@@ -56,8 +56,8 @@ def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
                for name, physics in models.items()}
     combined = {"solver 10 iterations, tol 1e-6": 2, "solver 3 iterations, tol 1e-4": 2, "20 ms + impratio 1": 2,
                 "default (20 ms, impratio 1, servos 200/12)": 4,
-                "default as refined where tyres slide (2 ms, impratio 10)": 3,
-                "default as refined with a force limit (1 ms, impratio 10)": 3}
+                "default as refined up to 1.5 μg (2 ms, impratio 10)": 3,
+                "default as refined above 1.5 μg (1 ms, impratio 10)": 3}
     for name, changed in changes.items():
         assert len(changed) == (0 if name == "exact (preset)" else combined.get(name, 1)), (name, changed)
     assert set(PHYSICS_PRESETS["exact"]) <= set(PhysicsConfig.__dataclass_fields__)

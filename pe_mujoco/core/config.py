@@ -274,8 +274,7 @@ class PhysicsConfig:
         """(the coarsest step, the least impratio) that give the converged steady state (within 5% of its radius
         and speed, measured by `pe-mujoco models` on its grid) at this game's lateral demand (:data:`SLIDING_STEPS`)."""
         demand, _ = self.demand(game)
-        rule = SLIDING_STEPS["limited" if self.drive_force_limit is not None else "unlimited"]
-        return next((step, impratio) for limit, step, impratio in rule if demand <= limit)
+        return next((step, impratio) for limit, step, impratio in SLIDING_STEPS if demand <= limit)
 
     def for_game(self, game: GameConfig) -> PhysicsConfig:
         """These options as a run of `game` steps them. Where :meth:`sliding_needs` asks for a finer step or a
@@ -344,15 +343,13 @@ PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "converged": {"timestep": 0.001, "impratio": 10.0},
 }
 
-# The sliding rule (physics.sliding), for each drive (an unlimited velocity servo, or one with a force limit):
-# (the lateral demand v^2 tan(u_max) / (L mu g) of the more demanding car's full-lock circle, at most; the
-# coarsest step and the least impratio that give the converged steady state there, within 5% of its radius and
-# speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0). A force-limited drive on ice needs the
-# reference's own step: at 2 ms it loses the drift the 1 ms and 0.5 ms models agree on (μ = 0.1, 2 m/s, u = 0.5).
-SLIDING_STEPS: dict[str, tuple[tuple[float, float, float], ...]] = {
-    "unlimited": ((0.5, 0.02, 1.0), (math.inf, 0.002, 10.0)),
-    "limited": ((0.5, 0.02, 1.0), (math.inf, 0.001, 10.0)),
-}
+# The sliding rule (physics.sliding): (the lateral demand v^2 tan(u_max) / (L mu g) of the more demanding car's
+# full-lock circle, at most; the coarsest step and the least impratio that give the converged steady state
+# there, within 5% of its radius and speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0). Above
+# 1.5 mu g the reference's own step: at 2 ms a force-limited drive on ice loses the drift that 1 and 0.5 ms
+# agree on (mu = 0.1, 2 m/s, u = 0.5), and the drift at mu = 0.4, 4 m/s, u = 0.5 holds or breaks up with
+# the rounding of the other car's contacts in the same world.
+SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, 0.02, 1.0), (1.5, 0.002, 10.0), (math.inf, 0.001, 10.0))
 
 
 @dataclass(frozen=True)

@@ -160,7 +160,9 @@ def point_reading(point: dict) -> str:
                     f"{p['friction_limit_m_s2']:.2f} m/s²: {how} and turns on {p['radius_m']:.1f} m "
                     f"(ideal {p['radius_ideal_m']:.2f} m)")
             if abs(p["speed_ratio"] - 1) > 0.02:
-                text += (f", its drive also slips: it keeps {kept:.2f} m/s of its {p['speed']:g} m/s, at which friction "
+                why = ("its drive's force limit holds" if physics.get("drive_force_limit") is not None
+                       else "its drive also slips: it keeps")
+                text += (f", {why} {kept:.2f} m/s of its {p['speed']:g} m/s, at which friction "
                          f"allows no circle under v²/μg = {kept ** 2 / p['friction_limit_m_s2']:.1f} m")
             else:
                 text += f" against the friction circle v²/μg = {p['friction_circle_m']:.1f} m"

@@ -207,8 +207,8 @@ def table_models() -> dict[str, PhysicsConfig]:
             "rigid rear axle (a body, joint fewer)": replace(exact, rear_axle="rigid"),
             "20 ms + impratio 1": replace(exact, timestep=0.02, impratio=1.0),
             "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig(),
-            "default as refined where tyres slide (2 ms, impratio 10)": PhysicsConfig(timestep=0.002, impratio=10.0),
-            "default as refined with a force limit (1 ms, impratio 10)": PhysicsConfig(timestep=0.001, impratio=10.0)}
+            "default as refined up to 1.5 μg (2 ms, impratio 10)": PhysicsConfig(timestep=0.002, impratio=10.0),
+            "default as refined above 1.5 μg (1 ms, impratio 10)": PhysicsConfig(timestep=0.001, impratio=10.0)}
     return rows
 
 
