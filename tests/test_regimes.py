@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from pe_mujoco.core.config import ConfigError
+from pe_mujoco.core.config import ConfigError, PhysicsConfig
 from pe_mujoco.study import metrics
 from pe_mujoco.study.studies import regimes
 
@@ -21,9 +21,9 @@ def test_speed_scale_multiplies_both_speeds_and_physics_keys_reach_the_physics()
     game, physics = regimes.point_configs({"speed_scale": 4, "physics.friction": 0.4, "game.pursuer_wheelbase": 2.0})
     assert (game.pursuer_speed, game.evader_speed) == (4.0, 2.0)           # the ratio 0.5 is kept
     assert physics.friction == 0.4 and game.pursuer_wheelbase == 2.0
-    assert (physics.timestep, physics.steer_kp) == (0.01, 400.0)            # regimes run on the preset "exact"
-    _, default = regimes.point_configs({"physics.preset": "default", "physics.friction": 0.4})
-    assert (default.timestep, default.friction) == (0.02, 0.4)
+    assert physics == PhysicsConfig(friction=0.4)             # regimes run on the default, refined where tyres slide
+    _, exact = regimes.point_configs({"physics.preset": "exact", "physics.friction": 0.4})
+    assert (exact.timestep, exact.steer_kp, exact.friction) == (0.01, 400.0, 0.4)
     with pytest.raises(ConfigError, match="physics.friction"):
         regimes.point_configs({"physics.friction": -1})
     with pytest.raises(ConfigError, match="unknown grid parameter 'physics.grip'"):
@@ -40,9 +40,9 @@ def test_the_probe_holds_at_the_paper_values_and_meets_the_coulomb_bound_on_ice(
     p = ice["pursuer"]
     assert p["lateral_demand_m_s2"] == pytest.approx(9 * math.tan(0.5), rel=1e-9)     # v^2 tan u / R, R = 1 m
     assert p["demand_over_friction"] > 4 and not p["holds"]
-    # Coulomb: at the speed it keeps, no circle tighter than v^2 / (mu g)
-    assert p["radius_m"] >= 0.98 * p["speed_achieved"] ** 2 / (0.1 * 9.81)
-    assert p["radius_ratio"] > 1.1 and p["peak_slip_m_s"] > 0.1
+    # at 3 m/s on ice the unlimited drive spins the pursuer out (tests/test_steady.py), stepped finer than 20 ms
+    assert p["steady_state"] == "spin-out" and p["slip_deg"] > 45 and p["timestep"] < 0.02
+    assert p["wheel_speed_m_s"] > 1.1 * p["speed_achieved"]
 
 
 def test_path_gap_is_the_mean_of_the_larger_robot_distance():
@@ -119,14 +119,12 @@ def test_overrides_split_between_the_points_and_training():
     assert config.stage1.iterations == 60 and config.reward_ga.population == 30        # the rest: the quick scale
 
 
-def test_without_policies_the_learned_pairs_are_trained_once_in_kinematic_mode_and_played_at_every_point(tmp_path, monkeypatch):
+def test_without_policies_the_learned_pairs_are_trained_once_in_kinematic_mode_and_played_at_every_point(tmp_path):
     from pe_mujoco.cli import main
     from pe_mujoco.control import policy_files
     from pe_mujoco.core.config import MODES, RunConfig, preset, with_overrides
     from pe_mujoco.study.pipeline import driver
     from pe_mujoco.study.studies.play import evaluate_pair
-    monkeypatch.setattr(regimes, "PROBE_PERIODS", 60)
-    monkeypatch.setattr(regimes, "PROBE_SETTLE", 20)
     out = tmp_path / "study"
     argv = ["regimes", "--out", str(out), "--grid", "physics.friction=1.2,0.4", "--starts", "2", "--horizon", "10",
             "--jobs", "1", "--quiet"] + [a for key, value in TINY_TRAINING.items() for a in ("--set", f"{key}={value}")]

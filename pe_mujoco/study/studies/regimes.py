@@ -335,7 +335,7 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     for values in points:                            # every point is checked before any work starts
         game, physics = point_configs(values, base)
-        physics.substeps(game.control_period)
+        physics.for_game(game).substeps(game.control_period)      # physics.sliding = refuse stops here
     if policies is not None and str(policies) != NO_POLICIES and not Path(policies).exists():
         raise FileNotFoundError(f"--policies {policies}: no such run folder")
     if training_overrides and policies is not None:
