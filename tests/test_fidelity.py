@@ -107,3 +107,31 @@ def test_a_model_whose_worlds_fail_has_no_cost_and_a_failure_is_not_an_escape():
     assert lines[2].startswith("| diverging | 10 | – (worlds failed) | – | failed ✗")
     assert lines[2].endswith("| failed ✗ | no |")
     assert lines[3].startswith("| escaping | 10 | 5,000 | 1.20 | failed ✗") and lines[3].endswith("| no capture ✗ | no |")
+
+
+def test_the_models_command_measures_steady_states_against_the_converged_reference(tmp_path, monkeypatch, capsys):
+    import json
+
+    from pe_mujoco import cli
+    from pe_mujoco.core import steady
+    one_point = {"friction": (0.1,), "speed_scale": (3,), "steer": (0.3,), "force_limit": (None,)}
+    monkeypatch.setattr(steady, "GRID", one_point)
+    monkeypatch.setattr(fidelity, "steady_models", lambda: {"kept at 20 ms": PhysicsConfig(sliding="allow"),
+                                                            "refused": PhysicsConfig(sliding="refuse")})
+    assert cli.main(["models", "--part", "steady", "--out", str(tmp_path / "steady"), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((tmp_path / "steady" / "results.json").read_text())["steady"]
+    reference = {p["role"]: p for p in saved["reference"]["points"]}
+    assert saved["reference"]["physics"]["timestep"] == 0.001 and reference["pursuer"]["class"] == "spin-out"
+    refused = saved["models"]["refused"]
+    assert refused["refused"] == 2 and refused["right"] == refused["wrong"] == 0      # refused: neither right nor wrong
+    assert saved["models"]["kept at 20 ms"]["count"] == 2
+    assert "| refused | – | 0 | 0 | 2 |" in printed and "| pursuer | 0.1 | 0.3 | unlimited | spin 1.0" in printed
+
+
+def test_the_models_command_refuses_a_bad_part_and_a_check_without_steady_states(capsys):
+    from pe_mujoco import cli
+    assert cli.main(["models", "--part", "steadiness"]) == 2
+    assert cli.main(["models", "--part", "bounds", "--check"]) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert len(errors) == 2 and "--part must be one of" in errors[0] and "--check" in errors[1]

@@ -198,7 +198,11 @@ class PhysicsConfig:
     :mod:`pe_mujoco.study.studies.fidelity` at the paper's speeds (`pe-mujoco models` measures the table):
     a 20 ms step (5 per control period), impratio 1 and softer steering servos. The model of
     earlier releases (10 ms, impratio 10, stiffer servos), as exact at twice the cost, is the
-    preset "exact" (:data:`PHYSICS_PRESETS`). The car geometry (wheelbase) and speed come from
+    preset "exact" (:data:`PHYSICS_PRESETS`). Where a car's full-lock circle needs more grip than
+    that step resolves, ``sliding`` (default "refine") runs a finer step (:meth:`for_game`,
+    :data:`SLIDING_STEPS`), so that a run gives the steady state of the preset "converged". With no
+    ``drive_force_limit`` the rear drive is a velocity servo that holds the wheels' speed whatever
+    the grip: on low grip the car spins out, as a real one would at that wheel speed. The car geometry (wheelbase) and speed come from
     GameConfig; these are the physical properties that the ideal model leaves out. A limit of
     None means none (an unlimited steering rate or drive force).
     """
@@ -308,7 +312,7 @@ class PhysicsConfig:
 
     @classmethod
     def preset(cls, name: str, **changes) -> PhysicsConfig:
-        """The named preset of :data:`PHYSICS_PRESETS` ("default" or "exact") with `changes` on top."""
+        """The named preset of :data:`PHYSICS_PRESETS` ("default", "exact" or "converged") with `changes` on top."""
         if not isinstance(name, str) or name not in PHYSICS_PRESETS:
             raise ConfigError(f"physics.preset must be one of {list(PHYSICS_PRESETS)}, got {name!r}")
         return cls(**{**PHYSICS_PRESETS[name], **changes})
@@ -335,8 +339,9 @@ G = 9.81                 # m/s^2
 
 # Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, closest to eq. (1)
 # where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and no more
-# right than the default where they slide; "converged" the reference of `pe-mujoco models`: the step
-# at which halving it changes no steady radius or speed of the grid by more than 1%.
+# right than the default where they slide; "converged" the reference of `pe-mujoco models` where they
+# slide (1 ms, impratio 10): halving its step moved the measured steady states by at most 2.5%, raising
+# impratio to 100 by 1.4% (MuJoCo 4.1.0; `pe-mujoco models --part steady --check` measures both).
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
