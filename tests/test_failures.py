@@ -9,12 +9,13 @@ from pe_mujoco import BatchedGame, GameConfig, suite
 from pe_mujoco.cli import main
 from pe_mujoco.control.policies import ClassicalPolicy
 from pe_mujoco.control.rollout import play_games
-from pe_mujoco.core.config import EVADER, PURSUER, RunConfig
+from pe_mujoco.core.config import EVADER, PURSUER, PhysicsConfig, RunConfig
 from pe_mujoco.learn.coevolution import capture_time_fitness, reward_fitness
 from pe_mujoco.study import metrics as stats
 from pe_mujoco.study.studies.play import evaluate_pair
 
-FAST = GameConfig(pursuer_speed=1000.0)               # the drive servo cannot hold it: MuJoCo blows up
+FAST = GameConfig(pursuer_speed=1000.0)               # the drive servo cannot hold it: MuJoCo blows up ...
+AS_SET = PhysicsConfig(sliding="allow")                # ... at the 20 ms step (physics.sliding would refine it)
 
 
 class NaNAfter:
@@ -52,7 +53,7 @@ def _classical(game):
 def test_a_diverged_world_is_failed_not_captured_nor_escaped(mode):
     config = FAST if mode == "physics" else GameConfig()
     simulator = None if mode == "physics" else NaNAfter(2, periods=3)
-    game = BatchedGame(config, 2, "physics" if mode == "physics" else "kinematic", simulator=simulator)
+    game = BatchedGame(config, 2, "physics" if mode == "physics" else "kinematic", AS_SET, simulator=simulator)
     try:
         rollout = play_games(game, *_classical(config), np.array([[6.0, 7.0], [3.0, -4.0]]), 40)
     finally:
@@ -67,7 +68,8 @@ def test_a_diverged_world_is_failed_not_captured_nor_escaped(mode):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_a_failed_evaluation_is_reported_with_its_reason():
-    capture, path, failure = evaluate_pair(RunConfig(game=FAST, mode="physics", eval_plays=30), *_classical(FAST), (6.0, 7.0))
+    capture, path, failure = evaluate_pair(RunConfig(game=FAST, mode="physics", eval_plays=30, physics=AS_SET), *_classical(FAST),
+                                            (6.0, 7.0))
     assert capture is None and "diverged" in failure
     capture, path, failure = evaluate_pair(RunConfig(eval_plays=300), *_classical(GameConfig()), (6.0, 7.0))
     assert failure is None and capture == pytest.approx(18.36, abs=0.05)
@@ -103,7 +105,8 @@ def test_failed_games_rank_last_for_both_populations():
 def test_the_cli_reports_a_failed_game_and_exits_non_zero(capsys):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        status = main(["play", "--mode", "physics", "--max-plays", "30", "--set", "game.pursuer_speed=1000"])
+        status = main(["play", "--mode", "physics", "--max-plays", "30", "--set", "game.pursuer_speed=1000",
+                       "--set", "physics.sliding=allow"])
     out = capsys.readouterr().out
     assert status == 1
     assert "FAILED" in out and "captured" not in out and "escaped" not in out
@@ -145,7 +148,8 @@ def test_a_study_entry_whose_every_game_failed_is_shown_without_a_rate():
 def test_a_diverged_world_ends_a_q_lambda_episode_without_learning_from_it():
     from pe_mujoco.core.config import QLambdaConfig
     from pe_mujoco.learn import qlambda
-    result = qlambda.train(FAST, QLambdaConfig(episodes=3, max_plays=200), np.random.default_rng(0), mode="physics")
+    result = qlambda.train(FAST, QLambdaConfig(episodes=3, max_plays=200), np.random.default_rng(0), mode="physics",
+                           physics=AS_SET)
     assert result.episode_failed.all() and not result.episode_captured.any()
     assert (result.episode_plays < 200).all()            # each episode ended on the period its world failed
     assert math.isnan(result.capture_rate)               # no episode played to an outcome

@@ -285,6 +285,7 @@ class PhysicsConfig:
         higher impratio than these: with sliding = "refine", the largest step that divides the control period
         and is no coarser than the one needed, and that impratio; with "refuse", a ConfigError naming the options
         to set; with "allow" (and everywhere else), the options as they are."""
+        self.substeps(game.control_period)              # the configured step must divide the period, refined or not
         step, impratio = self.sliding_needs(game)
         if self.sliding == "allow" or (self.timestep <= step * (1 + 1e-9) and self.impratio >= impratio):
             return self
@@ -354,7 +355,8 @@ PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
 # 1.5 mu g the reference's own step: at 2 ms a force-limited drive on ice loses the drift that 1 and 0.5 ms
 # agree on (mu = 0.1, 2 m/s, u = 0.5), and the drift at mu = 0.4, 4 m/s, u = 0.5 holds or breaks up with
 # the rounding of the other car's contacts in the same world.
-SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, 0.02, 1.0), (1.5, 0.002, 10.0), (math.inf, 0.001, 10.0))
+# Up to 0.5 mu g the rule asks nothing (the step as configured: 20 ms gives the converged state within 0.3%).
+SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, math.inf, 1.0), (1.5, 0.002, 10.0), (math.inf, 0.001, 10.0))
 
 
 @dataclass(frozen=True)
