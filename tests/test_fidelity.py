@@ -48,15 +48,6 @@ def test_a_coarser_step_with_the_stiff_servos_breaks_the_open_loop_bound():
     assert np.median(gaps) > fidelity.BOUNDS["open_loop"]
 
 
-def test_the_bounds_are_measured_at_a_study_point_for_the_model_and_for_exact():
-    fast_game = GameConfig(pursuer_speed=3.0, evader_speed=1.5)
-    bounds = fidelity.point_bounds(fast_game, PhysicsConfig(friction=0.1))
-    assert set(bounds) == {"this model", "exact"}
-    for measured in bounds.values():          # mu g = 0.98 m/s^2 cannot hold the ideal circles at 3 m/s
-        assert measured["holds"]["radius"] is False
-    assert set(fidelity.point_bounds(GameConfig(), PhysicsConfig.preset("exact"))) == {"this model", "default"}
-
-
 def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
     models = fidelity.table_models()
     exact = PhysicsConfig.preset("exact")
@@ -64,7 +55,9 @@ def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
     changes = {name: {f for f in PhysicsConfig.__dataclass_fields__ if getattr(physics, f) != getattr(exact, f)}
                for name, physics in models.items()}
     combined = {"solver 10 iterations, tol 1e-6": 2, "solver 3 iterations, tol 1e-4": 2, "20 ms + impratio 1": 2,
-                "default (20 ms, impratio 1, servos 200/12)": 4}
+                "default (20 ms, impratio 1, servos 200/12)": 4,
+                "default as refined up to 1.5 μg (2 ms, impratio 10)": 3,
+                "default as refined above 1.5 μg (1 ms, impratio 10)": 3}
     for name, changed in changes.items():
         assert len(changed) == (0 if name == "exact (preset)" else combined.get(name, 1)), (name, changed)
     assert set(PHYSICS_PRESETS["exact"]) <= set(PhysicsConfig.__dataclass_fields__)
@@ -81,7 +74,7 @@ def test_the_models_command_prints_the_table_and_writes_it(tmp_path, monkeypatch
     from pe_mujoco import cli
     monkeypatch.setattr(fidelity, "table_models", lambda: {"exact (preset)": PhysicsConfig.preset("exact"),
                                                            "default": PhysicsConfig()})
-    assert cli.main(["models", "--out", str(tmp_path / "models"), "--rounds", "1", "--quiet"]) == 0
+    assert cli.main(["models", "--part", "bounds", "--out", str(tmp_path / "models"), "--rounds", "1", "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "| exact (preset) | 10 |" in printed and "| default | 5 |" in printed
     saved = json.loads((tmp_path / "models" / "results.json").read_text())
@@ -114,3 +107,31 @@ def test_a_model_whose_worlds_fail_has_no_cost_and_a_failure_is_not_an_escape():
     assert lines[2].startswith("| diverging | 10 | – (worlds failed) | – | failed ✗")
     assert lines[2].endswith("| failed ✗ | no |")
     assert lines[3].startswith("| escaping | 10 | 5,000 | 1.20 | failed ✗") and lines[3].endswith("| no capture ✗ | no |")
+
+
+def test_the_models_command_measures_steady_states_against_the_converged_reference(tmp_path, monkeypatch, capsys):
+    import json
+
+    from pe_mujoco import cli
+    from pe_mujoco.core import steady
+    one_point = {"friction": (0.1,), "speed_scale": (3,), "steer": (0.3,), "force_limit": (None,)}
+    monkeypatch.setattr(steady, "GRID", one_point)
+    monkeypatch.setattr(fidelity, "steady_models", lambda: {"kept at 20 ms": PhysicsConfig(sliding="allow"),
+                                                            "refused": PhysicsConfig(sliding="refuse")})
+    assert cli.main(["models", "--part", "steady", "--out", str(tmp_path / "steady"), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    saved = json.loads((tmp_path / "steady" / "results.json").read_text())["steady"]
+    reference = {p["role"]: p for p in saved["reference"]["points"]}
+    assert saved["reference"]["physics"]["timestep"] == 0.001 and reference["pursuer"]["class"] == "spin-out"
+    refused = saved["models"]["refused"]
+    assert refused["refused"] == 2 and refused["right"] == refused["wrong"] == 0      # refused: neither right nor wrong
+    assert saved["models"]["kept at 20 ms"]["count"] == 2
+    assert "| refused | – | 0 | 0 | 2 |" in printed and "| pursuer | 0.1 | 0.3 | unlimited | spin 1.0" in printed
+
+
+def test_the_models_command_refuses_a_bad_part_and_a_check_without_steady_states(capsys):
+    from pe_mujoco import cli
+    assert cli.main(["models", "--part", "steadiness"]) == 2
+    assert cli.main(["models", "--part", "bounds", "--check"]) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert len(errors) == 2 and "--part must be one of" in errors[0] and "--check" in errors[1]

@@ -198,7 +198,11 @@ class PhysicsConfig:
     :mod:`pe_mujoco.study.studies.fidelity` at the paper's speeds (`pe-mujoco models` measures the table):
     a 20 ms step (5 per control period), impratio 1 and softer steering servos. The model of
     earlier releases (10 ms, impratio 10, stiffer servos), as exact at twice the cost, is the
-    preset "exact" (:data:`PHYSICS_PRESETS`). The car geometry (wheelbase) and speed come from
+    preset "exact" (:data:`PHYSICS_PRESETS`). Where a car's full-lock circle needs more grip than
+    that step resolves, ``sliding`` (default "refine") runs a finer step (:meth:`for_game`,
+    :data:`SLIDING_STEPS`), so that a run gives the steady state of the preset "converged". With no
+    ``drive_force_limit`` the rear drive is a velocity servo that holds the wheels' speed whatever
+    the grip: on low grip the car spins out, as a real one would at that wheel speed. The car geometry (wheelbase) and speed come from
     GameConfig; these are the physical properties that the ideal model leaves out. A limit of
     None means none (an unlimited steering rate or drive force).
     """
@@ -220,14 +224,19 @@ class PhysicsConfig:
     solver_tolerance: float = 1e-8      # and its tolerance (0: always run every iteration)
     wheel_geometry: str = "sphere"      # collision wheels: sphere (one point contact) or cylinder
     rear_axle: str = "differential"     # two rear wheels on a differential, or one rigid axle (a body and joint fewer)
+    # where a car's full-lock circle needs more grip than the step resolves (SLIDING_STEPS): "refine" steps
+    # at the finer step the rule gives (a notice says so), "refuse" raises a ConfigError naming the options,
+    # "allow" keeps `timestep` as it is (wrong where tyres slide: `pe-mujoco models` measures how wrong)
+    sliding: str = "refine"
 
-    CONES = ("elliptic", "pyramidal")            # not fields: the options of cone, wheel_geometry, rear_axle
+    CONES = ("elliptic", "pyramidal")            # not fields: the options of cone, wheel_geometry, rear_axle, sliding
     WHEEL_GEOMETRIES = ("sphere", "cylinder")
     REAR_AXLES = ("differential", "rigid")
+    SLIDINGS = ("refine", "refuse", "allow")
 
     def __post_init__(self) -> None:
         for name, allowed in (("cone", self.CONES), ("wheel_geometry", self.WHEEL_GEOMETRIES),
-                              ("rear_axle", self.REAR_AXLES)):
+                              ("rear_axle", self.REAR_AXLES), ("sliding", self.SLIDINGS)):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"physics.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
         _check_count("physics.solver_iterations", self.solver_iterations)
@@ -258,9 +267,53 @@ class PhysicsConfig:
                               f"number of steps, got {self.timestep!r}")
         return int(round(ratio))
 
+    def demand(self, game: GameConfig) -> tuple[float, str]:
+        """(the largest lateral demand of either car's full-lock circle at its speed over what friction
+        gives, v^2 tan(u_max) / (L mu g); that car's role)."""
+        ratios = [(speed ** 2 * math.tan(limit) / (wheelbase * self.friction * G), role)
+                  for speed, limit, wheelbase, role in zip(game.speeds, game.steer_limits, game.wheelbases, ROLES)]
+        return max(ratios)
+
+    def sliding_needs(self, game: GameConfig) -> tuple[float, float]:
+        """(the coarsest step, the least impratio) that give the converged steady state (within 5% of its radius
+        and speed, measured by `pe-mujoco models` on its grid) at this game's lateral demand (:data:`SLIDING_STEPS`)."""
+        demand, _ = self.demand(game)
+        return next((step, impratio) for limit, step, impratio in SLIDING_STEPS if demand <= limit)
+
+    def for_game(self, game: GameConfig) -> PhysicsConfig:
+        """These options as a run of `game` steps them. Where :meth:`sliding_needs` asks for a finer step or a
+        higher impratio than these: with sliding = "refine", the largest step that divides the control period
+        and is no coarser than the one needed, and that impratio; with "refuse", a ConfigError naming the options
+        to set; with "allow" (and everywhere else), the options as they are."""
+        self.substeps(game.control_period)              # the configured step must divide the period, refined or not
+        step, impratio = self.sliding_needs(game)
+        if self.sliding == "allow" or (self.timestep <= step * (1 + 1e-9) and self.impratio >= impratio):
+            return self
+        finer = min(self.timestep, game.control_period / math.ceil(game.control_period / step - 1e-9))
+        harder = max(self.impratio, impratio)
+        if self.sliding == "refuse":
+            demand, role = self.demand(game)
+            raise ConfigError(f"physics.sliding = refuse: the {role}'s full-lock circle needs v^2 tan(u)/L = "
+                              f"{demand:.2f} x mu g at physics.friction = {self.friction:g}, where a {self.timestep * 1000:g} "
+                              f"ms step at impratio {self.impratio:g} is wrong: set physics.timestep={finer:g} and "
+                              f"physics.impratio={harder:g} (or physics.sliding=refine to run so, physics.sliding=allow "
+                              f"to run as configured)")
+        return dataclasses.replace(self, timestep=finer, impratio=harder)
+
+    def sliding_notice(self, game: GameConfig) -> str | None:
+        """One line saying what :meth:`for_game` changes (None: nothing)."""
+        resolved = self.for_game(game)
+        if resolved == self:
+            return None
+        demand, role = self.demand(game)
+        return (f"physics.sliding = refine: the {role}'s full-lock circle needs {demand:.2f} x mu g at physics.friction = "
+                f"{self.friction:g}, so this run steps at {resolved.timestep * 1000:g} ms, impratio {resolved.impratio:g} "
+                f"instead of {self.timestep * 1000:g} ms, impratio {self.impratio:g} ({self.timestep / resolved.timestep:.3g}x "
+                f"the MuJoCo steps; physics.sliding=allow runs as configured, which is wrong there)")
+
     @classmethod
     def preset(cls, name: str, **changes) -> PhysicsConfig:
-        """The named preset of :data:`PHYSICS_PRESETS` ("default" or "exact") with `changes` on top."""
+        """The named preset of :data:`PHYSICS_PRESETS` ("default", "exact" or "converged") with `changes` on top."""
         if not isinstance(name, str) or name not in PHYSICS_PRESETS:
             raise ConfigError(f"physics.preset must be one of {list(PHYSICS_PRESETS)}, got {name!r}")
         return cls(**{**PHYSICS_PRESETS[name], **changes})
@@ -283,12 +336,27 @@ class PhysicsConfig:
         raise ConfigError(f"physics must be a PhysicsConfig, a dict of its fields or None, got {type(value).__name__}")
 
 
-# Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, the most
-# faithful measured (10 ms steps, impratio 10, stiff steering servos) at twice the cost.
+G = 9.81                 # m/s^2
+
+# Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, closest to eq. (1)
+# where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and no more
+# right than the default where they slide; "converged" the reference of `pe-mujoco models` where they
+# slide (1 ms, impratio 10): halving its step moved the measured steady states by at most 2.5%, raising
+# impratio to 100 by 1.4% (MuJoCo 4.1.0; `pe-mujoco models --part steady --check` measures both).
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
+    "converged": {"timestep": 0.001, "impratio": 10.0},
 }
+
+# The sliding rule (physics.sliding): (the lateral demand v^2 tan(u_max) / (L mu g) of the more demanding car's
+# full-lock circle, at most; the coarsest step and the least impratio that give the converged steady state
+# there, within 5% of its radius and speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0). Above
+# 1.5 mu g the reference's own step: at 2 ms a force-limited drive on ice loses the drift that 1 and 0.5 ms
+# agree on (mu = 0.1, 2 m/s, u = 0.5), and the drift at mu = 0.4, 4 m/s, u = 0.5 holds or breaks up with
+# the rounding of the other car's contacts in the same world.
+# Up to 0.5 mu g the rule asks nothing (the step as configured: 20 ms gives the converged state within 0.3%).
+SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, math.inf, 1.0), (1.5, 0.002, 10.0), (math.inf, 0.001, 10.0))
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""The physics model's fidelity to the ideal model (eq. 1), and its cost: `pe-mujoco models`.
+"""The physics model's fidelity, to the ideal model (eq. 1) where tyres grip and to converged physics where
+they slide, and its cost: `pe-mujoco models`.
 
 Four bounds, each measured against an independent expectation at the game's speeds:
 
@@ -12,6 +13,12 @@ Four bounds, each measured against an independent expectation at the game's spee
   gives 0.21 m, the median of 16 sequences 0.43 m, of 64 0.34 m; p90 and sequence 0 are kept too);
 * ``capture``: the classical pursuer against the classical evader from the evaluation start
   captures within 1 s of the kinematic capture time.
+
+These bounds are eq. (1)'s, and hold only where the tyres grip (at the paper's speeds). Where they
+slide eq. (1) is wrong by design, and :func:`steady_table` measures every model's steady states on the
+grid of :data:`pe_mujoco.core.steady.GRID` against the preset "converged" instead (the same car at a step
+at which halving it no longer changes the answer): each point's class (grip, drift, spin-out, unsteady)
+and its radius and speed within 5% of the reference's.
 
 The cost of a model is the closed-loop throughput of a batch of games (fuzzy controllers playing
 from far apart, so no world stops early), in game-plays per second and in simulated seconds per
@@ -29,7 +36,8 @@ import numpy as np
 
 from ...control.policies import ClassicalPolicy, random_fuzzy_players
 from ...control.rollout import play_games
-from ...core.config import EVADER, PHYSICS_PRESETS, PURSUER, GameConfig, PhysicsConfig
+from ...core import steady
+from ...core.config import EVADER, PURSUER, GameConfig, PhysicsConfig
 from ...core.game import BatchedGame
 from ..metrics import fitted_circle_radius
 
@@ -132,17 +140,6 @@ def measure_fidelity(physics: PhysicsConfig | dict | None = None, game_config: G
             "capture_times": times, "capture_outcomes": outcomes, "holds": {name: bool(values[name] <= BOUNDS[name]) for name in BOUNDS}}
 
 
-def point_bounds(game_config: GameConfig, physics: PhysicsConfig) -> dict:
-    """The bounds at one point of a study: {"this model": ..., and the other preset's step and servos
-    on the same options, "exact" (for a model on the default's) or "default" (for one on exact's)}."""
-    exact = PHYSICS_PRESETS["exact"]
-    default = {name: getattr(PhysicsConfig(), name) for name in exact}
-    on_exact = all(getattr(physics, name) == value for name, value in exact.items())
-    other, values = ("default", default) if on_exact else ("exact", exact)
-    return {"this model": _json_ready(measure_fidelity(physics, game_config)),
-            other: _json_ready(measure_fidelity(dataclasses.replace(physics, **values), game_config))}
-
-
 def _json_ready(measured: dict) -> dict:
     """inf (a failed world) as None, so results.json stays JSON."""
     def clean(value):
@@ -196,7 +193,8 @@ def replace(physics: PhysicsConfig, **changes) -> PhysicsConfig:
 
 # --- the table of `pe-mujoco models`: each choice changed alone from the exact model -------------------
 def table_models() -> dict[str, PhysicsConfig]:
-    """The models of the table: the preset "exact", each option changed alone from it, and the default."""
+    """The models of the table: the preset "exact", each option changed alone from it, the default, and the default
+    at the steps and impratio that physics.sliding = refine runs where tyres slide (their cost)."""
     exact = PhysicsConfig.preset("exact")
     rows = {"exact (preset)": exact,
             "timestep 5 ms": replace(exact, timestep=0.005),
@@ -208,7 +206,9 @@ def table_models() -> dict[str, PhysicsConfig]:
             "cylinder collision wheels": replace(exact, wheel_geometry="cylinder"),
             "rigid rear axle (a body, joint fewer)": replace(exact, rear_axle="rigid"),
             "20 ms + impratio 1": replace(exact, timestep=0.02, impratio=1.0),
-            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig()}
+            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig(),
+            "default as refined up to 1.5 μg (2 ms, impratio 10)": PhysicsConfig(timestep=0.002, impratio=10.0),
+            "default as refined above 1.5 μg (1 ms, impratio 10)": PhysicsConfig(timestep=0.001, impratio=10.0)}
     return rows
 
 
@@ -235,3 +235,142 @@ def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: Gam
                      "cost_ratio": None if here is None or there is None else there / here,
                      "bounds": bounds, "holds": all(bounds["holds"].values())})
     return {"rows": rows, "reference": reference, "bounds": BOUNDS}
+
+
+# --- the steady states of the grid against the converged reference (`pe-mujoco models --steady`) -------
+REFERENCE = "converged"
+
+
+def _relative(value, reference) -> float | None:
+    if value is None or reference is None or not math.isfinite(value) or not math.isfinite(reference) or reference == 0:
+        return None
+    return abs(value / reference - 1.0)
+
+
+CIRCLES = ("grip", "drift")        # one family: a steady circle, on eq. (1)'s radius (5%) or off it
+
+
+def same_kind(here: str, reference: str) -> bool:
+    """Whether two steady-state classes name the same kind of motion: equal, or both a steady circle (grip and
+    drift part at 5% off eq. (1)'s radius, a line that a 1% difference can cross; their radius decides)."""
+    return here == reference or (here in CIRCLES and reference in CIRCLES)
+
+
+def steady_errors(points: list[dict], reference: list[dict]) -> dict:
+    """Each point against the reference's same point: its radius and speed errors, and whether it gives the
+    reference's steady state ("right": the same kind of motion (:func:`same_kind`) and, where the reference
+    is steady, radius and speed within steady.STEADY_AGREEMENT; a refused point is neither right nor wrong).
+    The summary: "right", "wrong", "refused", "count", "worst_radius", "worst_speed", "worst_at" (over the
+    points where both are steady)."""
+    rows, right, wrong, refused = [], 0, 0, 0
+    worst, worst_at = (0.0, 0.0), None
+    for point, ref in zip(points, reference):
+        radius, speed = _relative(point["radius_m"], ref["radius_m"]), _relative(point["speed_m_s"], ref["speed_m_s"])
+        settled = ref["class"] in steady.STEADY_CLASSES
+        close = radius is not None and speed is not None and max(radius, speed) <= steady.STEADY_AGREEMENT
+        ok = same_kind(point["class"], ref["class"]) and (not settled or close)
+        if point["class"] == "refused":
+            ok = None
+            refused += 1
+        else:
+            right += bool(ok)
+            wrong += not ok
+        rows.append({**point, "radius_error": radius, "speed_error": speed, "reference_class": ref["class"],
+                     "right": ok})
+        if settled and point["class"] in steady.STEADY_CLASSES and radius is not None and speed is not None:
+            if max(radius, speed) > max(worst):
+                worst_at = steady.point_label(point)
+            worst = (max(worst[0], radius), max(worst[1], speed))
+    return {"points": rows, "right": right, "wrong": wrong, "refused": refused, "count": len(rows),
+            "worst_radius": worst[0], "worst_speed": worst[1], "worst_at": worst_at}
+
+
+def steady_models() -> dict[str, PhysicsConfig]:
+    """The models `pe-mujoco models` measures on the grid: the presets as a run steps them (physics.sliding =
+    refine: a finer step where a full-lock circle slides, :data:`~pe_mujoco.core.config.SLIDING_STEPS`), and
+    fixed steps (physics.sliding = allow: the step kept wherever the tyres slide)."""
+    allow = {"sliding": "allow"}
+    return {"default (as run: sliding = refine)": PhysicsConfig(),
+            "exact (as run: sliding = refine)": PhysicsConfig.preset("exact"),
+            "default, 20 ms kept (sliding = allow)": PhysicsConfig(**allow),
+            "exact, 10 ms kept (sliding = allow)": PhysicsConfig.preset("exact", **allow),
+            "default at 5 ms (allow)": PhysicsConfig(timestep=0.005, **allow),
+            "default at 2 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.002, **allow)}
+
+
+def convergence_checks(reference: PhysicsConfig) -> dict[str, PhysicsConfig]:
+    """The reference refined once more, each way alone: at half its step, and at ten times its impratio (the
+    frictional-to-normal impedance ratio: how hard the tyres' friction is, which a finer step does not change)."""
+    return {f"{REFERENCE} at half its step ({reference.timestep * 500:g} ms)":
+            dataclasses.replace(reference, timestep=reference.timestep / 2),
+            f"{REFERENCE} at 10x its impratio ({reference.impratio * 10:g})":
+            dataclasses.replace(reference, impratio=reference.impratio * 10)}
+
+
+def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: GameConfig | None = None, *,
+                 grid: dict | None = None, check: bool = False, duration_s: float = steady.DURATION_S,
+                 window_s: float = steady.WINDOW_S, log=None) -> dict:
+    """Every model's steady state at every grid point against the converged reference's:
+    {"reference": {"name", "physics", "points"}, "models": {name: {"physics", **steady_errors}}, "checks": the
+    reference refined once more against it (with `check`: :func:`convergence_checks`), "simulated":
+    {options: worlds and wall seconds}, ...}. A world that two models step with the same options is driven once
+    (the result is the same)."""
+    models = steady_models() if models is None else models
+    game_config = game_config or GameConfig()
+    grid = {**steady.GRID, **(grid or {})}
+    worlds, report = steady.grid_drives(game_config, grid)
+    reference_physics = PhysicsConfig.preset(REFERENCE)
+    checks = convergence_checks(reference_physics) if check else {}
+    named = {REFERENCE: reference_physics, **checks, **models}
+    options = {name: steady.world_options(physics, worlds, game_config) for name, physics in named.items()}
+    # the distinct (options, world) drives, grouped by options (a world's friction and force limit aside)
+    wanted: dict[PhysicsConfig, set[int]] = {}
+    for per_world in options.values():
+        for w, own in enumerate(per_world):
+            if own is not None:
+                wanted.setdefault(own, set()).add(w)
+    groups: dict[PhysicsConfig, list[tuple[PhysicsConfig, int]]] = {}
+    for own, members in wanted.items():
+        key = dataclasses.replace(own, friction=1.0, drive_force_limit=None)
+        groups.setdefault(key, []).extend((own, w) for w in sorted(members))
+    results: dict[tuple[PhysicsConfig, int], tuple[dict, int]] = {}
+    simulated = {}
+    for key, members in groups.items():
+        if log:
+            log(f"  driving {len(members)} worlds at {key.timestep * 1000:g} ms, impratio {key.impratio:g} "
+                f"for {duration_s:g} s")
+        begin = time.perf_counter()
+        track = steady.drive_worlds([own for own, _ in members], [worlds[w] for _, w in members], game=game_config,
+                                    duration_s=duration_s)
+        simulated[f"{key.timestep * 1000:g} ms, impratio {key.impratio:g}, servos {key.steer_kp:g}/{key.steer_kv:g}"] = {
+            "worlds": len(members), "wall_s": time.perf_counter() - begin}
+        for i, (own, w) in enumerate(members):
+            results[own, w] = (track, i)
+
+    def points(name: str) -> list[dict]:
+        out = []
+        for w, (pair, keep) in enumerate(zip(worlds, report)):
+            own = options[name][w]
+            for r, drive in enumerate(pair):
+                if not keep[r]:
+                    continue
+                if own is None:
+                    point = steady.summarise({"refused": [True], "failed": [True], "timestep": [np.nan], "sample_s": 0.1},
+                                             0, r, drive, game_config.wheelbases[r], window_s)
+                else:
+                    track, i = results[own, w]
+                    point = steady.summarise(track, i, r, drive, game_config.wheelbases[r], window_s)
+                point["speed_scale"] = drive.speed / game_config.speeds[r]
+                out.append(point)
+        return out
+
+    reference = points(REFERENCE)
+    out = {"reference": {"name": REFERENCE, "physics": dataclasses.asdict(reference_physics), "points": reference},
+           "checks": {}, "models": {}, "tolerance": steady.STEADY_AGREEMENT, "grid": {k: list(v) for k, v in grid.items()},
+           "duration_s": duration_s, "window_s": window_s, "simulated": simulated}
+    for name, physics in named.items():
+        if name == REFERENCE:
+            continue
+        row = {"physics": dataclasses.asdict(physics), **steady_errors(points(name), reference)}
+        out["checks" if name in checks else "models"][name] = row
+    return out
