@@ -596,6 +596,14 @@ def error_line(error: BaseException) -> str:
 USER_ERRORS = (UserError, OSError, MemoryError)
 
 
+def _warning_line(command: str):
+    """warnings.showwarning for the CLI: one line per warning, `pe-mujoco <command>: warning: ...`
+    (a warning is a note to act on, not a place in the source), each distinct one once."""
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"pe-mujoco {command}: warning: {' '.join(str(message).split())}", file=file or sys.stderr)
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -604,6 +612,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("default")
     warnings.filterwarnings("ignore", category=DeprecationWarning)      # for developers, not a user's error line
     warnings.filterwarnings("ignore", category=ResourceWarning)        # e.g. a file a refused checkpoint left open
+    warnings.showwarning = _warning_line(args.command)
     try:
         if getattr(args, "out", None) is not None and not str(args.out).strip():
             from .study.runs.outdir import check_folder

@@ -170,3 +170,14 @@ def test_a_config_json_round_trips_to_the_model_it_names():
     assert RunConfig.from_dict(RunConfig().to_dict()).physics == PhysicsConfig()
     saved = RunConfig(physics=PhysicsConfig.preset("exact")).to_dict()
     assert RunConfig.from_dict(saved).physics == PhysicsConfig.preset("exact")
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("drive_kv", 1e-9, r"physics.drive_kv = 1e-09 N/\(m/s\) cannot hold a car's speed.*set physics.drive_kv >= 20"),
+    ("drive_kv", 19.0, "cannot hold a car's speed"),
+    ("solver_iterations", 99_999_999_999, r"physics.solver_iterations must be an integer in \[1, 100000\]"),
+])
+def test_physics_options_a_car_cannot_run_on_are_refused_naming_the_option(field, value, message):
+    with pytest.raises(ConfigError, match=message):
+        PhysicsConfig(**{field: value})
+    PhysicsConfig(drive_kv=20.0, solver_iterations=100_000)         # the bounds themselves are allowed

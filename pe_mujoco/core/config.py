@@ -18,6 +18,10 @@ ROLES = ("pursuer", "evader")
 
 
 
+MAX_SOLVER_ITERATIONS = 100_000     # physics.solver_iterations at most (far beyond any that converges)
+MAX_DRIVE_TIME_CONSTANT_S = 1.0     # chassis_mass / drive_kv at most: the drive reaches its speed in seconds
+
+
 def _check_positive(name: str, value: Any) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
         raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
@@ -240,6 +244,9 @@ class PhysicsConfig:
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"physics.{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
         _check_count("physics.solver_iterations", self.solver_iterations)
+        if self.solver_iterations > MAX_SOLVER_ITERATIONS:             # MuJoCo's own field is a C int
+            raise ConfigError(f"physics.solver_iterations must be an integer in [1, {MAX_SOLVER_ITERATIONS}], "
+                              f"got {self.solver_iterations!r}")
         if not isinstance(self.impratio, (int, float)) or isinstance(self.impratio, bool) or not 1.0 <= self.impratio < math.inf:
             raise ConfigError(f"physics.impratio must be a finite number >= 1, got {self.impratio!r}")
         if (not isinstance(self.solver_tolerance, (int, float)) or isinstance(self.solver_tolerance, bool)
@@ -251,6 +258,11 @@ class PhysicsConfig:
         _check_count("physics.threads", self.threads, minimum=0)
         for name in ("friction", "chassis_mass", "steer_kp", "steer_kv", "drive_kv"):
             _check_positive(f"physics.{name}", getattr(self, name))
+        if self.chassis_mass / self.drive_kv > MAX_DRIVE_TIME_CONSTANT_S:
+            raise ConfigError(f"physics.drive_kv = {self.drive_kv:g} N/(m/s) cannot hold a car's speed: its time constant "
+                              f"chassis_mass / drive_kv = {self.chassis_mass / self.drive_kv:.3g} s is over "
+                              f"{MAX_DRIVE_TIME_CONSTANT_S:g} s; set physics.drive_kv >= "
+                              f"{self.chassis_mass / MAX_DRIVE_TIME_CONSTANT_S:g}")
         for name in ("steer_rate_limit", "drive_force_limit"):
             value = getattr(self, name)
             if value is not None:

@@ -32,7 +32,7 @@ import dataclasses
 import math
 import os
 
-from ...core.config import PHYSICS_PRESETS, ConfigError, RunConfig, with_overrides
+from ...core.config import MAX_SOLVER_ITERATIONS, PHYSICS_PRESETS, ConfigError, RunConfig, with_overrides
 
 MAX_SEEDS = 1000
 MAX_PLAYS = 1_000_000
@@ -48,7 +48,6 @@ MIN_ACTIONS = 2
 MAX_POPULATION = 1_000_000
 MAX_ITERATIONS = 1_000_000
 MAX_STARTS = 100_000
-MAX_SOLVER_ITERATIONS = 100_000
 MEMORY_SHARE = 0.5                              # of this machine's physical memory, for one batch of games
 GAME_BYTES = {"kinematic": 4096, "physics": 262_144}   # per game of a batch (a MuJoCo world and its buffers)
 TOP_LEVEL = {"scale": "--scale", "seed": "--seed (or --seeds N for seeds 0..N-1)", "mode": "--mode (or --modes)"}
