@@ -604,6 +604,27 @@ def _warning_line(command: str):
     return show
 
 
+def _quiet_absl(quiet: bool) -> None:
+    """dm_control logs a diverging world's MuJoCo warning through absl once per world and step,
+    thousands of lines in a study; the world is already recorded as a failed game with its reason.
+    Show the first such line only (none with --quiet)."""
+    import logging
+
+    class FirstOnly(logging.Filter):
+        shown = False
+
+        def filter(self, record: logging.LogRecord) -> bool:
+            if quiet or FirstOnly.shown:
+                return False
+            FirstOnly.shown = True
+            record.msg = f"{record.msg} (further such warnings are not shown; the world ends as a failed game)"
+            return True
+
+    logger = logging.getLogger("absl")
+    logger.filters = [f for f in logger.filters if type(f).__name__ != "FirstOnly"]
+    logger.addFilter(FirstOnly())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -613,6 +634,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=DeprecationWarning)      # for developers, not a user's error line
     warnings.filterwarnings("ignore", category=ResourceWarning)        # e.g. a file a refused checkpoint left open
     warnings.showwarning = _warning_line(args.command)
+    _quiet_absl(getattr(args, "quiet", False))
     try:
         if getattr(args, "out", None) is not None and not str(args.out).strip():
             from .study.runs.outdir import check_folder

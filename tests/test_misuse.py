@@ -778,3 +778,15 @@ def test_the_aec_env_refuses_a_bad_pursuer_action_on_its_own_turn():
     env.step(np.array([0.0]))
     assert env.agent_selection == "pursuer" and env.rewards["pursuer"] == -env.rewards["evader"]
     env.close()
+
+
+@pytest.mark.parametrize("quiet, shown", [(True, 0), (False, 1)])
+def test_a_diverging_world_logs_at_most_one_mujoco_warning_line(quiet, shown):
+    """dm_control logs a diverging world's MuJoCo warning once per step through absl: the CLI shows
+    the first (none under --quiet); the game is reported as failed either way."""
+    argv = [sys.executable, "-m", "pe_mujoco", "play", "--mode", "physics", "--set", "game.pursuer_speed=1000",
+            "--set", "physics.sliding=allow", "--max-plays", "50", *(["--quiet"] if quiet else [])]
+    result = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 1, result.stderr                       # a failed game: finished, status 1
+    assert result.stderr.count("WARNING:absl") == shown, result.stderr
+    assert "FAILED" in result.stdout + result.stderr
