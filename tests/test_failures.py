@@ -308,3 +308,14 @@ def test_an_overflowing_kinematic_start_fails_on_the_compiled_path_too(fused):
                          np.array([[1e154, 0.0], [6.0, 7.0]]), 50, fused=fused)
     assert rollout.outcomes()[0] == "failed" and rollout.failure_reason[0]
     assert rollout.outcomes()[1] != "failed"                     # the other game plays on
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_an_overflowing_start_given_to_the_dm_control_task_ends_as_a_failure_not_an_escape():
+    from pe_mujoco import suite
+    env = suite.load(mode="kinematic", evader_start=(1e154, 0.0, 0.0))     # distances overflow to inf
+    env.reset()
+    step = env.step([np.zeros(1), np.zeros(1)])
+    assert step.last() and env.task.failed
+    assert np.isfinite(step.reward).all()                                   # no NaN reward read as a result
+    env.close()
