@@ -13,7 +13,8 @@ import pytest
 
 from pe_mujoco.core import steady
 from pe_mujoco.core.config import ConfigError, G, GameConfig, PhysicsConfig
-from pe_mujoco.core.scene import SlidingNotice, compile_model
+from pe_mujoco.core.physics import SingleWorldSimulator
+from pe_mujoco.core.scene import SlidingNotice, compile_model, physics_as_run
 
 D = steady.Drive
 # two worlds, both cars in each: the sliding points
@@ -110,18 +111,25 @@ def test_where_a_full_lock_circle_slides_refine_steps_finer_and_says_so():
     notice = physics.sliding_notice(FAST_ICE)
     assert "physics.sliding" in notice and "\n" not in notice
     with pytest.warns(SlidingNotice, match="physics.sliding"):
-        model = compile_model(physics, FAST_ICE)
-    assert model.opt.timestep == pytest.approx(resolved.timestep)
+        simulator = SingleWorldSimulator(FAST_ICE, physics=physics)          # what a physics game steps
+    assert simulator.model.opt.timestep == pytest.approx(resolved.timestep)
+    assert simulator.substeps * simulator.timestep == pytest.approx(FAST_ICE.control_period)
+    simulator.close()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", SlidingNotice)                       # a scene never simulated: no notice
+        assert compile_model(physics, FAST_ICE).opt.timestep == physics.timestep
 
 
 def test_refuse_raises_one_line_naming_the_options_and_allow_keeps_the_step():
     with pytest.raises(ConfigError, match="physics.timestep") as error:
-        compile_model(PhysicsConfig(friction=0.1, sliding="refuse"), FAST_ICE)
+        physics_as_run(PhysicsConfig(friction=0.1, sliding="refuse"), FAST_ICE)
     assert "physics.sliding" in str(error.value) and "\n" not in str(error.value)
-    assert compile_model(PhysicsConfig(friction=0.1, sliding="allow"), FAST_ICE).opt.timestep == 0.02
+    assert physics_as_run(PhysicsConfig(friction=0.1, sliding="allow"), FAST_ICE).timestep == 0.02
     step, impratio = PhysicsConfig(friction=0.1).sliding_needs(FAST_ICE)
     fine = PhysicsConfig(friction=0.1, sliding="refuse", timestep=step, impratio=impratio)
-    assert compile_model(fine, FAST_ICE).opt.timestep == fine.timestep        # options fine enough are not refused
+    assert physics_as_run(fine, FAST_ICE) == fine                              # options fine enough are not refused
+    with pytest.raises(ConfigError, match="physics.timestep must divide"):    # a step that never fits the period
+        physics_as_run(PhysicsConfig(friction=0.1, timestep=0.03), FAST_ICE)
 
 
 def test_a_bad_sliding_value_is_refused_naming_the_parameter():

@@ -110,10 +110,12 @@ def test_physics_batch_steps_as_single_envs_within_1e_9(autoreset_mode):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_a_failed_world_ends_its_game_as_in_the_single_env():
-    # the drive servo cannot hold 1000 m/s: MuJoCo blows up; the games fail, truncated, not captured
-    ended = _play_both("physics", "next_step", 12, num_envs=2, atol=1e-9, pursuer_speed=1000.0)
+    # the drive servo cannot hold 1000 m/s at the configured 20 ms step (physics.sliding = allow: the
+    # sliding rule would refine it): MuJoCo blows up; the games fail, truncated, not captured
+    as_set = {"sliding": "allow"}
+    ended = _play_both("physics", "next_step", 12, num_envs=2, atol=1e-9, pursuer_speed=1000.0, physics=as_set)
     assert ended >= 2
-    vector = pe_mujoco.vector.ChaseVectorEnv(2, mode="physics", pursuer_speed=1000.0)
+    vector = pe_mujoco.vector.ChaseVectorEnv(2, mode="physics", pursuer_speed=1000.0, physics=as_set)
     vector.reset(seed=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

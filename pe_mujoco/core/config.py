@@ -297,7 +297,6 @@ class PhysicsConfig:
         higher impratio than these: with sliding = "refine", the largest step that divides the control period
         and is no coarser than the one needed, and that impratio; with "refuse", a ConfigError naming the options
         to set; with "allow" (and everywhere else), the options as they are."""
-        self.substeps(game.control_period)              # the configured step must divide the period, refined or not
         step, impratio = self.sliding_needs(game)
         if self.sliding == "allow" or (self.timestep <= step * (1 + 1e-9) and self.impratio >= impratio):
             return self

@@ -33,7 +33,7 @@ from numba import njit
 
 from .config import ConfigError, GameConfig, PhysicsConfig
 from .geometry import first_hit_along
-from .scene import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco
+from .scene import CHASSIS_HEIGHT, CarIndex, ackermann_angles, compile_model, mujoco, physics_as_run
 
 BATCH_STATE = mujoco.mjtState.mjSTATE_INTEGRATION      # what a mujoco.batch row holds
 ROLES = ("pursuer", "evader")
@@ -71,7 +71,7 @@ class _CarWorlds:
         self.physics = physics
         self.batch_size = batch_size
         self.speeds = config.speeds
-        self.model = model if model is not None else compile_model(physics, config)
+        self.model = model if model is not None else compile_model(physics_as_run(physics, config), config)
         self._index_model()
         self.poses = np.zeros((batch_size, 2, 3))
         self.failed = np.zeros(batch_size, dtype=bool)

@@ -97,22 +97,30 @@ def _rigid_rear_axle(car: mjcf.RootElement) -> None:
     drive.joint = spin
 
 
+def physics_as_run(physics: PhysicsConfig | dict | None, game: GameConfig) -> PhysicsConfig:
+    """The options a simulation of `game` steps with: the configured step must divide the control
+    period; then :meth:`PhysicsConfig.for_game` (physics.sliding: a finer step where a car's
+    full-lock circle slides, with a :class:`SlidingNotice`, or a refusal). Only for scenes that are
+    simulated: a kinematic game's scene and a renderer's are never integrated."""
+    physics = PhysicsConfig.coerce(physics)
+    physics.substeps(game.control_period)
+    notice = physics.sliding_notice(game)
+    if notice:
+        warnings.warn(notice, SlidingNotice, stacklevel=3)
+    return physics.for_game(game)
+
+
 def arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None,
                **options) -> mjcf.RootElement:
     """The arena with both cars attached, as a dm_control MJCF element. `options` are
     PhysicsConfig fields (e.g. timestep=0.005, collide_cars=True) on top of `physics`;
-    each car takes its wheelbase and speed from `game` (default: the paper's). The step is
-    :meth:`PhysicsConfig.for_game`'s: finer than `physics.timestep` where a car's full-lock circle
-    slides and `physics.sliding` is "refine" (with a :class:`SlidingNotice`), refused with "refuse"."""
+    each car takes its wheelbase and speed from `game` (default: the paper's). The options are
+    used as given: a scene that is simulated takes them through :func:`physics_as_run` first."""
     physics = PhysicsConfig.coerce(physics)
     if options:
         import dataclasses
         physics = PhysicsConfig.coerce({**dataclasses.asdict(physics), **options})
     game = game or GameConfig()
-    notice = physics.sliding_notice(game)          # physics.sliding: a finer step where tyres slide, or a refusal
-    if notice:
-        warnings.warn(notice, SlidingNotice, stacklevel=3)
-    physics = physics.for_game(game)
     arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
     arena.option.timestep = physics.timestep
     arena.option.cone, arena.option.impratio = physics.cone, physics.impratio

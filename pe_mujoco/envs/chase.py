@@ -399,7 +399,8 @@ def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.
     game = GameConfig(control_period=control_timestep, **overrides)
     physics = PhysicsConfig.coerce(physics)
     if model is None:
-        model = car_model.compile_model(physics, game)        # the one compile path (as the batched worlds)
+        simulated = car_model.physics_as_run(physics, game) if mode == "physics" else physics   # kinematic: never integrated
+        model = car_model.compile_model(simulated, game)      # the one compile path (as the batched worlds)
     scene = Physics.from_model(mujoco.wrapper.MjModel(model))
     chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random, physics=physics,
                   model=scene.model.ptr)

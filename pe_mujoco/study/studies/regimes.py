@@ -340,7 +340,8 @@ def run(out: Path, *, grid: dict | None = None, policies: str | None = None, pre
     points = [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
     for values in points:                            # every point is checked before any work starts
         game, physics = point_configs(values, base)
-        physics.for_game(game).substeps(game.control_period)      # physics.sliding = refuse stops here
+        physics.substeps(game.control_period)
+        physics.for_game(game)                                     # physics.sliding = refuse stops here
         validation.check_int("physics.solver_iterations", physics.solver_iterations, 1, validation.MAX_SOLVER_ITERATIONS)
     if policies is not None and str(policies) != NO_POLICIES and not Path(policies).exists():
         raise FileNotFoundError(f"--policies {policies}: no such run folder")
