@@ -79,12 +79,10 @@ def claims(summary: dict) -> list[tuple[str, str]]:
     out.append(("seeds whose QLBGFC evader the classical pursuer never catches",
                 f"never catches it from any held-out start ({listed(never)})"))
     sel = summary["aggregate"]["selection"]
-    last = [e["selection"]["heldout"]["last"]["reward_ga_vs_classical"]["capture_rate"] for e in summary["per_seed"]]
     zero = seeds_where(summary, lambda e: e["selection"]["heldout"]["last"]["reward_ga_vs_classical"]["capture_rate"] == 0)
     out.append(("reward-based GA pursuer under select = last",
                 f"against {percent(sel['last']['reward_ga_vs_classical']['capture_rate']['mean'])} for `last` "
                 f"({len(zero)} at 0%: {listed(zero)})"))
-    assert len(last) == k
     gaps = summary["aggregate"]["path_gap_to_classical_m"]
     start = {name: entry["mean"] for name, entry in gaps["eval_start"].items()}
     nearest_at_start = seeds_where(summary, lambda e: min(

@@ -352,8 +352,9 @@ G = 9.81                 # m/s^2
 # Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, closest to eq. (1)
 # where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and no more
 # right than the default where they slide; "converged" the reference of `pe-mujoco models` where they
-# slide (1 ms, impratio 10): halving its step moved the measured steady states by at most 2.5%, raising
-# impratio to 100 by 1.4% (MuJoCo 4.1.0; `pe-mujoco models --part steady --check` measures both).
+# slide (1 ms, impratio 10). `pe-mujoco models --part steady --check` (MuJoCo 4.1.0): at half its step
+# 184 of the grid's 200 steady states move by at most 1%, and 3 on the edge between a drift and a
+# spin-out change kind; at impratio 100, 188 move by at most 1% and none changes kind.
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},

@@ -115,11 +115,10 @@ class KinematicSimulator:
         """failed: the games whose positions left the range where the distance is a number (beyond FAR
         its square overflows or loses the capture radius), or are not finite: as physics mode, a failure."""
         extent = np.abs(self.poses[..., :2])
-        if extent.max(initial=0.0) <= FAR:             # the common case: one reduction (NaN compares False)
+        if extent.max(initial=0.0) <= FAR:             # the common case, one reduction: max is NaN if any is
             if self.failed.any():
                 self.failed[:] = False
-            if np.isfinite(extent).all():
-                return
+            return
         self.failed[:] = ~(extent <= FAR).all(axis=(1, 2))
 
     # advance_game is a numba kernel: the compiled fast paths (pe_mujoco.control.fused, Q(lambda)'s fused
