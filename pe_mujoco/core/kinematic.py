@@ -80,6 +80,14 @@ def advance_batch(poses, steering, active, params, capture_fraction):
 FAR = 1e12    # m: beyond this a position's distance loses the capture radius (and near 1e154 its square overflows)
 
 
+@njit(cache=True)
+def mark_far(poses, failed):
+    """failed (B,) = some car's position (B, 2, 3) is beyond FAR or not finite (NaN compares False)."""
+    for b in range(poses.shape[0]):
+        failed[b] = not (abs(poses[b, 0, 0]) <= FAR and abs(poses[b, 0, 1]) <= FAR
+                         and abs(poses[b, 1, 0]) <= FAR and abs(poses[b, 1, 1]) <= FAR)
+
+
 class KinematicSimulator:
     """B independent games of eq. (1), advanced one control period at a time.
 
@@ -114,12 +122,7 @@ class KinematicSimulator:
     def _check(self) -> None:
         """failed: the games whose positions left the range where the distance is a number (beyond FAR
         its square overflows or loses the capture radius), or are not finite: as physics mode, a failure."""
-        extent = np.abs(self.poses[..., :2])
-        if extent.max(initial=0.0) <= FAR:             # the common case, one reduction: max is NaN if any is
-            if self.failed.any():
-                self.failed[:] = False
-            return
-        self.failed[:] = ~(extent <= FAR).all(axis=(1, 2))
+        mark_far(self.poses, self.failed)              # one compiled pass: on the hot path of every period
 
     # advance_game is a numba kernel: the compiled fast paths (pe_mujoco.control.fused, Q(lambda)'s fused
     # loop) may run this simulator's periods without returning to Python.
