@@ -42,6 +42,45 @@ def _check_finite(name: str, value: Any) -> None:
         raise ConfigError(f"{name} must be a finite number, got {value!r}")
 
 
+def _is_pose(value) -> bool:
+    return len(value) > 0 and not isinstance(value[0], (tuple, list))
+
+
+def _start_field(name: str, value, size: int, members: int):
+    """A start as stored: one pose of `size` numbers (or 3 where size is 2: an evader's heading),
+    or, for a team of `members`, a tuple of one pose for each member."""
+    try:
+        value = tuple(tuple(float(v) for v in pose) if isinstance(pose, (tuple, list)) else pose for pose in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a pose or a list of poses, got {value!r}") from None
+    poses = (value,) if _is_pose(value) else value
+    allowed = (size,) if size == 3 or _is_pose(value) else (2, 3)      # a listed evader may give its heading
+    for pose in poses:
+        if not isinstance(pose, tuple) or len(pose) not in allowed or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pose):
+            shape = "(x, y, theta)" if size == 3 else "(x, y)"
+            raise ConfigError(f"{name} must be {shape} or a list of {members} of them, got {value!r}")
+    if _is_pose(value):
+        return value
+    if len(poses) == 1:
+        return poses[0]
+    if len(poses) != members:
+        raise ConfigError(f"{name} lists {len(poses)} poses but the team has {members} members")
+    return poses
+
+
+def _formation(start, members: int, spacing: float, heading: float | None = None) -> tuple:
+    """`members` poses: line abreast around the pose `start`, or the list `start` itself."""
+    if not _is_pose(start):
+        return tuple((p[0], p[1], p[2] if len(p) == 3 else heading) for p in start)
+    x, y, theta = start[0], start[1], start[2]
+    poses = []
+    for k in range(members):
+        offset = ((members - 1) / 2.0 - k) * spacing             # member 0 on the left of the heading
+        poses.append((x - offset * math.sin(theta), y + offset * math.cos(theta), theta))
+    return tuple(poses)
+
+
 @dataclass(frozen=True)
 class GameConfig:
     """The pursuit-evasion game of eq. (1)-(2) with the paper's values (section VI)."""
@@ -62,8 +101,17 @@ class GameConfig:
     # The reward of a period (core/period.py), an ablation: "paper" = eq. (8); "difference" = the
     # difference of successive eq. (8) values, r'_{t+1} = r_{t+1} - r_t with r_0 = 0 at a start.
     reward: str = "paper"
+    # Teams (n pursuers against m evaders; core/team_game.py). At 1 and 1 the game is the paper's.
+    pursuers: int = 1                   # n
+    evaders: int = 1                    # m
+    end: str = "all"                    # "all": the game ends when every evader is captured; "first": at the first capture
+    assignment: str = "nearest"         # which opponent each robot observes and is rewarded against (ASSIGNMENTS)
+    formation_spacing: float = 2.0      # m between team members of the default formation (line abreast)
 
     REWARDS = ("paper", "difference")   # not a field: the options of `reward`
+    ENDS = ("all", "first")
+    ASSIGNMENTS = ("nearest", "fixed", "balanced")
+    MAX_TEAM = 8                        # robots per team at most
 
     def __post_init__(self) -> None:
         if self.reward not in self.REWARDS:
@@ -77,17 +125,43 @@ class GameConfig:
             if value >= math.pi / 2:
                 raise ConfigError(f"{name} must be in (0, pi/2) rad (a non-empty steering range), got {value!r}")
         _check_finite("evader_heading", self.evader_heading)
-        if len(self.pursuer_start) != 3:
-            raise ConfigError(f"pursuer_start must be (x, y, theta), got {self.pursuer_start!r}")
-        for value in self.pursuer_start:
-            _check_finite("pursuer_start", value)
-        if len(self.eval_evader_start) != 2:
-            raise ConfigError(f"eval_evader_start must be (x, y), got {self.eval_evader_start!r}")
-        for value in self.eval_evader_start:
-            _check_finite("eval_evader_start", value)
+        for name in ("pursuers", "evaders"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= self.MAX_TEAM:
+                raise ConfigError(f"game.{name} must be an integer in [1, {self.MAX_TEAM}], got {value!r}")
+        if self.end not in self.ENDS:
+            raise ConfigError(f"game.end must be one of {list(self.ENDS)}, got {self.end!r}")
+        if self.assignment not in self.ASSIGNMENTS:
+            raise ConfigError(f"game.assignment must be one of {list(self.ASSIGNMENTS)}, got {self.assignment!r}")
+        _check_positive("formation_spacing", self.formation_spacing)
+        # a start is one pose, or (teams) one pose for each member: a list of one is the pose itself
+        object.__setattr__(self, "pursuer_start", _start_field("pursuer_start", self.pursuer_start, 3, self.pursuers))
+        object.__setattr__(self, "eval_evader_start",
+                           _start_field("eval_evader_start", self.eval_evader_start, 2, self.evaders))
         low, high = self.train_start_distance
         if not (math.isfinite(low) and math.isfinite(high) and 0 < low <= high):
             raise ConfigError(f"train_start_distance must be (low, high) with 0 < low <= high, got {self.train_start_distance!r}")
+
+    @property
+    def is_team(self) -> bool:
+        """More than one robot in a role: the game of :class:`~pe_mujoco.core.team_game.TeamGame`."""
+        return self.pursuers != 1 or self.evaders != 1
+
+    @property
+    def robots(self) -> int:
+        """R = n + m, the robot axis [pursuers..., evaders...]."""
+        return self.pursuers + self.evaders
+
+    def start_poses(self) -> tuple[tuple[float, float, float], ...]:
+        """(n + m) poses (x, y, theta) of the evaluation start, [pursuers..., evaders...].
+
+        A role's start given as one pose is its formation's centre: the members line abreast,
+        formation_spacing apart across the heading (member 0 on the left), all with that heading.
+        The evaders' centre is eval_evader_start with heading evader_heading. A list of poses
+        places each member (an evader's (x, y) takes evader_heading)."""
+        return (_formation(self.pursuer_start, self.pursuers, self.formation_spacing)
+                + _formation((*self.eval_evader_start[:2], self.evader_heading) if _is_pose(self.eval_evader_start)
+                             else self.eval_evader_start, self.evaders, self.formation_spacing, self.evader_heading))
 
     @property
     def speeds(self) -> tuple[float, float]:
@@ -401,10 +475,15 @@ class RunConfig:
     @classmethod
     def from_dict(cls, data: dict) -> RunConfig:
         data = dict(data)
-        game = GameConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.pop("game").items()})
+        game = GameConfig(**{k: _tuples(v) for k, v in data.pop("game").items()})
         return cls(game=game, qlambda=QLambdaConfig(**data.pop("qlambda")),
                    stage1=GAConfig(**data.pop("stage1")), stage2=GAConfig(**data.pop("stage2")),
                    reward_ga=GAConfig(**data.pop("reward_ga")), physics=PhysicsConfig.coerce(data.pop("physics", None)), **data)
+
+
+def _tuples(value):
+    """JSON's lists as tuples, nested ones too (a team's list of start poses)."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 MODES = ("kinematic", "physics")

@@ -38,9 +38,7 @@ def advance_game(poses, b, steer_p, steer_e, params):
     params (6,): [V_p, V_e, R_p, R_e, T, capture_radius].
 
     The fraction in [0, 1] is when, within the period, the distance first falls to the capture
-    radius; -1.0 if it does not. The relative position is checked on its chord first: each arc
-    departs from its chord (interpolated in time) by at most V |omega| T^2 / 8, so only periods
-    whose chord comes within that margin of the capture circle are refined on 16 exact sub-arcs.
+    radius; -1.0 if it does not (see :func:`pair_capture_fraction`).
     """
     vp, ve, lp, le, dt, radius = params[0], params[1], params[2], params[3], params[4], params[5]
     xp0, yp0, tp0 = poses[b, 0, 0], poses[b, 0, 1], poses[b, 0, 2]
@@ -51,7 +49,19 @@ def advance_game(poses, b, steer_p, steer_e, params):
     xe1, ye1, te1 = arc_pose(xe0, ye0, te0, ve, omega_e, dt)
     poses[b, 0, 0], poses[b, 0, 1], poses[b, 0, 2] = xp1, yp1, tp1
     poses[b, 1, 0], poses[b, 1, 1], poses[b, 1, 2] = xe1, ye1, te1
+    return pair_capture_fraction(xp0, yp0, tp0, vp, omega_p, xp1, yp1, xe0, ye0, te0, ve, omega_e, xe1, ye1,
+                                 dt, radius)
 
+
+@njit(cache=True)
+def pair_capture_fraction(xp0, yp0, tp0, vp, omega_p, xp1, yp1, xe0, ye0, te0, ve, omega_e, xe1, ye1, dt, radius):
+    """When, within a period of duration dt, a pursuer's and an evader's exact arcs (each from its
+    start pose at speed V and turn rate omega, to its end position) first come within `radius`:
+    a fraction in [0, 1], or -1.0 if they do not. The relative position is checked on its chord
+    first: each arc departs from its chord (interpolated in time) by at most V |omega| T^2 / 8, so
+    only periods whose chord comes within that margin of the capture circle are refined on 16
+    exact sub-arcs. One pair's test: the 1v1 game's, and each pursuer-evader pair's of a team game.
+    """
     margin = 0.25 * dt * dt * (vp * abs(omega_p) + ve * abs(omega_e)) + 1e-12     # 2x the bound
     if segment_first_hit(xe0 - xp0, ye0 - yp0, xe1 - xp1, ye1 - yp1, radius + margin) < 0.0:
         return -1.0

@@ -47,11 +47,15 @@ def drive_range(speed: float) -> float:
     return max(MIN_DRIVE_RANGE, 1.5 * abs(speed))
 
 
-def _car_mjcf(role: str, wheelbase: float, speed: float, physics: PhysicsConfig) -> mjcf.RootElement:
+def _car_mjcf(role: str, wheelbase: float, speed: float, physics: PhysicsConfig, *, name: str | None = None,
+              rgba=None, contact_bits: tuple[int, int] | None = None) -> mjcf.RootElement:
+    """One car of `role`, named `name` (default the role), coloured `rgba` (default the role's);
+    with physics.collide_cars its chassis takes `contact_bits` (contype, conaffinity) (default: it
+    touches the other role's chassis only)."""
     car = mjcf.from_path(str(MODELS_DIR / "car.xml"))
-    car.model = role
+    car.model = name or role
     body = car.find("geom", "body")
-    body.rgba = ROLE_COLORS[role]
+    body.rgba = ROLE_COLORS[role] if rgba is None else rgba
     body.mass = physics.chassis_mass
     # the chassis spans from 0.25 m behind the rear axle to 0.25 m ahead of the front one
     body.size = [0.5 * wheelbase + 0.25, 0.32, 0.12]
@@ -76,7 +80,7 @@ def _car_mjcf(role: str, wheelbase: float, speed: float, physics: PhysicsConfig)
     if physics.drive_force_limit is not None:
         drive.forcerange = [-physics.drive_force_limit, physics.drive_force_limit]
     if physics.collide_cars:       # chassis-chassis contacts only (off by default: a car is far larger than l)
-        own, other = (4, 8) if role == "pursuer" else (8, 4)
+        own, other = contact_bits or ((4, 8) if role == "pursuer" else (8, 4))
         body.contype, body.conaffinity = own, other
     return car
 
@@ -132,6 +136,52 @@ def arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | N
         arena.sensor.add("contact", name="cars_touch", subtree1=arena.find("body", "pursuer/chassis"),
                          subtree2=arena.find("body", "evader/chassis"), data="found", num=1)
     return arena
+
+
+def robot_names(game: GameConfig) -> list[str]:
+    """The cars of a team game, [pursuers..., evaders...]: pursuer_0 ... and evader_0 ...."""
+    return [f"pursuer_{i}" for i in range(game.pursuers)] + [f"evader_{j}" for j in range(game.evaders)]
+
+
+def member_color(role: str, member: int, members: int) -> tuple[float, float, float, float]:
+    """The team colour of `role` (red pursuers, blue evaders), a lighter shade for each later member."""
+    red, green, blue, alpha = ROLE_COLORS[role]
+    light = 0.55 * member / max(members - 1, 1) if members > 1 else 0.0
+    return (red + (1 - red) * light, green + (1 - green) * light, blue + (1 - blue) * light, alpha)
+
+
+def team_arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None) -> mjcf.RootElement:
+    """The arena with the n + m cars of a team game (:func:`robot_names`), each built from its
+    role's wheelbase and speed. With physics.collide_cars every pair of chassis collides
+    (pursuer-pursuer and evader-evader too), and a contact sensor for each pursuer-evader pair,
+    "touch_pursuer_i_evader_j", makes a touch a capture."""
+    physics = PhysicsConfig.coerce(physics)
+    game = game or GameConfig()
+    arena = mjcf.from_path(str(MODELS_DIR / "arena.xml"))
+    arena.option.timestep = physics.timestep
+    arena.option.cone, arena.option.impratio = physics.cone, physics.impratio
+    arena.option.iterations, arena.option.tolerance = physics.solver_iterations, physics.solver_tolerance
+    names = robot_names(game)
+    for k, name in enumerate(names):
+        role, member, members = (("pursuer", k, game.pursuers) if k < game.pursuers
+                                 else ("evader", k - game.pursuers, game.evaders))
+        wheelbase, speed = (game.pursuer_wheelbase, game.pursuer_speed) if role == "pursuer" else (
+            game.evader_wheelbase, game.evader_speed)
+        car = _car_mjcf(role, wheelbase, speed, physics, name=name, rgba=member_color(role, member, members),
+                        contact_bits=(4, 4))
+        arena.attach(car).add("freejoint", name="root")
+    if physics.collide_cars:
+        for pursuer in names[:game.pursuers]:
+            for evader in names[game.pursuers:]:
+                arena.sensor.add("contact", name=f"touch_{pursuer}_{evader}", subtree1=arena.find("body", f"{pursuer}/chassis"),
+                                 subtree2=arena.find("body", f"{evader}/chassis"), data="found", num=1)
+    return arena
+
+
+def compile_team_model(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None) -> mujoco.MjModel:
+    """The compiled scene of a team game (see :func:`team_arena_mjcf`)."""
+    arena = team_arena_mjcf(physics, game)
+    return mujoco.MjModel.from_xml_string(arena.to_xml_string(), arena.get_assets())
 
 
 def compile_model(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None,

@@ -1,0 +1,85 @@
+"""Steering a team game: each robot runs a 1v1 policy of its role toward its assigned opponent.
+
+    players = TeamPlayers(game, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game))   # shared by each team
+    players = TeamPlayers(game, [p0, p1, p2], evader)                                    # or one per robot
+    outcome = play_team_games(TeamGame(game, B), players, starts, max_plays)
+
+A 1v1 policy (classical, sharp-turn, a Q table, a fuzzy controller, a saved policy file) takes
+the robot's :meth:`~pe_mujoco.core.team_game.TeamObservation.pair_view`: the 1v1 observation of
+the robot and its assigned opponent, so the paper's two-input controllers stay meaningful for
+every robot of a team.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.config import EVADER, PURSUER, GameConfig
+from ..core.team_game import TeamGame, TeamObservation
+from .policies import ClassicalPolicy
+
+
+class TeamPlayers:
+    """Every robot's steering (B, R) from one policy per role (the team shares it) or a list of
+    one policy per member ([pursuer policies...], [evader policies...])."""
+
+    def __init__(self, game: GameConfig, pursuer, evader):
+        self.game = game
+        self.policies = self._members("pursuer", pursuer, game.pursuers, PURSUER) + self._members(
+            "evader", evader, game.evaders, EVADER)
+
+    @staticmethod
+    def _members(role: str, policy, members: int, index: int) -> list:
+        policies = list(policy) if isinstance(policy, (list, tuple)) else [policy] * members
+        if len(policies) != members:
+            raise ValueError(f"{role} policies: give one policy or a list of {members} (one for each member), "
+                             f"got {len(policies)}")
+        for member in policies:
+            if getattr(member, "role", index) != index:
+                raise ValueError(f"a {role} policy must steer the {role} (role {index}), got one of role {member.role}")
+        return policies
+
+    def __call__(self, obs: TeamObservation) -> np.ndarray:
+        steering = np.empty(obs.delta.shape)
+        for robot, policy in enumerate(self.policies):
+            if type(policy) is ClassicalPolicy:          # u = sat(delta) toward the assigned opponent
+                steering[:, robot] = np.clip(obs.delta[:, robot], -policy.steer_limit, policy.steer_limit)
+            else:
+                steering[:, robot] = policy(obs.pair_view(robot))
+        return steering
+
+    @property
+    def names(self) -> list[str]:
+        return [getattr(policy, "name", type(policy).__name__) for policy in self.policies]
+
+
+@dataclass
+class TeamOutcome:
+    capture_time: np.ndarray        # (B, m) s, NaN: escaped (or a failed game)
+    captured_by: np.ndarray         # (B, m) the pursuer that caught each evader, -1: none
+    team_time: np.ndarray           # (B,) the last capture (end = all) or the first (end = first); NaN: none
+    captured_count: np.ndarray      # (B,) evaders captured
+    failed: np.ndarray              # (B,) the game failed (a diverged world): neither capture nor escape
+    plays: np.ndarray               # (B,) periods played
+    trajectories: np.ndarray | None = None    # (plays + 1, B, R, 3) every robot's poses, when recorded
+
+    def outcomes(self) -> list[str]:
+        """Each game's outcome: "captured" (the team's time is a number), "escaped" or "failed"."""
+        return ["failed" if f else ("captured" if np.isfinite(t) else "escaped")
+                for f, t in zip(self.failed, self.team_time)]
+
+
+def play_team_games(game: TeamGame, players, starts=None, max_plays: int = 6000, *, record: bool = False) -> TeamOutcome:
+    """Play B team games to the end from `starts` ((R, 3) or (B, R, 3); None: the
+    configuration's evaluation start). With `record`, every robot's poses after each period
+    (a finished game's stay as they ended)."""
+    obs = game.reset(starts, max_plays)
+    track = [obs.poses] if record else None
+    while not game.done.all():
+        result = game.step(players(obs))
+        obs = result.observation
+        if record:
+            track.append(obs.poses)
+    return TeamOutcome(game.capture_time.copy(), game.captured_by.copy(), game.team_time, game.captured_count,
+                       game.failed.copy(), game.game_plays.copy(), np.array(track) if record else None)
