@@ -245,7 +245,7 @@ def reference_capture_time(pursuers, evader, game, substeps=200, horizon=60.0, s
             steering.append(max(-1.0, min(1.0, math.remainder(bearing - te, 2 * math.pi))))
         speeds = [game.pursuer_speed] * n + [game.evader_speed]
         for _ in range(substeps):
-            for r, (pose, u, v) in enumerate(zip(poses, steering, speeds)):
+            for pose, u, v in zip(poses, steering, speeds):
                 omega = v * math.tan(u) / 1.0
                 mid = pose[2] + 0.5 * omega * dt
                 pose[0] += v * math.cos(mid) * dt

@@ -23,8 +23,7 @@ import numpy as np
 
 from .config import MODES, ConfigError, GameConfig, PhysicsConfig
 from .game import check_steering
-from .team_rules import (ASSIGNMENTS, BALANCED, MAX_BALANCED_SPLITS, first_captures, period_team,
-                         robot_steer_limits, start_team, team_rules)
+from .team_rules import ASSIGNMENTS, BALANCED, MAX_BALANCED_SPLITS, first_captures, period_team, robot_steer_limits, start_team, team_rules
 
 
 @dataclass
