@@ -382,6 +382,7 @@ from pe_mujoco.control.policies import ClassicalPolicy, SharpTurnEvader
 
 for mode in sys.argv[1:]:
     render_test(partial(chase.env, mode=mode, time_limit=3.0))
+    render_test(partial(chase.env, mode=mode, pursuers=2, evaders=2, time_limit=1.0))       # a team too
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         check_env(gymnasium.make("pe_mujoco/PursuerChase-v0", mode=mode, time_limit=1.0, render_mode="human").unwrapped)

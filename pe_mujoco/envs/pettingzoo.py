@@ -155,14 +155,23 @@ class ChaseOrderEnforcingWrapper(wrappers.OrderEnforcingWrapper):
         return str(self.env) if hasattr(self, "metadata") else repr(self)
 
 
-def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **options) -> ChaseParallelEnv:
-    """The chase as a PettingZoo ParallelEnv (see the module's docstring for the options)."""
+def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **options):
+    """The chase as a PettingZoo ParallelEnv (see the module's docstring for the options). With
+    `pursuers` or `evaders` (team sizes, 1 and 1 included) it is the team chase
+    (:class:`~pe_mujoco.envs.team_pettingzoo.TeamParallelEnv`: agents pursuer_0 ..., evader_0 ...)."""
+    if "pursuers" in options or "evaders" in options:
+        from .team_pettingzoo import TeamParallelEnv
+        return TeamParallelEnv(mode=mode, render_mode=render_mode, **options)
     return ChaseParallelEnv(mode=mode, render_mode=render_mode, **options)
 
 
 def raw_env(mode: str = "kinematic", render_mode: str | None = None, **options):
-    """The chase as a PettingZoo AEC env (pursuer, then evader, each period), without wrappers."""
-    return ChaseAECEnv(parallel_env(mode=mode, render_mode=render_mode, **options))
+    """The chase as a PettingZoo AEC env (pursuer, then evader, each period; a team's agents in
+    their order, by PettingZoo's own conversion), without wrappers."""
+    parallel = parallel_env(mode=mode, render_mode=render_mode, **options)
+    if not isinstance(parallel, ChaseParallelEnv):
+        return conversions.parallel_to_aec_wrapper(parallel)
+    return ChaseAECEnv(parallel)
 
 
 def env(mode: str = "kinematic", render_mode: str | None = None, **options):

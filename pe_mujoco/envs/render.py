@@ -39,6 +39,22 @@ def _mujoco():
     return car_model
 
 
+def car_names(model) -> list[str]:
+    """The cars of a compiled chase scene, [pursuers..., evaders...]: "pursuer" and "evader" in 1v1,
+    pursuer_0 ... and evader_0 ... in a team game."""
+    names = {model.body(i).name.split("/")[0] for i in range(model.nbody) if model.body(i).name.endswith("/chassis")}
+    if names == set(ROLES):
+        return list(ROLES)
+    return sorted(names, key=lambda name: (not name.startswith("pursuer"), int(name.rsplit("_", 1)[1])))
+
+
+def trail_color(role: int, member: int = 0, members: int = 1) -> tuple:
+    """A car's trail: its role's colour, lighter for each later member of a team."""
+    red, green, blue, alpha = TRAIL_COLORS[role]
+    light = 0.55 * member / max(members - 1, 1) if members > 1 else 0.0
+    return (red + (1 - red) * light, green + (1 - green) * light, blue + (1 - blue) * light, alpha)
+
+
 def follow_camera_target(points: np.ndarray, aspect: float, margin: float = 2.5) -> tuple[np.ndarray, float]:
     """Look-at point and distance of a straight-down camera that keeps `points` (N, 2) in view."""
     low, high = points.min(axis=0), points.max(axis=0)
@@ -77,7 +93,8 @@ class ChaseRenderer:
         self.mujoco, self.car_model = mujoco, car_model
         if model is None:
             self.game = game or GameConfig()
-            self.model = car_model.compile_model(PhysicsConfig.coerce(physics), self.game)
+            compile_scene = car_model.compile_team_model if self.game.is_team else car_model.compile_model
+            self.model = compile_scene(PhysicsConfig.coerce(physics), self.game)
         else:
             if physics is not None:
                 raise ValueError("give ChaseRenderer either physics (it compiles the scene) or a compiled model, not both")
@@ -85,12 +102,20 @@ class ChaseRenderer:
             if not isinstance(model, mujoco.MjModel):
                 raise TypeError(f"model must be a mujoco.MjModel (or dm_control's wrapper of one), got {type(model).__name__}")
             self.model = copy.copy(model)                      # the caller's model keeps its visual settings
-            wheelbases = [car_model.CarIndex(self.model, role).wheelbase for role in ROLES]
+            names = car_names(self.model)
+            roles = [ROLES[0] if name.startswith(ROLES[0]) else ROLES[1] for name in names]
+            wheelbases = [car_model.CarIndex(self.model, name).wheelbase for name in names]
             if game is None:
-                game = dataclasses.replace(GameConfig(), pursuer_wheelbase=wheelbases[0], evader_wheelbase=wheelbases[1])
-            for role, drawn, wanted in zip(ROLES, wheelbases, game.wheelbases):
+                pursuers = roles.count(ROLES[0])
+                game = dataclasses.replace(GameConfig(pursuers=pursuers, evaders=len(names) - pursuers),
+                                           pursuer_wheelbase=wheelbases[0], evader_wheelbase=wheelbases[-1])
+            if game.robots != len(names):
+                raise ValueError(f"the model has {len(names)} cars but the game {game.robots}: compile the model "
+                                 "from this game")
+            for name, role, drawn in zip(names, roles, wheelbases):
+                wanted = game.pursuer_wheelbase if role == ROLES[0] else game.evader_wheelbase
                 if abs(drawn - wanted) > 1e-6:
-                    raise ValueError(f"the model's {role} has a {drawn:g} m wheelbase but game.{role}_wheelbase is "
+                    raise ValueError(f"the model's {name} has a {drawn:g} m wheelbase but game.{role}_wheelbase is "
                                      f"{wanted:g} m: compile the model from this game (scene.compile_model(physics, game))")
             self.game = game
         self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
@@ -100,13 +125,21 @@ class ChaseRenderer:
             self.model.vis.quality.shadowsize = 4096
         self.quality, self.width, self.height = quality, width, height
         self.data = mujoco.MjData(self.model)
-        self.cars = [car_model.CarIndex(self.model, role) for role in ("pursuer", "evader")]
+        self.names = car_names(self.model)
+        self.pursuers = sum(name.startswith(ROLES[0]) for name in self.names)
+        self.cars = [car_model.CarIndex(self.model, name) for name in self.names]
+        evaders = len(self.names) - self.pursuers
+        self._trail_colors = (TRAIL_COLORS if len(self.names) == 2 else
+                              [trail_color(0, k, self.pursuers) for k in range(self.pursuers)]
+                              + [trail_color(1, k, evaders) for k in range(evaders)])
+        self._speeds = [self.game.pursuer_speed] * self.pursuers + [self.game.evader_speed] * evaders
+        self._wheelbases = [self.game.pursuer_wheelbase] * self.pursuers + [self.game.evader_wheelbase] * evaders
         self._renderer = mujoco.Renderer(self.model, height, width)
         self._camera = mujoco.MjvCamera()
         self.camera = camera
         names = {self.model.camera(i).name for i in range(self.model.ncam)}
         if camera == "chase":
-            self._camera_id = self.model.camera("pursuer/chase").id
+            self._camera_id = self.model.camera(f"{self.names[0]}/chase").id
         elif camera == "follow":
             self._camera_id = None
         elif camera in names:
@@ -145,7 +178,7 @@ class ChaseRenderer:
         cam.distance, cam.elevation, cam.azimuth = self._distance, -90.0, 90.0
         return cam
 
-    def _decorate(self, trails, capture_point) -> None:
+    def _decorate(self, trails, capture_points, rings) -> None:
         mujoco = self.mujoco
         scene = self._renderer.scene
 
@@ -161,7 +194,7 @@ class ChaseRenderer:
         # trails: lines in the fast look (cheap to rasterise), thin capsules otherwise
         kind = mujoco.mjtGeom.mjGEOM_LINE if self.quality == "fast" else mujoco.mjtGeom.mjGEOM_CAPSULE
         width = 3.0 if self.quality == "fast" else 0.04
-        for trail, rgba in zip(trails, TRAIL_COLORS):
+        for trail, rgba in zip(trails, self._trail_colors):
             if len(trail) < 2:
                 continue
             step = max(1, int(math.ceil((len(trail) - 1) / TRAIL_SEGMENTS)))
@@ -171,12 +204,12 @@ class ChaseRenderer:
                 geom = add(kind, [width, width, width], [0, 0, 0], rgba)
                 if geom is not None:
                     mujoco.mjv_connector(geom, kind, width, np.array([a[0], a[1], 0.02]), np.array([b[0], b[1], 0.02]))
-        evader = self.data.site("evader/reference").xpos
-        add(mujoco.mjtGeom.mjGEOM_CYLINDER, [self.game.capture_radius, self.game.capture_radius, 0.01],
-            [evader[0], evader[1], 0.03], (1.0, 0.85, 0.1, 0.8))
-        if capture_point is not None:
-            add(mujoco.mjtGeom.mjGEOM_CYLINDER, [0.6, 0.6, 0.005], [capture_point[0], capture_point[1], 0.025],
-                (1.0, 0.85, 0.1, 0.5))
+        for name in rings:                    # the capture radius around each evader in the game
+            evader = self.data.site(f"{name}/reference").xpos
+            add(mujoco.mjtGeom.mjGEOM_CYLINDER, [self.game.capture_radius, self.game.capture_radius, 0.01],
+                [evader[0], evader[1], 0.03], (1.0, 0.85, 0.1, 0.8))
+        for point in capture_points:          # each capture marked
+            add(mujoco.mjtGeom.mjGEOM_CYLINDER, [0.6, 0.6, 0.005], [point[0], point[1], 0.025], (1.0, 0.85, 0.1, 0.5))
 
     def _overlay(self, frame: np.ndarray, lines: list[str]) -> np.ndarray:
         if not lines:
@@ -193,22 +226,26 @@ class ChaseRenderer:
             y += size + 4
         return np.asarray(image)
 
-    def scene_frame(self, *, trails=(), capture_point=None, text=(), fit_points=None) -> np.ndarray:
-        """Render the current self.data."""
+    def scene_frame(self, *, trails=(), capture_point=None, text=(), fit_points=None, capture_points=None,
+                    rings=None) -> np.ndarray:
+        """Render the current self.data. capture_point (or capture_points, a list): captures to mark;
+        rings: the cars (names) with a capture-radius ring, by default every evader."""
         mujoco = self.mujoco
-        positions = np.array([self.data.site(f"{r}/reference").xpos[:2] for r in ("pursuer", "evader")])
+        positions = np.array([self.data.site(f"{name}/reference").xpos[:2] for name in self.names])
         fit = positions if fit_points is None else np.concatenate([positions, fit_points])
         camera = self._update_camera(fit)
         self._renderer.update_scene(self.data, camera)
         fast = self.quality == "fast"
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not fast
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = not fast
-        self._decorate(trails, capture_point)
+        marks = list(capture_points) if capture_points is not None else ([] if capture_point is None else [capture_point])
+        self._decorate(trails, marks, self.names[self.pursuers:] if rings is None else rings)
         return self._overlay(self._renderer.render().copy(), list(text))
 
-    def set_poses(self, poses: np.ndarray, steering=(0.0, 0.0)) -> None:
-        """Place both cars (poses (2, 3)) with their front wheels at `steering` (2,)."""
-        for car, pose, speed, steer in zip(self.cars, poses, self.game.speeds, steering):
+    def set_poses(self, poses: np.ndarray, steering=None) -> None:
+        """Place every car (poses (R, 3)) with its front wheels at `steering` (R,) (default straight)."""
+        steering = np.zeros(len(self.cars)) if steering is None else steering
+        for car, pose, speed, steer in zip(self.cars, poses, self._speeds, steering):
             car.write_pose(self.data.qpos, self.data.qvel, pose[0], pose[1], pose[2], speed, steer)
         self._place()
 
@@ -216,21 +253,28 @@ class ChaseRenderer:
         self.mujoco.mj_kinematics(self.model, self.data)
         self.mujoco.mj_camlight(self.model, self.data)          # body-attached cameras follow
 
-    def trajectory_frames(self, trajectory: np.ndarray, *, fps: float | None = None, capture_time: float | None = None,
+    def trajectory_frames(self, trajectory: np.ndarray, *, fps: float | None = None, capture_time=None,
                           labels: tuple[str, str] = ("", ""), mode: str = "", fit_trajectories=()):
-        """Yield frames of a recorded game, trajectory (T + 1, 2, 3) sampled every period T.
+        """Yield frames of a recorded game, trajectory (T + 1, R, 3) sampled every period T.
 
-        fps defaults to 1 / T (one frame per period: real time); other rates interpolate the poses.
-        fit_trajectories: other games the follow camera keeps in frame too (side-by-side videos).
+        capture_time: the capture time in s (None: an escape), or for a team game one per evader
+        (NaN or None: free); each capture is marked where it happened, and a captured evader loses
+        its ring. fps defaults to 1 / T (one frame per period: real time); other rates interpolate
+        the poses. fit_trajectories: other games the follow camera keeps in frame too (side by side).
         """
         period = self.game.control_period
         fps = 1.0 / period if fps is None else fps
         if fps <= 0:
             raise ValueError(f"fps must be > 0, got {fps}")
         trajectory = np.asarray(trajectory, dtype=float)
-        steering = steering_from_headings(trajectory[:, :, 2], self.game.speeds, self.game.wheelbases, period)
+        robots, n = trajectory.shape[1], self.pursuers
+        if robots != len(self.cars):
+            raise ValueError(f"trajectory must have shape (T + 1, {len(self.cars)}, 3) for this scene, got {trajectory.shape}")
+        team = robots != 2
+        times_caught = [capture_time] if not team else list(capture_time if capture_time is not None else [None] * (robots - n))
+        times_caught = [math.inf if c is None or not np.isfinite(c) else float(c) for c in times_caught]
+        steering = steering_from_headings(trajectory[:, :, 2], self._speeds, self._wheelbases, period)
         duration = (len(trajectory) - 1) * period
-        end_time = duration if capture_time is None else capture_time
         times = np.arange(0.0, duration + 1e-9, 1.0 / fps)
         sample = np.arange(len(trajectory)) * period
         unwrapped = trajectory.copy()
@@ -238,18 +282,26 @@ class ChaseRenderer:
         others = [np.asarray(t, float) for t in fit_trajectories]
         self._distance = None
         for t in times:
-            poses = np.array([[np.interp(t, sample, unwrapped[:, r, k]) for k in range(3)] for r in range(2)])
+            poses = np.array([[np.interp(t, sample, unwrapped[:, r, k]) for k in range(3)] for r in range(robots)])
             index = min(int(t / period + 1e-9), len(trajectory) - 1)
             self.set_poses(poses, steering[index])
-            trails = [np.concatenate([trajectory[: index + 1, r, :2], poses[None, r, :2]]) for r in range(2)]
-            captured = capture_time is not None and t >= end_time - 1e-9
+            trails = [np.concatenate([trajectory[: index + 1, r, :2], poses[None, r, :2]]) for r in range(robots)]
+            caught = [t >= c - 1e-9 for c in times_caught]
             fit = np.concatenate([o[min(index, len(o) - 1), :, :2] for o in others]) if others else None
-            distance = float(np.hypot(*(poses[1, :2] - poses[0, :2])))
-            text = [f"t = {t:5.1f} s   distance {distance:5.2f} m   {mode}",
-                    f"pursuer: {labels[0]}   evader: {labels[1]}"]
-            if captured:
-                text.append(f"CAPTURED at {capture_time:.2f} s")
-            yield self.scene_frame(trails=trails, capture_point=poses[1, :2] if captured else None, text=text, fit_points=fit)
+            free = [j for j in range(robots - n) if not caught[j]] or list(range(robots - n))
+            distance = min(float(np.hypot(*(poses[n + j, :2] - poses[i, :2]))) for i in range(n) for j in free)
+            if team:
+                text = [f"t = {t:5.1f} s   nearest {distance:5.2f} m   captured {sum(caught)}/{robots - n}   {mode}",
+                        f"pursuers: {labels[0]}   evaders: {labels[1]}"]
+                text += [f"evader_{j} CAPTURED at {times_caught[j]:.2f} s" for j in range(robots - n) if caught[j]]
+                rings = [self.names[n + j] for j in range(robots - n) if not caught[j]]
+            else:
+                text = [f"t = {t:5.1f} s   distance {distance:5.2f} m   {mode}", f"pursuer: {labels[0]}   evader: {labels[1]}"]
+                if caught[0]:
+                    text.append(f"CAPTURED at {times_caught[0]:.2f} s")
+                rings = None
+            marks = [poses[n + j, :2] for j in range(robots - n) if caught[j]]
+            yield self.scene_frame(trails=trails, capture_points=marks, text=text, fit_points=fit, rings=rings)
 
     def env_frame(self, env, *, text=()) -> np.ndarray:
         """A frame of a dm_control chase environment's current scene (the renderer should be made
