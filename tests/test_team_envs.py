@@ -104,3 +104,37 @@ def test_dm_control_team_task_lists_every_agent_and_reports_each_capture(mode):
     with pytest.raises(ValueError, match="list of 4"):
         env.reset()
         env.step([np.zeros(1)] * 2)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_gymnasium_team_view_passes_check_env_for_a_pursuer_and_an_evader(mode):
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    import pe_mujoco.gym  # noqa: F401
+    for learner in ("pursuer_1", "evader_0"):
+        env = gymnasium.make("pe_mujoco/TeamChase-v0", pursuers=2, evaders=1, learner=learner, mode=mode,
+                             time_limit=2.0, opponent="classical", teammates="classical")
+        check_env(env.unwrapped, skip_render_check=True)
+        env.close()
+
+
+def test_gymnasium_team_view_plays_the_classical_team_game_to_the_same_capture():
+    import gymnasium
+
+    import pe_mujoco.gym  # noqa: F401
+    from pe_mujoco.control.policies import ClassicalPolicy
+    from pe_mujoco.control.teams import TeamPlayers, play_team_games
+    from pe_mujoco.core.config import EVADER, PURSUER, GameConfig
+    from pe_mujoco.core.team_game import TeamGame
+    game = GameConfig(pursuers=3)
+    expected = play_team_games(TeamGame(game, 1), TeamPlayers(game, ClassicalPolicy(PURSUER, game),
+                                                              ClassicalPolicy(EVADER, game)), None, 3000)
+    env = gymnasium.make("pe_mujoco/TeamChase-v0", pursuers=3, evaders=1, learner="pursuer_2",
+                         evader_start=(6.0, 7.0, 0.0), time_limit=300.0)
+    observation, _ = env.reset(seed=0)
+    done, steps = False, 0
+    while not done:
+        observation, reward, terminated, truncated, info = env.step(np.clip(observation[:1], -0.5, 0.5))
+        done, steps = terminated or truncated, steps + 1
+    assert terminated and env.unwrapped.env.task.capture_times[0] == expected.team_time[0]
