@@ -216,7 +216,10 @@ def _play_arguments(parser) -> None:
     _common(parser, out_default=None)
     parser.add_argument("--pursuer", default="classical", help="classical, or a saved policy file (policies/*.json of a run)")
     parser.add_argument("--evader", default="classical", help="classical, sharp-turn, or a saved policy file")
-    parser.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), default=None, help="evader start (default 6 7)")
+    parser.add_argument("--start", nargs=2, type=float, metavar=("X", "Y"), default=None,
+                        help="evader start (default 6 7); in a team game the evaders' formation centre")
+    parser.add_argument("--pursuers", type=int, default=None, help="team size n (the same as --set game.pursuers=N)")
+    parser.add_argument("--evaders", type=int, default=None, help="team size m (the same as --set game.evaders=M)")
     parser.add_argument("--max-plays", type=int, default=6000, help="horizon in control periods (default 6000 = 600 s)")
     parser.add_argument("--video", default=None, help="render the game to a .mp4 or .gif file")
     parser.add_argument("--compare-modes", action="store_true",
@@ -244,8 +247,15 @@ def cmd_play(args) -> int:
         video = _video_settings(args)
         from .envs import gl
         gl.configure(args.gl)
-    config = validation.apply_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays),
-                                        dict(args.overrides))
+    overrides = dict(args.overrides)
+    for name in ("pursuers", "evaders"):
+        value = getattr(args, name)
+        if value is not None:
+            if f"game.{name}" in overrides and overrides[f"game.{name}"] != value:
+                raise ConfigError(f"--{name} {value} and --set game.{name}={overrides[f'game.{name}']} disagree: give one")
+            overrides[f"game.{name}"] = value
+    config = validation.apply_overrides(RunConfig(mode=args.mode, seed=args.seed, eval_plays=args.max_plays), overrides,
+                                        teams=True)
     if args.viewer:
         return _play_live(args, config)
     played = play.play(config, args.pursuer, args.evader, start=args.start,
@@ -253,8 +263,9 @@ def cmd_play(args) -> int:
                        out=Path(args.out) if args.out is not None else None, video=args.video, video_settings=video,
                        quiet=args.quiet)
     labels, games = played["labels"], played["games"]
+    size = f" {config.game.pursuers}v{config.game.evaders}" if config.game.is_team else ""
     for game in games:
-        print(f"{labels[0]} vs {labels[1]} from {played['start']} ({game.mode}): {game.outcome}")
+        print(f"{labels[0]} vs {labels[1]}{size} from {played['start']} ({game.mode}): {game.outcome}")
     failed = any(game.failure for game in games)
     if args.out is not None:
         out = Path(args.out)
@@ -272,6 +283,9 @@ def _play_live(args, config) -> int:
     from .control.policy_files import load_policy
     from .core.config import EVADER, PURSUER
     from .envs.viewer import run_viewer
+    if args.start is not None and config.game.is_team:
+        import dataclasses
+        config = dataclasses.replace(config, game=dataclasses.replace(config.game, eval_evader_start=tuple(args.start)))
     start = args.start if args.start is not None else config.game.eval_evader_start
     result = run_viewer(load_policy(args.pursuer, PURSUER, config.game), load_policy(args.evader, EVADER, config.game),
                         mode=config.mode, evader_start=(start[0], start[1], config.game.evader_heading),

@@ -138,3 +138,41 @@ def test_gymnasium_team_view_plays_the_classical_team_game_to_the_same_capture()
         observation, reward, terminated, truncated, info = env.step(np.clip(observation[:1], -0.5, 0.5))
         done, steps = terminated or truncated, steps + 1
     assert terminated and env.unwrapped.env.task.capture_times[0] == expected.team_time[0]
+
+
+def test_cli_plays_a_team_game_in_both_modes_with_files_and_a_video(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    import imageio.v2 as imageio
+    out, video = tmp_path / "play", tmp_path / "teams.mp4"
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "play", "--pursuers", "3", "--evaders", "1",
+                             "--compare-modes", "--out", str(out), "--video", str(video), "--width", "96", "--height", "64",
+                             "--set", "physics.collide_cars=true"], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    played = json.loads((out / "play.json").read_text())
+    assert played["pursuers"] == 3 and len(played["starts"]) == 4
+    from pe_mujoco.control.policies import ClassicalPolicy
+    from pe_mujoco.control.teams import TeamPlayers, play_team_games
+    from pe_mujoco.core.config import EVADER, PURSUER, GameConfig
+    from pe_mujoco.core.team_game import TeamGame
+    game = GameConfig(pursuers=3)
+    expected = play_team_games(TeamGame(game, 1), TeamPlayers(game, ClassicalPolicy(PURSUER, game),
+                                                              ClassicalPolicy(EVADER, game)), None, 6000)
+    assert played["capture_time_s"]["kinematic"] == [float(expected.capture_time[0, 0])]
+    assert played["captured_by"]["kinematic"] == [int(expected.captured_by[0, 0])]
+    assert "evader_0 by pursuer_" in result.stdout and "3v1" in result.stdout
+    paths = np.load(out / "trajectory.npz")
+    assert paths["physics"].shape[1:] == (4, 3)
+    reader = imageio.get_reader(video)
+    assert tuple(reader.get_meta_data()["size"]) == (2 * 96 + 4, 64)
+
+
+def test_the_1v1_commands_refuse_a_team_game_in_one_line():
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "reproduce", "--scale", "quick", "--set", "game.pursuers=2"],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+    assert "game.pursuers = 2" in result.stderr and "pe-mujoco play --pursuers" in result.stderr

@@ -512,15 +512,18 @@ def with_overrides(config: RunConfig, overrides: dict[str, Any]) -> RunConfig:
     overrides = dict(overrides)
     if "physics.preset" in overrides:
         config = dataclasses.replace(config, physics=PhysicsConfig.preset(overrides.pop("physics.preset")))
+    sections: dict[str, dict] = {}
     for key, value in overrides.items():
         section, _, name = key.partition(".")
         if name:
             sub = getattr(config, section, None)
             if sub is None or not dataclasses.is_dataclass(sub) or name not in {f.name for f in dataclasses.fields(sub)}:
                 raise ConfigError(f"unknown parameter {key!r}")
-            config = dataclasses.replace(config, **{section: dataclasses.replace(sub, **{name: value})})
+            sections.setdefault(section, {})[name] = value
         else:
             if key not in {f.name for f in dataclasses.fields(config)}:
                 raise ConfigError(f"unknown parameter {key!r}")
             config = dataclasses.replace(config, **{key: value})
+    for section, values in sections.items():       # a section's values together (a team size and its start poses)
+        config = dataclasses.replace(config, **{section: dataclasses.replace(getattr(config, section), **values)})
     return config

@@ -138,6 +138,9 @@ class BatchedGame:
         steps a given MjModel/MjData; by default the mode's own is built."""
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ConfigError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+        if config.is_team:
+            raise ConfigError(f"BatchedGame plays 1v1 games, but game.pursuers = {config.pursuers} and game.evaders = "
+                              f"{config.evaders}: play teams with pe_mujoco.core.team_game.TeamGame")
         self.config = config
         self.batch_size = batch_size
         self.mode = mode

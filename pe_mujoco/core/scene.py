@@ -146,7 +146,7 @@ def robot_names(game: GameConfig) -> list[str]:
 def member_color(role: str, member: int, members: int) -> tuple[float, float, float, float]:
     """The team colour of `role` (red pursuers, blue evaders), a lighter shade for each later member."""
     red, green, blue, alpha = ROLE_COLORS[role]
-    light = 0.55 * member / max(members - 1, 1) if members > 1 else 0.0
+    light = 0.4 * member / max(members - 1, 1) if members > 1 else 0.0
     return (red + (1 - red) * light, green + (1 - green) * light, blue + (1 - blue) * light, alpha)
 
 

@@ -51,7 +51,7 @@ def car_names(model) -> list[str]:
 def trail_color(role: int, member: int = 0, members: int = 1) -> tuple:
     """A car's trail: its role's colour, lighter for each later member of a team."""
     red, green, blue, alpha = TRAIL_COLORS[role]
-    light = 0.55 * member / max(members - 1, 1) if members > 1 else 0.0
+    light = 0.4 * member / max(members - 1, 1) if members > 1 else 0.0
     return (red + (1 - red) * light, green + (1 - green) * light, blue + (1 - blue) * light, alpha)
 
 

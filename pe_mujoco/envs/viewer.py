@@ -97,6 +97,7 @@ class LiveViewer:
         self._place_camera()
 
     _placed = None            # (lookat x, y, distance) the camera was last given by _place_camera
+    _names = None             # the cars the camera frames (every car of the scene)
     _syncs = 0
 
     def _place_camera(self) -> None:
@@ -104,7 +105,10 @@ class LiveViewer:
         centre of the two, the distance that frames them, eased); once the user moves the camera
         with the mouse it stays theirs (Esc gives a free camera)."""
         physics = self.physics
-        points = np.array([physics.car_pose(role)[:2] for role in ("pursuer", "evader")])
+        if self._names is None:
+            from .render import car_names
+            self._names = car_names(physics.model)
+        points = np.array([physics.car_pose(name)[:2] for name in self._names])
         center, distance = follow_camera_target(points, 4 / 3)
         with self._handle.lock():
             cam = self._handle.cam
@@ -175,7 +179,13 @@ def run_viewer(pursuer, evader, *, mode: str = "kinematic", evader_start=(6.0, 7
             raise ValueError(f"max_plays must be an integer >= 1, got {max_plays!r}")
         period = task_options.get("control_timestep", 0.1)
         task_options.setdefault("time_limit", max_plays * period + 1e-9)
-    env = load(mode=mode, evader_start=evader_start, **task_options)
+    team = game is not None and game.is_team
+    if team:                  # the game's own starts (its formation and evaluation start); one policy per role
+        from ..control.teams import TeamPlayers
+        players = TeamPlayers(game, pursuer, evader)
+        env = load(mode=mode, **task_options)
+    else:
+        env = load(mode=mode, evader_start=evader_start, **task_options)
     try:
         step = env.reset()
         plays, closed = 0, False
@@ -186,7 +196,11 @@ def run_viewer(pursuer, evader, *, mode: str = "kinematic", evader_start=(6.0, 7
                     closed = True
                     break
                 observation = env.task.game.observation()
-                steering = [np.asarray(pursuer(observation), float).reshape(1), np.asarray(evader(observation), float).reshape(1)]
+                if team:
+                    steering = [np.array([u]) for u in players(observation)[0]]
+                else:
+                    steering = [np.asarray(pursuer(observation), float).reshape(1),
+                                np.asarray(evader(observation), float).reshape(1)]
                 step = env.step(steering)
                 plays += 1
                 viewer.sync()

@@ -132,6 +132,9 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+TEAM_STARTS = ("game.pursuer_start", "game.eval_evader_start")     # a pose, or (teams) a list of one per member
+
+
 def check_value(name: str, template, value) -> None:
     """`value` has the kind of `template` (a parameter's current value): else ConfigError."""
     if isinstance(template, bool):
@@ -142,6 +145,9 @@ def check_value(name: str, template, value) -> None:
         ok, kind = _is_number(value), "a number"
     elif template is None:
         ok, kind = value is None or _is_number(value), "a number or null"
+    elif isinstance(template, (tuple, list)) and name.endswith(TEAM_STARTS) and isinstance(value, (tuple, list)) \
+            and value and all(isinstance(v, (tuple, list)) for v in value):     # a team's poses: GameConfig checks them
+        ok, kind = all(all(_is_number(x) for x in v) for v in value), "a list of poses of numbers"
     elif isinstance(template, (tuple, list)):
         ok = isinstance(value, (tuple, list)) and len(value) == len(template) and all(_is_number(v) for v in value)
         kind = f"a list of {len(template)} numbers like {list(template)}"
@@ -193,9 +199,10 @@ def check_overrides(config: RunConfig, overrides: dict) -> None:
             check_value(f"--set {key}", sub, value)
 
 
-def apply_overrides(config: RunConfig, overrides: dict) -> RunConfig:
-    """with_overrides, with every key and type checked first and the result bounded."""
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in dict(overrides or {}).items()}  # as config.json loads
+def apply_overrides(config: RunConfig, overrides: dict, *, teams: bool = False) -> RunConfig:
+    """with_overrides, with every key and type checked first and the result bounded (a team game
+    only where the command plays teams: `teams`)."""
+    overrides = {k: _tuples(v) for k, v in dict(overrides or {}).items()}  # as config.json loads
     check_overrides(config, overrides)
     try:
         config = with_overrides(config, overrides)
@@ -203,11 +210,20 @@ def apply_overrides(config: RunConfig, overrides: dict) -> RunConfig:
         if isinstance(error, ConfigError):
             raise
         raise ConfigError(f"--set {', '.join(overrides)}: {error}") from None
-    return check_run_config(config)
+    return check_run_config(config, teams=teams)
 
 
-def check_run_config(config: RunConfig) -> RunConfig:
-    """Bounds the dataclasses leave open: Q-table sizes, horizons (see the module doc)."""
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def check_run_config(config: RunConfig, *, teams: bool = False) -> RunConfig:
+    """Bounds the dataclasses leave open: Q-table sizes, horizons (see the module doc). A team game
+    (game.pursuers or game.evaders above 1) only where the command plays teams (`teams`)."""
+    if config.game.is_team and not teams:
+        raise ConfigError(f"game.pursuers = {config.game.pursuers}, game.evaders = {config.game.evaders}: this command "
+                          "trains and studies 1v1 games; team games play with `pe-mujoco play --pursuers N --evaders M` "
+                          "(learning in team games is not built yet)")
     q = config.qlambda
     check_plays("eval_plays", config.eval_plays)
     check_plays("qlambda.max_plays", q.max_plays)
@@ -222,7 +238,10 @@ def check_run_config(config: RunConfig) -> RunConfig:
                           f"4 x state_limit = {4 * q.state_limit:g} for {MIN_STATES_PER_AXIS} states")
     states = (int(round(ratio)) + 1) ** 2
     game = config.game
-    for name, values in (("game.eval_evader_start", game.eval_evader_start), ("game.pursuer_start", game.pursuer_start[:2]),
+    starts = game.start_poses()
+    evader_xy = [v for pose in starts[game.pursuers:] for v in pose[:2]]
+    pursuer_xy = [v for pose in starts[:game.pursuers] for v in pose[:2]]
+    for name, values in (("game.eval_evader_start", evader_xy), ("game.pursuer_start", pursuer_xy),
                          ("game.train_start_distance", game.train_start_distance)):
         for value in values:
             check_number(name, value, -MAX_COORDINATE, MAX_COORDINATE, low_open=False)

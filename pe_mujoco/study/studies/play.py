@@ -152,7 +152,11 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
          video: Path | None = None, video_settings: dict | None = None, quiet: bool = True) -> dict:
     """Play the two policies (names or saved files) in each of `modes` (default [config.mode]).
 
-    Returns {"labels", "start", "games": [Game], "written": [paths]}."""
+    Returns {"labels", "start", "games": [Game], "written": [paths]}. A team game (game.pursuers or
+    game.evaders above 1) is :func:`play_teams`'s."""
+    if config.game.is_team:
+        return play_teams(config, pursuer_spec, evader_spec, start=start, modes=modes, out=out, video=video,
+                          video_settings=video_settings)
     validation.check_plays("--max-plays", config.eval_plays)
     validation.check_run_config(config)
     start = validation.check_start(start)
@@ -200,6 +204,131 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
     return {"labels": labels, "start": start, "games": games, "written": written}
 
 
+@dataclass
+class TeamGameResult:
+    """One recorded team game: each evader's capture time and captor, every robot's path."""
+    mode: str
+    capture_times_s: list          # (m,) s, None: free at the end
+    captured_by: list              # (m,) the pursuer's index, None: free
+    team_time_s: float | None      # the last capture (game.end = all) or the first (first); None: none
+    path: np.ndarray               # (plays + 1, n + m, 3)
+    horizon_s: float
+    pursuers: int
+    failure: str | None = None
+
+    @property
+    def outcome(self) -> str:
+        if self.failure is not None:
+            return f"FAILED after {(len(self.path) - 1) * self.horizon_s / max(1, self.plays_limit):.2f} s: {self.failure} (not a result)"
+        caught = [f"evader_{j} by pursuer_{by} at {t:.2f} s" for j, (t, by) in enumerate(zip(self.capture_times_s,
+                                                                                          self.captured_by)) if t is not None]
+        free = [f"evader_{j}" for j, t in enumerate(self.capture_times_s) if t is None]
+        parts = ["captured " + ", ".join(caught)] if caught else []
+        if free:
+            parts.append(f"{', '.join(free)} escaped (no capture within {self.horizon_s:.0f} s)")
+        if self.team_time_s is not None:
+            parts.append(f"team time {self.team_time_s:.2f} s")
+        return "; ".join(parts)
+
+    plays_limit: int = 1
+
+
+def play_teams(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, modes=None,
+               out: Path | None = None, video: Path | None = None, video_settings: dict | None = None) -> dict:
+    """A team game (game.pursuers against game.evaders) between two policies, each shared by its
+    team (every robot steers toward its assigned opponent), in each of `modes`. `start` (x, y):
+    the evaders' formation centre (default game.eval_evader_start). With `out`: play.json (each
+    evader's capture time and captor per mode, the configuration), trajectory.npz ((plays + 1,
+    n + m, 3) per mode) and paths.png; `video`: every car, side by side when both modes are played."""
+    from ...control.teams import TeamPlayers, play_team_games
+    from ...core.team_game import TeamGame
+    validation.check_plays("--max-plays", config.eval_plays)
+    validation.check_run_config(config, teams=True)
+    start = validation.check_start(start)
+    check_video_path(video)
+    if video is not None:
+        video_settings = validation.check_video(video_settings or {})
+    if out is not None:
+        outdir.check_folder(out)
+    game_config = config.game
+    if start is not None:
+        game_config = dataclasses.replace(game_config, eval_evader_start=tuple(start))
+        config = dataclasses.replace(config, game=game_config)
+    pursuer = policy_files.load_policy(pursuer_spec, PURSUER, game_config)
+    evader = policy_files.load_policy(evader_spec, EVADER, game_config)
+    players = TeamPlayers(game_config, pursuer, evader)
+    labels = (policy_files.policy_label(pursuer_spec), policy_files.policy_label(evader_spec))
+    modes = list(modes or [config.mode])
+    horizon = config.eval_plays * game_config.control_period
+    games = []
+    for mode in modes:
+        game = TeamGame(game_config, 1, mode, config.physics)
+        try:
+            played = play_team_games(game, players, None, config.eval_plays, record=True)
+        finally:
+            game.close()
+        failure = str(game.failure_reason[0]) if played.failed[0] else None
+        times = [None if failure or not np.isfinite(t) else float(t) for t in played.capture_time[0]]
+        games.append(TeamGameResult(mode, times, [None if t is None else int(b) for t, b in zip(times, played.captured_by[0])],
+                                    None if failure or not np.isfinite(played.team_time[0]) else float(played.team_time[0]),
+                                    played.trajectories[: played.plays[0] + 1, 0], horizon, game_config.pursuers,
+                                    failure, config.eval_plays))
+    starts = [list(pose) for pose in game_config.start_poses()]
+    written = []
+    if out is not None:
+        out = Path(out)
+        with outdir.door(out, "play", settings={"pursuer": pursuer_spec, "evader": evader_spec, "starts": starts,
+                                                "modes": modes, "config": config.to_dict()}, resume=False):
+            written.append(storage.write_json(out / "play.json", {
+                "pursuer": pursuer_spec, "evader": evader_spec, "pursuers": game_config.pursuers,
+                "evaders": game_config.evaders, "starts": starts, "modes": modes,
+                "capture_time_s": {g.mode: g.capture_times_s for g in games},
+                "captured_by": {g.mode: g.captured_by for g in games},
+                "team_time_s": {g.mode: g.team_time_s for g in games},
+                "outcome": {g.mode: "failed" if g.failure else "captured" if g.team_time_s is not None else "escaped"
+                            for g in games},
+                "failure": {g.mode: g.failure for g in games if g.failure}, "config": config.to_dict()}))
+            written.append(storage.write_npz(out / "trajectory.npz", **{g.mode: g.path for g in games}))
+            written.append(draw_team_paths(out / "paths.png", games, labels))
+    result = {"labels": labels, "start": tuple(game_config.eval_evader_start), "games": games, "written": written}
+    if video is not None:
+        from ...envs import render
+        with writing_video(video):
+            path, frames = render.write_chase_video(
+                video, [(g.path, [np.nan if t is None else t for t in g.capture_times_s], g.mode) for g in games],
+                labels=labels, game=game_config, physics=config.physics, **(video_settings or {}))
+        written.append(Path(path))
+        result["video_frames"] = frames
+    return result
+
+
+def draw_team_paths(path: Path, games: list[TeamGameResult], labels) -> Path:
+    """Every robot's path of each game (kinematic dashed when both modes are drawn), each capture marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..reports.figures import save
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for game in games:
+        style = "--" if game.mode == "kinematic" and len(games) > 1 else "-"
+        n = game.pursuers
+        for r in range(game.path.shape[1]):
+            name = f"pursuer_{r}" if r < n else f"evader_{r - n}"
+            color = plt.cm.Reds(0.9 - 0.4 * r / max(n, 1)) if r < n else plt.cm.Blues(0.9 - 0.4 * (r - n) / max(game.path.shape[1] - n, 1))
+            ax.plot(game.path[:, r, 0], game.path[:, r, 1], style, color=color, label=f"{name} ({game.mode})")
+        for j, t in enumerate(game.capture_times_s):
+            if t is not None:
+                ax.plot(*game.path[-1, n + j, :2], "k*", ms=8)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6)
+    ax.set_title(f"{labels[0]} vs {labels[1]}: " + "; ".join(f"{g.mode}: {g.outcome}" for g in games), fontsize=7,
+                 wrap=True)
+    save(fig, Path(path))
+    return Path(path)
+
+
 def draw_paths(path: Path, games: list[Game], labels) -> Path:
     """Both robots' paths of each game (kinematic dashed when both modes are drawn)."""
     import matplotlib
@@ -221,4 +350,5 @@ def draw_paths(path: Path, games: list[Game], labels) -> Path:
     return Path(path)
 
 
-__all__ = ["Game", "check_video_path", "draw_paths", "evaluate_pair", "partial_video", "play", "writing_video"]
+__all__ = ["Game", "TeamGameResult", "check_video_path", "draw_paths", "draw_team_paths", "evaluate_pair", "partial_video",
+           "play", "play_teams", "writing_video"]
