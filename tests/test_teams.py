@@ -331,3 +331,52 @@ def test_with_collisions_a_pursuer_touching_an_evader_captures_it():
 def test_balanced_refuses_team_sizes_it_cannot_enumerate():
     with pytest.raises(ConfigError, match="balanced"):
         TeamGame(GameConfig(pursuers=8, evaders=8, assignment="balanced"), 1)
+
+
+# -- rewards and per-robot parameters, by hand ---------------------------------------------------------------
+def test_each_robots_reward_is_eq_8_on_its_own_pair_evaluated_by_hand():
+    game = GameConfig(pursuers=2, pursuer_start=[(0.0, 0.0, 0.0), (0.0, 10.0, 0.0)], eval_evader_start=(5.0, 0.0),
+                      pursuer_speeds=(1.0, 2.0))
+    team = TeamGame(game, 1)
+    team.reset(None, 10)
+    reward = team.step(np.zeros((1, 3))).reward[0]            # everyone straight on along +x for T = 0.1 s
+    near = ((5.0 - 0.0) - (5.05 - 0.1)) / ((1.0 + 0.5) * 0.1)   # eq. (8), Delta D_max = (V_i + V_j) T
+    far = (math.hypot(5.0, 10.0) - math.hypot(5.05 - 0.2, 10.0)) / ((2.0 + 0.5) * 0.1)
+    assert reward[0] == pytest.approx(near, abs=1e-12) and reward[1] == pytest.approx(far, abs=1e-12)
+    assert reward[2] == pytest.approx(-near, abs=1e-12)       # the evader: minus eq. (8) toward its nearest pursuer
+
+
+def test_a_captured_evader_is_rewarded_zero_from_then_on():
+    game = GameConfig(pursuers=1, evaders=2, eval_evader_start=[(0.5, 0.0), (8.0, 8.0)])
+    team = TeamGame(game, 1)
+    team.reset(None, 100)
+    rewards = []
+    while not team.done[0]:
+        rewards.append(team.step(np.zeros((1, 3))).reward[0].copy())
+        if len(rewards) > 40:
+            break
+    caught = int(np.nanargmin(team.capture_time[0]))
+    period = int(team.capture_time[0, caught] / game.control_period)
+    assert all(r[1 + caught] == 0.0 for r in rewards[period + 1:]) and rewards[period][1 + caught] != 0.0
+
+
+def test_each_member_has_its_own_speed_and_wheelbase_in_both_modes():
+    game = GameConfig(pursuers=2, pursuer_start=[(0.0, 0.0, 0.0), (0.0, 20.0, 0.0)], eval_evader_start=(0.0, 60.0),
+                      pursuer_speeds=(1.0, 1.5), pursuer_wheelbases=(2.0, 1.0))
+    steering = np.array([[0.3, 0.0, 0.0]])
+    for mode in ("kinematic", "physics"):
+        team = TeamGame(game, 1, mode)
+        team.reset(None, 1000)
+        track = [team.simulator.poses[0].copy()]
+        for _ in range(300):
+            team.step(steering)
+            track.append(team.simulator.poses[0].copy())
+        track = np.array(track)
+        from pe_mujoco.core.geometry import fitted_circle
+        radius = fitted_circle(track[100:, 0, :2])[2]
+        assert radius == pytest.approx(2.0 / math.tan(0.3), rel=0.02)         # R / tan(u), the 2 m car's circle
+        speed = np.linalg.norm(np.diff(track[100:, 1, :2], axis=0), axis=1).mean() / game.control_period
+        assert speed == pytest.approx(1.5, rel=0.01)                              # its own speed
+    from pe_mujoco.core.scene import CarIndex, compile_team_model
+    model = compile_team_model(None, game)
+    assert CarIndex(model, "pursuer_0").wheelbase == 2.0 and CarIndex(model, "pursuer_1").wheelbase == 1.0

@@ -26,6 +26,7 @@ class TeamPlayers:
 
     def __init__(self, game: GameConfig, pursuer, evader):
         self.game = game
+        self.limits = game.robot_values("steer_limit")
         self.policies = self._members("pursuer", pursuer, game.pursuers, PURSUER) + self._members(
             "evader", evader, game.evaders, EVADER)
 
@@ -43,8 +44,9 @@ class TeamPlayers:
     def __call__(self, obs: TeamObservation) -> np.ndarray:
         steering = np.empty(obs.delta.shape)
         for robot, policy in enumerate(self.policies):
-            if type(policy) is ClassicalPolicy:          # u = sat(delta) toward the assigned opponent
-                steering[:, robot] = np.clip(obs.delta[:, robot], -policy.steer_limit, policy.steer_limit)
+            if type(policy) is ClassicalPolicy:          # u = sat(delta) toward the assigned opponent, at its own limit
+                limit = self.limits[robot]
+                steering[:, robot] = np.clip(obs.delta[:, robot], -limit, limit)
             else:
                 steering[:, robot] = policy(obs.pair_view(robot))
         return steering

@@ -107,6 +107,13 @@ class GameConfig:
     end: str = "all"                    # "all": the game ends when every evader is captured; "first": at the first capture
     assignment: str = "nearest"         # which opponent each robot observes and is rewarded against (ASSIGNMENTS)
     formation_spacing: float = 2.0      # m between team members of the default formation (line abreast)
+    # per-member values of a team's role parameters, one for each member; () = the role's value for every member
+    pursuer_speeds: tuple[float, ...] = ()
+    evader_speeds: tuple[float, ...] = ()
+    pursuer_wheelbases: tuple[float, ...] = ()
+    evader_wheelbases: tuple[float, ...] = ()
+    pursuer_steer_limits: tuple[float, ...] = ()
+    evader_steer_limits: tuple[float, ...] = ()
 
     REWARDS = ("paper", "difference")   # not a field: the options of `reward`
     ENDS = ("all", "first")
@@ -134,6 +141,21 @@ class GameConfig:
         if self.assignment not in self.ASSIGNMENTS:
             raise ConfigError(f"game.assignment must be one of {list(self.ASSIGNMENTS)}, got {self.assignment!r}")
         _check_positive("formation_spacing", self.formation_spacing)
+        for role, members in (("pursuer", self.pursuers), ("evader", self.evaders)):
+            for kind in ("speeds", "wheelbases", "steer_limits"):
+                name = f"{role}_{kind}"
+                values = tuple(getattr(self, name))
+                object.__setattr__(self, name, values)
+                if not values:
+                    continue
+                if members == 1 or len(values) != members:
+                    single = f"game.{role}_{kind[:-1]}" if kind != "steer_limits" else f"game.{role}_steer_limit"
+                    raise ConfigError(f"game.{name} gives one value for each of the {members} {role}s, got {len(values)}"
+                                      + (f": a team of one takes {single}" if members == 1 else ""))
+                for value in values:
+                    _check_positive(f"game.{name}", value)
+                    if kind == "steer_limits" and value >= math.pi / 2:
+                        raise ConfigError(f"game.{name} must be in (0, pi/2) rad, got {value!r}")
         # a start is one pose, or (teams) one pose for each member: a list of one is the pose itself
         object.__setattr__(self, "pursuer_start", _start_field("pursuer_start", self.pursuer_start, 3, self.pursuers))
         object.__setattr__(self, "eval_evader_start",
@@ -162,6 +184,15 @@ class GameConfig:
         return (_formation(self.pursuer_start, self.pursuers, self.formation_spacing)
                 + _formation((*self.eval_evader_start[:2], self.evader_heading) if _is_pose(self.eval_evader_start)
                              else self.eval_evader_start, self.evaders, self.formation_spacing, self.evader_heading))
+
+    def robot_values(self, kind: str) -> tuple[float, ...]:
+        """(n + m) each robot's "speed", "wheelbase" or "steer_limit", [pursuers..., evaders...]: its
+        role's value, or its own from the per-member lists (game.pursuer_speeds, ...)."""
+        values = []
+        for role, members in (("pursuer", self.pursuers), ("evader", self.evaders)):
+            own = getattr(self, f"{role}_{kind}s")
+            values += list(own) if own else [getattr(self, f"{role}_{kind}")] * members
+        return tuple(values)
 
     @property
     def speeds(self) -> tuple[float, float]:
@@ -356,8 +387,13 @@ class PhysicsConfig:
     def demand(self, game: GameConfig) -> tuple[float, str]:
         """(the largest lateral demand of either car's full-lock circle at its speed over what friction
         gives, v^2 tan(u_max) / (L mu g); that car's role)."""
+        if game.is_team:                 # every car of a team (each may have its own speed, limit and wheelbase)
+            roles = [f"pursuer_{i}" for i in range(game.pursuers)] + [f"evader_{j}" for j in range(game.evaders)]
+            cars = zip(game.robot_values("speed"), game.robot_values("steer_limit"), game.robot_values("wheelbase"), roles)
+        else:
+            cars = zip(game.speeds, game.steer_limits, game.wheelbases, ROLES)
         ratios = [(speed ** 2 * math.tan(limit) / (wheelbase * self.friction * G), role)
-                  for speed, limit, wheelbase, role in zip(game.speeds, game.steer_limits, game.wheelbases, ROLES)]
+                  for speed, limit, wheelbase, role in cars]
         return max(ratios)
 
     def sliding_needs(self, game: GameConfig) -> tuple[float, float]:

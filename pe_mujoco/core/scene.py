@@ -152,7 +152,7 @@ def member_color(role: str, member: int, members: int) -> tuple[float, float, fl
 
 def team_arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfig | None = None) -> mjcf.RootElement:
     """The arena with the n + m cars of a team game (:func:`robot_names`), each built from its
-    role's wheelbase and speed. With physics.collide_cars every pair of chassis collides
+    own wheelbase and speed (:meth:`GameConfig.robot_values`). With physics.collide_cars every pair of chassis collides
     (pursuer-pursuer and evader-evader too), and a contact sensor for each pursuer-evader pair,
     "touch_pursuer_i_evader_j", makes a touch a capture."""
     physics = PhysicsConfig.coerce(physics)
@@ -162,11 +162,9 @@ def team_arena_mjcf(physics: PhysicsConfig | dict | None = None, game: GameConfi
     arena.option.cone, arena.option.impratio = physics.cone, physics.impratio
     arena.option.iterations, arena.option.tolerance = physics.solver_iterations, physics.solver_tolerance
     names = robot_names(game)
-    for k, name in enumerate(names):
+    for k, (name, wheelbase, speed) in enumerate(zip(names, game.robot_values("wheelbase"), game.robot_values("speed"))):
         role, member, members = (("pursuer", k, game.pursuers) if k < game.pursuers
                                  else ("evader", k - game.pursuers, game.evaders))
-        wheelbase, speed = (game.pursuer_wheelbase, game.pursuer_speed) if role == "pursuer" else (
-            game.evader_wheelbase, game.evader_speed)
         car = _car_mjcf(role, wheelbase, speed, physics, name=name, rgba=member_color(role, member, members),
                         contact_bits=(4, 4))
         arena.attach(car).add("freejoint", name="root")

@@ -60,18 +60,18 @@ def team_rules(config: GameConfig) -> np.ndarray:
 
 
 def robot_speeds(config: GameConfig) -> np.ndarray:
-    """(R,) V of each robot, [pursuers..., evaders...]."""
-    return np.array([config.pursuer_speed] * config.pursuers + [config.evader_speed] * config.evaders)
+    """(R,) V of each robot, [pursuers..., evaders...] (its role's, or its own: game.pursuer_speeds, ...)."""
+    return np.array(config.robot_values("speed"), dtype=float)
 
 
 def robot_wheelbases(config: GameConfig) -> np.ndarray:
     """(R,) R of eq. (1) of each robot."""
-    return np.array([config.pursuer_wheelbase] * config.pursuers + [config.evader_wheelbase] * config.evaders)
+    return np.array(config.robot_values("wheelbase"), dtype=float)
 
 
 def robot_steer_limits(config: GameConfig) -> np.ndarray:
     """(R,) each robot's steering limit."""
-    return np.array([config.pursuer_steer_limit] * config.pursuers + [config.evader_steer_limit] * config.evaders)
+    return np.array(config.robot_values("steer_limit"), dtype=float)
 
 
 @njit(cache=True)

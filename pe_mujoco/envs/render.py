@@ -112,8 +112,8 @@ class ChaseRenderer:
             if game.robots != len(names):
                 raise ValueError(f"the model has {len(names)} cars but the game {game.robots}: compile the model "
                                  "from this game")
-            for name, role, drawn in zip(names, roles, wheelbases):
-                wanted = game.pursuer_wheelbase if role == ROLES[0] else game.evader_wheelbase
+            wanted_wheelbases = game.robot_values("wheelbase") if game.is_team else game.wheelbases
+            for name, role, drawn, wanted in zip(names, roles, wheelbases, wanted_wheelbases):
                 if abs(drawn - wanted) > 1e-6:
                     raise ValueError(f"the model's {name} has a {drawn:g} m wheelbase but game.{role}_wheelbase is "
                                      f"{wanted:g} m: compile the model from this game (scene.compile_model(physics, game))")
@@ -132,8 +132,8 @@ class ChaseRenderer:
         self._trail_colors = (TRAIL_COLORS if len(self.names) == 2 else
                               [trail_color(0, k, self.pursuers) for k in range(self.pursuers)]
                               + [trail_color(1, k, evaders) for k in range(evaders)])
-        self._speeds = [self.game.pursuer_speed] * self.pursuers + [self.game.evader_speed] * evaders
-        self._wheelbases = [self.game.pursuer_wheelbase] * self.pursuers + [self.game.evader_wheelbase] * evaders
+        self._speeds = list(self.game.robot_values("speed")) if self.game.is_team else list(self.game.speeds)
+        self._wheelbases = [car.wheelbase for car in self.cars]              # as the scene has them
         self._renderer = mujoco.Renderer(self.model, height, width)
         self._camera = mujoco.MjvCamera()
         self.camera = camera
