@@ -380,3 +380,23 @@ def test_each_member_has_its_own_speed_and_wheelbase_in_both_modes():
     from pe_mujoco.core.scene import CarIndex, compile_team_model
     model = compile_team_model(None, game)
     assert CarIndex(model, "pursuer_0").wheelbase == 2.0 and CarIndex(model, "pursuer_1").wheelbase == 1.0
+
+
+def test_a_saved_1v1_controller_loads_for_any_team_size_and_steers_every_member(tmp_path):
+    from pe_mujoco.control.policies import FuzzyPolicy
+    from pe_mujoco.control.policy_files import load_policy, save_controller
+    from pe_mujoco.control.fuzzy import parameter_bounds
+    one = GameConfig()
+    params = np.random.default_rng(0).uniform(*parameter_bounds(0.5), 21)
+    path = save_controller(tmp_path / "p.json", PURSUER, params, one, "qlbgfc")
+    game = GameConfig(pursuers=3, evaders=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                    # no "other game parameters" warning for a team
+        policy = load_policy(str(path), PURSUER, game)
+    team = TeamGame(game, 4)
+    observation = team.reset(team.random_starts(np.random.default_rng(1)), 10)
+    steering = TeamPlayers(game, policy, ClassicalPolicy(EVADER, game))(observation)
+    for robot in range(3):                                # each member: the controller on its own pair
+        expected = FuzzyPolicy(PURSUER, params, game)(observation.pair_view(robot))
+        np.testing.assert_array_equal(steering[:, robot], expected)
+        np.testing.assert_array_equal(observation.pair_view(robot).delta[:, PURSUER], observation.delta[:, robot])

@@ -107,7 +107,10 @@ def load_policy(spec: str, role: int, game: GameConfig):
     if not isinstance(trained, dict):
         raise PolicyFileError(f"{path}: \"game\" must be an object of game parameters, got {type(trained).__name__}")
     current = dataclasses.asdict(game)
-    differing = sorted(k for k in current if k in trained and jsonable(current[k]) != trained[k])
+    # a 1v1 controller steers each member of a team: the team's own fields are not the game it learned
+    # (nor its starts: a team's formation)
+    own = GameConfig.TEAM_FIELDS + (("pursuer_start", "eval_evader_start") if game.is_team else ())
+    differing = sorted(k for k in current if k in trained and k not in own and jsonable(current[k]) != trained[k])
     if differing:
         warnings.warn(f"{path} was trained with other game parameters ({', '.join(differing)})", stacklevel=2)
     kind = data.get("kind")

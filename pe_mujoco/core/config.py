@@ -119,6 +119,8 @@ class GameConfig:
     ENDS = ("all", "first")
     ASSIGNMENTS = ("nearest", "fixed", "balanced")
     MAX_TEAM = 8                        # robots per team at most
+    TEAM_FIELDS = ("pursuers", "evaders", "end", "assignment", "formation_spacing", "pursuer_speeds", "evader_speeds",
+                   "pursuer_wheelbases", "evader_wheelbases", "pursuer_steer_limits", "evader_steer_limits")
 
     def __post_init__(self) -> None:
         if self.reward not in self.REWARDS:
