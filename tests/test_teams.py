@@ -400,3 +400,29 @@ def test_a_saved_1v1_controller_loads_for_any_team_size_and_steers_every_member(
         expected = FuzzyPolicy(PURSUER, params, game)(observation.pair_view(robot))
         np.testing.assert_array_equal(steering[:, robot], expected)
         np.testing.assert_array_equal(observation.pair_view(robot).delta[:, PURSUER], observation.delta[:, robot])
+
+
+@pytest.mark.parametrize("size", [(1, 1), (3, 1), (2, 2)])
+@pytest.mark.parametrize("end", ["all", "first"])
+def test_the_compiled_team_path_is_the_plain_loop_bit_for_bit(size, end):
+    from pe_mujoco.control.fuzzy import parameter_bounds
+    from pe_mujoco.control.policies import FuzzyPolicy
+    game = GameConfig(pursuers=size[0], evaders=size[1], end=end)
+    rng = np.random.default_rng(5)
+    batch = 64
+    pursuers = (ClassicalPolicy(PURSUER, game), FuzzyPolicy(PURSUER, rng.uniform(*parameter_bounds(0.5), (batch, 21)), game))
+    evaders = (ClassicalPolicy(EVADER, game), FuzzyPolicy(EVADER, rng.uniform(*parameter_bounds(1.0), (batch, 21)), game))
+    captures = 0
+    for pursuer, evader in [(p, e) for p in pursuers for e in evaders]:
+        players = TeamPlayers(game, pursuer, evader)
+        starts = TeamGame(game, batch).random_starts(np.random.default_rng(9))
+        plain_game, fused_game = TeamGame(game, batch), TeamGame(game, batch)
+        plain = play_team_games(plain_game, players, starts, 300, fused=False)
+        fused = play_team_games(fused_game, players, starts, 300)
+        np.testing.assert_array_equal(plain.capture_time, fused.capture_time)
+        np.testing.assert_array_equal(plain.captured_by, fused.captured_by)
+        np.testing.assert_array_equal(plain.plays, fused.plays)
+        np.testing.assert_array_equal(plain.reward_sum, fused.reward_sum)
+        np.testing.assert_array_equal(plain_game.simulator.poses, fused_game.simulator.poses)
+        captures += np.isfinite(plain.capture_time).sum()
+    assert captures > 0

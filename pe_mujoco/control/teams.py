@@ -65,6 +65,7 @@ class TeamOutcome:
     failed: np.ndarray              # (B,) the game failed (a diverged world): neither capture nor escape
     plays: np.ndarray               # (B,) periods played
     trajectories: np.ndarray | None = None    # (plays + 1, B, R, 3) every robot's poses, when recorded
+    reward_sum: np.ndarray | None = None      # (B, R) each robot's summed rewards
 
     def outcomes(self) -> list[str]:
         """Each game's outcome: "captured" (the team's time is a number), "escaped" or "failed"."""
@@ -72,16 +73,66 @@ class TeamOutcome:
                 for f, t in zip(self.failed, self.team_time)]
 
 
-def play_team_games(game: TeamGame, players, starts=None, max_plays: int = 6000, *, record: bool = False) -> TeamOutcome:
+def play_team_games(game: TeamGame, players, starts=None, max_plays: int = 6000, *, record: bool = False,
+                    fused: bool | None = None) -> TeamOutcome:
     """Play B team games to the end from `starts` ((R, 3) or (B, R, 3); None: the
     configuration's evaluation start). With `record`, every robot's poses after each period
-    (a finished game's stay as they ended)."""
+    (a finished game's stay as they ended). `fused` (default: wherever it applies) plays
+    kinematic games of one classical or fuzzy controller per role as one compiled call
+    (:func:`~pe_mujoco.control.team_fused.team_rollout`), bit for bit the plain loop."""
     obs = game.reset(starts, max_plays)
+    kinds = _fused_kinds(game, players) if fused is not False and not record else None
+    if kinds is not None:
+        return _fused_team_games(game, players, kinds, max_plays)
     track = [obs.poses] if record else None
+    reward_sum = np.zeros((game.batch_size, game.robots))
     while not game.done.all():
         result = game.step(players(obs))
         obs = result.observation
+        reward_sum += result.reward
         if record:
             track.append(obs.poses)
     return TeamOutcome(game.capture_time.copy(), game.captured_by.copy(), game.team_time, game.captured_count,
-                       game.failed.copy(), game.game_plays.copy(), np.array(track) if record else None)
+                       game.failed.copy(), game.game_plays.copy(), np.array(track) if record else None, reward_sum)
+
+
+def _fused_kinds(game: TeamGame, players) -> tuple[int, int] | None:
+    """(pursuers' kind, evaders' kind) of the compiled path, or None where it does not apply."""
+    from .policies import FuzzyPolicy
+    from .team_fused import CLASSICAL, FUZZY
+    if game.mode != "kinematic" or not isinstance(players, TeamPlayers):
+        return None
+    kinds = []
+    for members in (players.policies[:game.pursuers], players.policies[game.pursuers:]):
+        first = members[0]
+        if any(member is not first for member in members):
+            return None                                   # one controller per robot: the plain loop
+        if type(first) is ClassicalPolicy:
+            kinds.append(CLASSICAL)
+        elif type(first) is FuzzyPolicy:
+            kinds.append(FUZZY)
+        else:
+            return None
+    return kinds[0], kinds[1]
+
+
+def _fused_team_games(game: TeamGame, players: TeamPlayers, kinds, max_plays: int) -> TeamOutcome:
+    from .team_fused import FUZZY, team_rollout
+    b, n = game.batch_size, game.pursuers
+    params = []
+    for kind, policy in zip(kinds, (players.policies[0], players.policies[n])):
+        values = policy.params if kind == FUZZY else np.zeros(21)
+        params.append(np.ascontiguousarray(np.broadcast_to(values, (b, 21)), dtype=np.float64))
+    simulator = game.simulator
+    reward_sum = np.zeros((b, game.robots))
+    scratch = np.zeros((b, game.robots))
+    team_rollout(simulator.poses, np.int64(n), np.array(kinds, dtype=np.int64), params[0], params[1],
+                 np.asarray(players.limits, dtype=float), simulator.speeds, simulator.wheelbases, game.rules, max_plays,
+                 game.alive, game.pair_delta, game.pair_rate, game.pair_distance, game.target, game.previous_reward,
+                 game.capture_time, game.captured_by, game.delta, game.delta_rate, game.distance, game.game_plays,
+                 game.done, game.failed, reward_sum, simulator._start, simulator._turn_rates, simulator._moving,
+                 simulator._pair_fraction, game._fraction_now, game._capturer_now, game._reward, scratch)
+    game.failure_reason[game.failed] = "the kinematic world diverged (MuJoCo warning or non-finite state)"
+    simulator.failed[:] = game.failed
+    return TeamOutcome(game.capture_time.copy(), game.captured_by.copy(), game.team_time, game.captured_count,
+                       game.failed.copy(), game.game_plays.copy(), None, reward_sum)

@@ -20,6 +20,39 @@ from .team_rules import robot_speeds, robot_wheelbases
 
 
 @njit(cache=True)
+def advance_team_game(b, poses, steering, alive, speeds, wheelbases, n, dt, radius, start, turn_rates, moving,
+                      pair_fraction):
+    """:func:`advance_team` for the active game b."""
+    robots = poses.shape[1]
+    m = robots - n
+    for r in range(robots):
+        speed = speeds[r] if (r < n or alive[b, r - n]) else 0.0
+        omega = speed * math.tan(steering[b, r]) / wheelbases[r]     # eq. (1): theta' = V tan(u) / R
+        start[b, r, 0], start[b, r, 1], start[b, r, 2] = poses[b, r, 0], poses[b, r, 1], poses[b, r, 2]
+        turn_rates[b, r], moving[b, r] = omega, speed
+        poses[b, r, 0], poses[b, r, 1], poses[b, r, 2] = arc_pose(poses[b, r, 0], poses[b, r, 1], poses[b, r, 2],
+                                                                  speed, omega, dt)
+    for i in range(n):
+        for j in range(m):
+            e = n + j
+            if not alive[b, j]:
+                pair_fraction[b, i, j] = -1.0
+                continue
+            pair_fraction[b, i, j] = pair_capture_fraction(
+                start[b, i, 0], start[b, i, 1], start[b, i, 2], moving[b, i], turn_rates[b, i],
+                poses[b, i, 0], poses[b, i, 1],
+                start[b, e, 0], start[b, e, 1], start[b, e, 2], moving[b, e], turn_rates[b, e],
+                poses[b, e, 0], poses[b, e, 1], dt, radius)
+
+
+@njit(cache=True)
+def stop_evader(b, e, fraction, dt, poses, start, turn_rates, moving):
+    """Put robot e (a captured evader) of game b where it was caught: on its arc at fraction * dt."""
+    poses[b, e, 0], poses[b, e, 1], poses[b, e, 2] = arc_pose(start[b, e, 0], start[b, e, 1], start[b, e, 2],
+                                                              moving[b, e], turn_rates[b, e], fraction * dt)
+
+
+@njit(cache=True)
 def advance_team(poses, steering, active, alive, speeds, wheelbases, n, dt, radius, start, turn_rates, moving,
                  pair_fraction):
     """Advance every active game of poses (B, R, 3) by one period at steering (B, R), in place.
@@ -27,32 +60,15 @@ def advance_team(poses, steering, active, alive, speeds, wheelbases, n, dt, radi
     (the poses before), turn_rates and moving (B, R) (each robot's omega and V over the period) and
     pair_fraction (B, n, m): when within the period pursuer i first came within `radius` of
     evader j, -1.0 if it did not (or the evader was already captured)."""
-    robots = poses.shape[1]
-    m = robots - n
-    for b in range(poses.shape[0]):
-        if not active[b]:
+    for game in range(poses.shape[0]):
+        b = np.int64(game)
+        if active[b]:
+            advance_team_game(b, poses, steering, alive, speeds, wheelbases, n, dt, radius, start, turn_rates, moving,
+                              pair_fraction)
+        else:
             for i in range(n):
-                for j in range(m):
+                for j in range(poses.shape[1] - n):
                     pair_fraction[b, i, j] = -1.0
-            continue
-        for r in range(robots):
-            speed = speeds[r] if (r < n or alive[b, r - n]) else 0.0
-            omega = speed * math.tan(steering[b, r]) / wheelbases[r]     # eq. (1): theta' = V tan(u) / R
-            start[b, r, 0], start[b, r, 1], start[b, r, 2] = poses[b, r, 0], poses[b, r, 1], poses[b, r, 2]
-            turn_rates[b, r], moving[b, r] = omega, speed
-            poses[b, r, 0], poses[b, r, 1], poses[b, r, 2] = arc_pose(poses[b, r, 0], poses[b, r, 1], poses[b, r, 2],
-                                                                      speed, omega, dt)
-        for i in range(n):
-            for j in range(m):
-                e = n + j
-                if not alive[b, j]:
-                    pair_fraction[b, i, j] = -1.0
-                    continue
-                pair_fraction[b, i, j] = pair_capture_fraction(
-                    start[b, i, 0], start[b, i, 1], start[b, i, 2], moving[b, i], turn_rates[b, i],
-                    poses[b, i, 0], poses[b, i, 1],
-                    start[b, e, 0], start[b, e, 1], start[b, e, 2], moving[b, e], turn_rates[b, e],
-                    poses[b, e, 0], poses[b, e, 1], dt, radius)
 
 
 @njit(cache=True)
@@ -106,8 +122,8 @@ class TeamKinematicSimulator:
         on its exact arc at that instant. It stands still from then on."""
         dt, n = self.config.control_period, self.pursuers
         for b, j in zip(*np.nonzero(fraction >= 0.0)):
-            e = n + j
-            self.poses[b, e] = arc_pose(*self._start[b, e], self._moving[b, e], self._turn_rates[b, e], fraction[b, j] * dt)
+            stop_evader(np.int64(b), np.int64(n + j), fraction[b, j], dt, self.poses, self._start, self._turn_rates,
+                        self._moving)
 
     def close(self) -> None:
         pass

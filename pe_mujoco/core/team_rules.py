@@ -182,7 +182,7 @@ def start_team(poses, rows, n, m, rules, alive, pair_delta, pair_rate, pair_dist
     game.end: they are simultaneous), the assignment and each robot's observation."""
     radius = rules[CAPTURE_RADIUS]
     for row in range(rows.shape[0]):
-        b = rows[row]
+        b = np.int64(rows[row])
         for j in range(m):
             alive[b, j] = True
             capture_time[b, j] = math.nan
@@ -205,34 +205,83 @@ def start_team(poses, rows, n, m, rules, alive, pair_delta, pair_rate, pair_dist
 
 
 @njit(cache=True)
+def first_captures_game(b, pair_fraction, alive, end_first, fraction_now, capturer_now):
+    """:func:`first_captures` for the active game b; returns True when it captured an evader."""
+    n, m = pair_fraction.shape[1], pair_fraction.shape[2]
+    earliest = math.inf
+    for j in range(m):
+        fraction_now[b, j] = -1.0
+        capturer_now[b, j] = -1
+        if not alive[b, j]:
+            continue
+        for i in range(n):
+            f = pair_fraction[b, i, j]
+            if f >= 0.0 and (capturer_now[b, j] < 0 or f < fraction_now[b, j]):
+                fraction_now[b, j], capturer_now[b, j] = f, i
+        if capturer_now[b, j] >= 0 and fraction_now[b, j] < earliest:
+            earliest = fraction_now[b, j]
+    if end_first and earliest < math.inf:
+        for j in range(m):
+            if capturer_now[b, j] >= 0 and fraction_now[b, j] > earliest:
+                fraction_now[b, j], capturer_now[b, j] = -1.0, -1
+    return earliest < math.inf
+
+
+@njit(cache=True)
 def first_captures(pair_fraction, active, alive, end_first, fraction_now, capturer_now):
     """Which evaders the period captured, from each pair's capture fraction (B, n, m) (-1: none):
     fraction_now (B, m) the earliest over the pursuers (-1: not captured), capturer_now (B, m)
     that pursuer (the lower index on a tie; -1). With end_first only the game's earliest capture(s)
     count. Returns True when any evader was captured."""
-    n, m = pair_fraction.shape[1], pair_fraction.shape[2]
     any_capture = False
-    for b in range(pair_fraction.shape[0]):
-        earliest = math.inf
-        for j in range(m):
-            fraction_now[b, j] = -1.0
-            capturer_now[b, j] = -1
-            if not (active[b] and alive[b, j]):
-                continue
-            for i in range(n):
-                f = pair_fraction[b, i, j]
-                if f >= 0.0 and (capturer_now[b, j] < 0 or f < fraction_now[b, j]):
-                    fraction_now[b, j], capturer_now[b, j] = f, i
-            if capturer_now[b, j] >= 0 and fraction_now[b, j] < earliest:
-                earliest = fraction_now[b, j]
-        if end_first and earliest < math.inf:
-            for j in range(m):
-                if capturer_now[b, j] >= 0 and fraction_now[b, j] > earliest:
-                    fraction_now[b, j], capturer_now[b, j] = -1.0, -1
-        for j in range(m):
-            if capturer_now[b, j] >= 0:
+    for game in range(pair_fraction.shape[0]):
+        b = np.int64(game)
+        if active[b]:
+            if first_captures_game(b, pair_fraction, alive, end_first, fraction_now, capturer_now):
                 any_capture = True
+        else:
+            for j in range(pair_fraction.shape[2]):
+                fraction_now[b, j], capturer_now[b, j] = -1.0, -1
     return any_capture
+
+
+@njit(cache=True)
+def period_team_game(b, poses, plays, n, m, rules, speeds, fraction_now, capturer_now, alive, pair_delta, pair_rate,
+                     pair_distance, target, previous_reward, capture_time, captured_by, reward, delta, delta_rate,
+                     distance):
+    """:func:`period_team` for the active game b."""
+    control_period, radius = rules[CONTROL_PERIOD], rules[CAPTURE_RADIUS]
+    difference = rules[REWARD_KIND] == DIFFERENCE_REWARD
+    for r in range(n, n + m):
+        reward[b, r] = 0.0                          # a captured evader's (the live ones' are set below)
+    for j in range(m):
+        if not alive[b, j]:
+            continue
+        e = n + j
+        for i in range(n):
+            dp, de, d = line_of_sight_errors(poses[b, i, 0], poses[b, i, 1], poses[b, i, 2],
+                                             poses[b, e, 0], poses[b, e, 1], poses[b, e, 2])
+            if capturer_now[b, j] == i:
+                d = radius                          # D at the capture instant
+            # eq. (8) on the pair, Delta D_max = (V_i + V_j) T (eq. 7); clipped as in 1v1
+            eq8 = min(max((pair_distance[b, i, j] - d) / ((speeds[i] + speeds[e]) * control_period), -1.0), 1.0)
+            pair_rate[b, i, j, 0] = wrap_angle(dp - pair_delta[b, i, j, 0]) / control_period
+            pair_rate[b, i, j, 1] = wrap_angle(de - pair_delta[b, i, j, 1]) / control_period
+            pair_delta[b, i, j, 0], pair_delta[b, i, j, 1], pair_distance[b, i, j] = dp, de, d
+            if target[b, i] == j:
+                reward[b, i] = eq8 - previous_reward[b, i] if difference else eq8
+                previous_reward[b, i] = eq8
+            if target[b, e] == i:
+                reward[b, e] = -(eq8 - previous_reward[b, e]) if difference else -eq8
+                previous_reward[b, e] = eq8
+    for j in range(m):
+        if capturer_now[b, j] >= 0:
+            alive[b, j] = False
+            capture_time[b, j] = (plays[b] + fraction_now[b, j]) * control_period
+            captured_by[b, j] = capturer_now[b, j]
+    plays[b] += 1
+    assign(b, n, m, alive, pair_distance, int(rules[ASSIGNMENT]), target)
+    gather(b, n, m, alive, target, pair_delta, pair_rate, pair_distance, delta, delta_rate, distance)
 
 
 @njit(cache=True)
@@ -243,40 +292,12 @@ def period_team(poses, active, plays, n, m, rules, speeds, fraction_now, capture
     reward (B, R) by its assignment of the period's start, the captures (alive, capture_time,
     captured_by), then the next period's assignment and observation. plays (B,): the periods each
     game played before this one; an active game's count is incremented."""
-    control_period, radius = rules[CONTROL_PERIOD], rules[CAPTURE_RADIUS]
-    difference = rules[REWARD_KIND] == DIFFERENCE_REWARD
-    for b in range(poses.shape[0]):
+    for game in range(poses.shape[0]):
+        b = np.int64(game)
         if not active[b]:
             for r in range(n + m):
                 reward[b, r] = 0.0
             continue
-        for r in range(n, n + m):
-            reward[b, r] = 0.0                          # a captured evader's (the live ones' are set below)
-        for j in range(m):
-            if not alive[b, j]:
-                continue
-            e = n + j
-            for i in range(n):
-                dp, de, d = line_of_sight_errors(poses[b, i, 0], poses[b, i, 1], poses[b, i, 2],
-                                                 poses[b, e, 0], poses[b, e, 1], poses[b, e, 2])
-                if capturer_now[b, j] == i:
-                    d = radius                          # D at the capture instant
-                # eq. (8) on the pair, Delta D_max = (V_i + V_j) T (eq. 7); clipped as in 1v1
-                eq8 = min(max((pair_distance[b, i, j] - d) / ((speeds[i] + speeds[e]) * control_period), -1.0), 1.0)
-                pair_rate[b, i, j, 0] = wrap_angle(dp - pair_delta[b, i, j, 0]) / control_period
-                pair_rate[b, i, j, 1] = wrap_angle(de - pair_delta[b, i, j, 1]) / control_period
-                pair_delta[b, i, j, 0], pair_delta[b, i, j, 1], pair_distance[b, i, j] = dp, de, d
-                if target[b, i] == j:
-                    reward[b, i] = eq8 - previous_reward[b, i] if difference else eq8
-                    previous_reward[b, i] = eq8
-                if target[b, e] == i:
-                    reward[b, e] = -(eq8 - previous_reward[b, e]) if difference else -eq8
-                    previous_reward[b, e] = eq8
-        for j in range(m):
-            if capturer_now[b, j] >= 0:
-                alive[b, j] = False
-                capture_time[b, j] = (plays[b] + fraction_now[b, j]) * control_period
-                captured_by[b, j] = capturer_now[b, j]
-        plays[b] += 1
-        assign(b, n, m, alive, pair_distance, int(rules[ASSIGNMENT]), target)
-        gather(b, n, m, alive, target, pair_delta, pair_rate, pair_distance, delta, delta_rate, distance)
+        period_team_game(b, poses, plays, n, m, rules, speeds, fraction_now, capturer_now, alive, pair_delta, pair_rate,
+                         pair_distance, target, previous_reward, capture_time, captured_by, reward, delta, delta_rate,
+                         distance)
