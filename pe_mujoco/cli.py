@@ -394,6 +394,9 @@ def _bench_arguments(parser) -> None:
     parser.add_argument("--first-run", action="store_true",
                         help="only time `pe-mujoco reproduce --out DIR` (at --scale) twice, the first time with an empty "
                              "numba cache (kernels compiled), and print the ratio (target <= 2x)")
+    parser.add_argument("--teams", action="store_true",
+                        help="only team games: game-plays/s (and per robot) for 1v1 against 3v1 in both modes, and the "
+                             "physics batch's closed loop against open-loop mujoco.batch (under a minute)")
     parser.add_argument("--vector", action="store_true",
                         help="only the vector environments: env-steps/s of pe_mujoco.vector against B in both modes, "
                              "beside gymnasium.make_vec of the single env and open-loop mujoco.batch (a few minutes)")
@@ -401,12 +404,17 @@ def _bench_arguments(parser) -> None:
 
 @subcommand("bench", "time each learning stage against the paper's, and the fast paths as ratios",
             "pe-mujoco bench --scale paper", "pe-mujoco bench --first-run --scale quick", "pe-mujoco bench --vector",
+            "pe-mujoco bench --teams",
             arguments=_bench_arguments)
 def cmd_bench(args) -> int:
     if "out" in _given(args) and not args.first_run:
         raise ConfigError("bench writes no files (it prints its table): drop --out")
     if args.first_run:
         return _bench_first_run(args)
+    if args.teams:
+        from .study.bench.teams import format_team_rates, team_rates
+        print(format_team_rates(team_rates(_config(args, args.scale).physics)))
+        return 0
     if args.vector:
         from .study.bench.vector import format_vector_rates, vector_rates
         print(format_vector_rates(vector_rates(physics=_config(args, args.scale).physics, log=_log(args))))

@@ -17,7 +17,9 @@ import numpy as np
 
 from ..core.config import EVADER, PURSUER, GameConfig
 from ..core.team_game import TeamGame, TeamObservation
-from .policies import ClassicalPolicy
+from .fuzzy import flc_output
+from .policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy
+from .tabular import state_indices
 
 
 class TeamPlayers:
@@ -44,9 +46,16 @@ class TeamPlayers:
     def __call__(self, obs: TeamObservation) -> np.ndarray:
         steering = np.empty(obs.delta.shape)
         for robot, policy in enumerate(self.policies):
-            if type(policy) is ClassicalPolicy:          # u = sat(delta) toward the assigned opponent, at its own limit
+            kind = type(policy)
+            if kind is ClassicalPolicy:                  # u = sat(delta) toward the assigned opponent, at its own limit
                 limit = self.limits[robot]
                 steering[:, robot] = np.clip(obs.delta[:, robot], -limit, limit)
+            elif kind is FuzzyPolicy:                    # it reads its own (delta, delta_rate): no pair view to build
+                inputs = np.stack([obs.delta[:, robot], obs.delta_rate[:, robot]], axis=-1)
+                steering[:, robot] = flc_output(policy.params, inputs, policy.steer_limit)
+            elif kind is LookupTablePolicy:
+                steering[:, robot] = policy.greedy_steering[state_indices(obs.delta[:, robot], obs.delta_rate[:, robot],
+                                                                          policy.qlambda)]
             else:
                 steering[:, robot] = policy(obs.pair_view(robot))
         return steering
@@ -98,7 +107,6 @@ def play_team_games(game: TeamGame, players, starts=None, max_plays: int = 6000,
 
 def _fused_kinds(game: TeamGame, players) -> tuple[int, int] | None:
     """(pursuers' kind, evaders' kind) of the compiled path, or None where it does not apply."""
-    from .policies import FuzzyPolicy
     from .team_fused import CLASSICAL, FUZZY
     if game.mode != "kinematic" or not isinstance(players, TeamPlayers):
         return None

@@ -24,10 +24,70 @@ import warnings
 
 import numpy as np
 
+import math
+
+from numba import njit
+
 from .config import ConfigError, GameConfig, PhysicsConfig
-from .geometry import first_hit_along
+from .geometry import first_hit_along, segment_first_hit
+from .physics import LIBM_IS_NUMPY, _wheel_targets
 from .scene import CHASSIS_HEIGHT, CarIndex, compile_team_model, mujoco, physics_as_run, robot_names
 from .team_rules import robot_speeds
+
+
+@njit(cache=True)
+def _team_targets(steering, alive, rows, n, geometry, speeds, steer_columns, drive_columns, ctrl):
+    """ctrl[rows] (B, nu) from steering (B, R) and alive (B, m): each car's Ackermann wheel targets
+    (:func:`~pe_mujoco.core.physics._wheel_targets`, numpy's own where LIBM_IS_NUMPY) and drive speed;
+    a captured evader's wheels straight and drive at 0."""
+    for k in range(rows.shape[0]):
+        b = rows[k]
+        for r in range(steering.shape[1]):
+            moving = r < n or alive[b, r - n]
+            u = steering[b, r] if moving else 0.0
+            left, right = _wheel_targets(u, geometry[r, 0], geometry[r, 1])
+            ctrl[b, steer_columns[r, 0]] = left
+            ctrl[b, steer_columns[r, 1]] = right
+            ctrl[b, drive_columns[r]] = speeds[r] if moving else 0.0
+
+
+@njit(cache=True)
+def _team_track(qpos, roots, start, alive, rows, n, radius, full, finite, hit):
+    """From the worlds' qpos record (k, substeps, nq): full (k, substeps + 1, R, 3) the reference
+    points' poses (row 0: start (k, R, 3)), finite (k,), and hit (k, n, m) each pair's capture
+    fraction over the period (-1: none; a dead evader or a non-finite world is not tested), segment
+    by segment as :func:`~pe_mujoco.core.geometry.first_hit_along`."""
+    substeps, robots = qpos.shape[1], roots.shape[0]
+    m = robots - n
+    for i in range(qpos.shape[0]):
+        ok = True
+        for r in range(robots):
+            full[i, 0, r, 0], full[i, 0, r, 1], full[i, 0, r, 2] = start[i, r, 0], start[i, r, 1], start[i, r, 2]
+        for k in range(substeps):
+            for r in range(robots):
+                c = roots[r]
+                w, x, y, z = qpos[i, k, c + 3], qpos[i, k, c + 4], qpos[i, k, c + 5], qpos[i, k, c + 6]
+                px = qpos[i, k, c] + CHASSIS_HEIGHT * 2 * (x * z + w * y)
+                py = qpos[i, k, c + 1] + CHASSIS_HEIGHT * 2 * (y * z - w * x)
+                heading = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+                full[i, k + 1, r, 0], full[i, k + 1, r, 1], full[i, k + 1, r, 2] = px, py, heading
+                if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(heading)):
+                    ok = False
+        finite[i] = ok
+        b = rows[i]
+        for p in range(n):
+            for j in range(m):
+                hit[i, p, j] = -1.0
+                if not (ok and alive[b, j]):
+                    continue
+                e = n + j
+                for k in range(substeps):
+                    s = segment_first_hit(full[i, k, e, 0] - full[i, k, p, 0], full[i, k, e, 1] - full[i, k, p, 1],
+                                          full[i, k + 1, e, 0] - full[i, k + 1, p, 0],
+                                          full[i, k + 1, e, 1] - full[i, k + 1, p, 1], radius)
+                    if s >= 0.0:
+                        hit[i, p, j] = (k + s) / substeps
+                        break
 
 
 class TeamPhysicsSimulator:
@@ -50,15 +110,15 @@ class TeamPhysicsSimulator:
         self.poses = np.zeros((batch_size, config.robots, 3))
         self.failed = np.zeros(batch_size, dtype=bool)
         self._index_model()
-        self.data, self.worlds = None, None
+        self.data, self.worlds, self.threads = None, None, 1
         if data is not None or batch_size == 1:
             if batch_size != 1:
                 raise ValueError("a simulator given one MjData plays one game (batch_size = 1)")
             self.data = data if data is not None else mujoco.MjData(self.model)
         else:
             from mujoco import batch as mujoco_batch
-            threads = physics.threads or min(os.cpu_count() or 1, batch_size)
-            self.worlds = mujoco_batch.Batch(self.model, nsim=batch_size, nthread=threads)
+            self.threads = physics.threads or min(os.cpu_count() or 1, batch_size)
+            self.worlds = mujoco_batch.Batch(self.model, nsim=batch_size, nthread=self.threads)
         self._track = None
 
     def _index_model(self) -> None:
@@ -68,6 +128,10 @@ class TeamPhysicsSimulator:
         except ConfigError as error:
             raise ConfigError(f"the model is not this team game's scene ({n} pursuers, {m} evaders): {error}") from None
         self._root_columns = np.array([[car.qpos_root + k for k in range(7)] for car in self.cars])
+        self._roots = np.array([car.qpos_root for car in self.cars], dtype=np.int64)
+        self._geometry = np.array([[car.wheelbase, car.track] for car in self.cars])
+        self._steer_columns = np.array([car.actuator_steer for car in self.cars], dtype=np.int64)
+        self._drive_columns = np.array([car.actuator_drive for car in self.cars], dtype=np.int64)
         sensors = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
         touch = [[sensors.get(f"touch_{self.names[i]}_{self.names[n + j]}", -1) for j in range(m)] for i in range(n)]
         self.touch = np.array(touch) if (np.array(touch) >= 0).all() else None
@@ -159,7 +223,13 @@ class TeamPhysicsSimulator:
             return qpos, sensordata, np.array([data.warning.number.tolist() != before])
         from mujoco.batch import SimulationError
         ctrl = self.worlds.bind("ctrl")
-        self._write_controls(ctrl, steering[rows], alive[rows], rows)
+        if LIBM_IS_NUMPY:                       # the servo targets in scalar arithmetic, bit for bit numpy's
+            targets = np.array(ctrl)            # (B, nu) C-contiguous
+            _team_targets(np.ascontiguousarray(steering, dtype=np.float64), np.ascontiguousarray(alive), rows,
+                          self.pursuers, self._geometry, self.speeds, self._steer_columns, self._drive_columns, targets)
+            ctrl[:] = targets
+        else:
+            self._write_controls(ctrl, steering[rows], alive[rows], rows)
         records = {"qpos": np.empty((rows.size, substeps, model.nq))}
         if sensing:
             records["sensordata"] = np.empty((rows.size, substeps, model.nsensordata))
@@ -183,28 +253,38 @@ class TeamPhysicsSimulator:
             return self.poses, fraction
         start = self.poses[rows].copy()
         qpos, sensordata, diverged = self._rollout(rows, steering, alive)
-        track = self._poses_from_qpos(qpos)                                   # (k, substeps, R, 3)
-        diverged = diverged | ~np.isfinite(track).all(axis=(1, 2, 3))
+        live = alive[rows]
+        if LIBM_IS_NUMPY:                       # poses and pair tests in one compiled pass (the heading by numpy's atan2)
+            full = np.empty((rows.size, self.substeps + 1, len(self.cars), 3))
+            finite, hit = np.empty(rows.size, dtype=np.bool_), np.empty((rows.size, n, m))
+            _team_track(qpos, self._roots, start, np.ascontiguousarray(alive), rows.astype(np.int64), n,
+                        self.config.capture_radius, full, finite, hit)
+            diverged = diverged | ~finite
+            hit[diverged] = -1.0
+        else:
+            track = self._poses_from_qpos(qpos)                               # (k, substeps, R, 3)
+            diverged = diverged | ~np.isfinite(track).all(axis=(1, 2, 3))
+            full = np.concatenate([start[:, None], track], axis=1)            # (k, substeps + 1, R, 3)
+            relative = full[:, :, None, n:, :2] - full[:, :, :n, None, :2]      # (k, substeps + 1, n, m, 2)
+            relative = np.nan_to_num(np.moveaxis(relative, 1, 3).reshape(-1, self.substeps + 1, 2), nan=1e9)
+            active_pairs = np.broadcast_to((~diverged[:, None] & live)[:, None, :], (rows.size, n, m)).reshape(-1)
+            hit = np.empty(relative.shape[0])
+            first_hit_along(np.ascontiguousarray(relative), self.config.capture_radius,
+                            np.ascontiguousarray(active_pairs), hit)
+            hit = hit.reshape(rows.size, n, m)
         if diverged.any():
             warnings.warn(f"physics diverged in {int(diverged.sum())} game(s); they end as failures", RuntimeWarning,
                           stacklevel=3)
             self.failed[rows[diverged]] = True
-        full = np.concatenate([start[:, None], track], axis=1)                # (k, substeps + 1, R, 3)
-        live = alive[rows]
+        finite = ~diverged
         ends = full[:, -1].copy()
         ends[:, n:][~live] = start[:, n:][~live]          # a captured evader's game pose stays where it was caught
-        finite = ~diverged
         self.poses[rows[finite]] = ends[finite]
-        relative = full[:, :, None, n:, :2] - full[:, :, :n, None, :2]          # (k, substeps + 1, n, m, 2)
-        relative = np.nan_to_num(np.moveaxis(relative, 1, 3).reshape(-1, self.substeps + 1, 2), nan=1e9)
-        pair_active = np.broadcast_to((finite[:, None] & live)[:, None, :], (rows.size, n, m)).reshape(-1)
-        hit = np.empty(relative.shape[0])
-        first_hit_along(np.ascontiguousarray(relative), self.config.capture_radius, np.ascontiguousarray(pair_active), hit)
-        hit = hit.reshape(rows.size, n, m)
+        pair_active = finite[:, None, None] & live[:, None, :]
         if self.touch is not None:                                              # a pursuer-evader touch captures too
             touching = sensordata[:, :, self.touch] > 0                        # (k, substeps, n, m)
             first_touch = np.where(touching.any(axis=1), touching.argmax(axis=1) / self.substeps, np.inf)
-            touched = pair_active.reshape(rows.size, n, m) & np.isfinite(first_touch)
+            touched = pair_active & np.isfinite(first_touch)
             hit = np.where(touched, np.where(hit >= 0, np.minimum(hit, first_touch), first_touch), hit)
         fraction[rows] = hit
         self._track = (rows, full)

@@ -19,6 +19,7 @@ from ..pipeline import techniques as tech
 from ..reports.reproduce import PAPER
 from . import estimate
 from .envs import env_rates, format_env_rates
+from .teams import format_team_rates, team_rates
 from .vector import format_vector_rates, vector_rates
 
 
@@ -200,7 +201,9 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
         print_fn(f"rendering: not measured ({error})")
     vector = vector_rates(physics=config.physics)
     print_fn(format_vector_rates(vector))
-    figures = {"compile_s": compile_s, "render": render, "vector": vector, "phase1_s": t_phase1, "stage1_s": t_stage1,
+    teams = team_rates(config.physics)
+    print_fn(format_team_rates(teams))
+    figures = {"compile_s": compile_s, "render": render, "vector": vector, "teams": teams, "phase1_s": t_phase1, "stage1_s": t_stage1,
                "stage1_validation_s": t_choice, "stage2_s": t_stage2, "reward_ga_s": t_reward,
                "qlambda_plays_per_s": q_rates, "ga_game_plays_per_s": ga_rates, "physics": physics, "envs": envs}
     if config.mode == "physics":
