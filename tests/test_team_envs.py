@@ -66,7 +66,7 @@ def test_a_captured_evader_leaves_the_agents_and_the_others_play_on():
     left = None
     while env.agents:
         observations, rewards, terminations, truncations, infos = env.step(_greedy(observations, env))
-        for agent, observation in observations.items():
+        for observation in observations.values():
             assert observation.shape == space.shape               # the same size all game long
         if terminations.get("evader_0") and left is None:
             left = list(env.agents)

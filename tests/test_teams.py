@@ -383,9 +383,9 @@ def test_each_member_has_its_own_speed_and_wheelbase_in_both_modes():
 
 
 def test_a_saved_1v1_controller_loads_for_any_team_size_and_steers_every_member(tmp_path):
+    from pe_mujoco.control.fuzzy import parameter_bounds
     from pe_mujoco.control.policies import FuzzyPolicy
     from pe_mujoco.control.policy_files import load_policy, save_controller
-    from pe_mujoco.control.fuzzy import parameter_bounds
     one = GameConfig()
     params = np.random.default_rng(0).uniform(*parameter_bounds(0.5), 21)
     path = save_controller(tmp_path / "p.json", PURSUER, params, one, "qlbgfc")

@@ -95,12 +95,12 @@ def play_team_games(game: TeamGame, players, starts=None, max_plays: int = 6000,
         return _fused_team_games(game, players, kinds, max_plays)
     track = [obs.poses] if record else None
     reward_sum = np.zeros((game.batch_size, game.robots))
+    live = game.live_observation()                       # read by the players before each step, never kept
     while not game.done.all():
-        result = game.step(players(obs))
-        obs = result.observation
-        reward_sum += result.reward
+        game.play_step(players(live))
+        reward_sum += game.last_reward
         if record:
-            track.append(obs.poses)
+            track.append(game.simulator.poses.copy())
     return TeamOutcome(game.capture_time.copy(), game.captured_by.copy(), game.team_time, game.captured_count,
                        game.failed.copy(), game.game_plays.copy(), np.array(track) if record else None, reward_sum)
 

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import MODES, ConfigError, GameConfig, PhysicsConfig
-from .game import check_steering
 from .team_rules import ASSIGNMENTS, BALANCED, MAX_BALANCED_SPLITS, first_captures, period_team, robot_steer_limits, start_team, team_rules
 
 
@@ -109,6 +108,7 @@ class TeamGame:
         self.failed = np.zeros(b, dtype=bool)
         self.failure_reason = np.full(b, "", dtype=object)
         self._steering = np.zeros((b, r))
+        self._ignored = np.zeros((b, r), dtype=bool)
         self._reward = np.zeros((b, r))
         self._fraction_now = np.full((b, m), -1.0)
         self._capturer_now = np.full((b, m), -1, dtype=np.int64)
@@ -192,6 +192,14 @@ class TeamGame:
         games stay frozen; a captured evader's steering is ignored."""
         if self.max_plays == 0:
             raise RuntimeError("call reset() before step()")
+        self._check_steering(steering)
+        captured_now, failed_now = self.advance_checked(self._steering)
+        return TeamStepResult(self.observation(), self._reward.copy(), captured_now, self.done.copy(), failed_now)
+
+    def _check_steering(self, steering) -> None:
+        """self._steering (B, R) from a policy's or a user's steering: its shape and finite values
+        checked (a finished game's and a captured evader's are ignored, as 0), clipped to each
+        robot's limit; or a ValueError naming what is wrong."""
         b, r = self.batch_size, self.robots
         try:
             array = np.asarray(steering, dtype=float)
@@ -199,12 +207,30 @@ class TeamGame:
             raise ValueError(f"steering must be a numeric array of shape ({b}, {r}), got {type(steering).__name__}") from None
         if array.shape != (b, r):
             raise ValueError(f"steering must have shape ({b}, {r}) [pursuers..., evaders...], got {array.shape}")
-        ignore = np.concatenate([np.zeros((b, self.pursuers), dtype=bool), ~self.alive], axis=1) | self.done[:, None]
-        for k in range(r):
-            self._steering[:, k] = check_steering(f"steering[:, {k}]", array[:, k], b, ignore=ignore[:, k])
-        np.clip(self._steering, -self.steer_limits, self.steer_limits, out=self._steering)
-        captured_now, failed_now = self.advance_checked(self._steering)
-        return TeamStepResult(self.observation(), self._reward.copy(), captured_now, self.done.copy(), failed_now)
+        ignore = self._ignored
+        ignore[:, self.pursuers:] = ~self.alive
+        ignore |= self.done[:, None]
+        out = self._steering
+        np.copyto(out, array)
+        out[ignore] = 0.0
+        if not np.isfinite(out).all():
+            bad = np.flatnonzero(~np.isfinite(out).all(axis=0))
+            raise ValueError(f"steering must be finite (no NaN or inf): robot column(s) {bad.tolist()}")
+        np.clip(out, -self.steer_limits, self.steer_limits, out=out)
+        ignore[:, :self.pursuers] = False
+
+    def play_step(self, steering) -> None:
+        """:meth:`step` without building its result: the game's own arrays hold the period's
+        outcome (for loops that read them, as :func:`~pe_mujoco.control.teams.play_team_games`)."""
+        if self.max_plays == 0:
+            raise RuntimeError("call reset() before step()")
+        self._check_steering(steering)
+        self.advance_checked(self._steering)
+
+    def live_observation(self) -> TeamObservation:
+        """The observation as live views of the game's arrays (no copies: read it before the next step)."""
+        return TeamObservation(self.simulator.poses, self.delta, self.delta_rate, self.distance, self.target, self.alive,
+                               self.pursuers)
 
     def advance_checked(self, steering: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`step` without its checks: steering (B, R) finite and within the limits. Returns

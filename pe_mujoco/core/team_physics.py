@@ -19,13 +19,11 @@ place (the dm_control team task's, given by :meth:`bind`).
 """
 from __future__ import annotations
 
+import math
 import os
 import warnings
 
 import numpy as np
-
-import math
-
 from numba import njit
 
 from .config import ConfigError, GameConfig, PhysicsConfig
@@ -109,6 +107,7 @@ class TeamPhysicsSimulator:
         self.names = robot_names(config)
         self.poses = np.zeros((batch_size, config.robots, 3))
         self.failed = np.zeros(batch_size, dtype=bool)
+        self._fraction = np.full((batch_size, config.pursuers, config.evaders), -1.0)
         self._index_model()
         self.data, self.worlds, self.threads = None, None, 1
         if data is not None or batch_size == 1:
@@ -247,7 +246,8 @@ class TeamPhysicsSimulator:
         """steering (B, R) held for one period; returns poses (B, R, 3) and the pairs' capture
         fractions (B, n, m), -1 = none."""
         n, m = self.pursuers, self.evaders
-        fraction = np.full((self.batch_size, n, m), -1.0)
+        fraction = self._fraction
+        fraction.fill(-1.0)
         rows = np.flatnonzero(active)
         if rows.size == 0:
             return self.poses, fraction

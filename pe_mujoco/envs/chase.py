@@ -397,8 +397,8 @@ def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.
         raise ValueError(f"task must be 'chase', got {task!r}")
     check_keywords("suite.load", overrides, [*task_option_names(), "agent", "opponent"])
     if overrides.get("pursuers", 1) != 1 or overrides.get("evaders", 1) != 1:
-        return load_team(mode, pursuer_start=pursuer_start, evader_start=evader_start, time_limit=time_limit,
-                         control_timestep=control_timestep, random=random, physics=physics, model=model, **overrides)
+        raise ConfigError("this is the 1v1 task; a team game (pursuers, evaders) loads with pe_mujoco.suite.load "
+                          "or pe_mujoco.envs.team_chase.load_team")
     game = GameConfig(control_period=control_timestep, **overrides)
     physics = PhysicsConfig.coerce(physics)
     if model is None:
@@ -408,38 +408,6 @@ def load(task: str = "chase", mode: str = "kinematic", *, pursuer_start=(0.0, 0.
     chase = Chase(mode, game, pursuer_start=pursuer_start, evader_start=evader_start, random=random, physics=physics,
                   model=scene.model.ptr)
     return ChaseEnvironment(scene, chase, time_limit=time_limit, control_timestep=control_timestep)
-
-
-def load_team(mode: str = "kinematic", *, pursuer_start=(0.0, 0.0, 0.0), evader_start=None,
-              time_limit: float = DEFAULT_TIME_LIMIT, control_timestep: float = 0.1, random=None,
-              physics: PhysicsConfig | dict | None = None, model=None, **overrides) -> ChaseEnvironment:
-    """The team task (:mod:`pe_mujoco.envs.team_chase`) for game.pursuers against game.evaders,
-    1 and 1 included (`load` gives the 1v1 task there): pursuer_start and evader_start each one
-    pose (x, y, theta) (a formation's centre) or a list of one pose per member; evader_start
-    None: random training starts each episode."""
-    check_keywords("suite.load", overrides, [*task_option_names(), "agent", "opponent"])
-    from .team_chase import TeamChase, TeamPhysics
-    starts = {"pursuer_start": pursuer_start}
-    if evader_start is not None and "eval_evader_start" in overrides:
-        raise ValueError("give the evaders' start as evader_start or eval_evader_start, not both")
-    if evader_start is None and "eval_evader_start" in overrides:    # the config's evaluation start, every episode
-        evader_start = overrides.pop("eval_evader_start")
-    if evader_start is not None:
-        evader = np.asarray(evader_start, dtype=float)
-        if evader.shape in ((3,), (1, 3)):               # one pose: the evaders' formation centre and heading
-            evader = evader.reshape(3)
-            starts.update(eval_evader_start=tuple(evader[:2]), evader_heading=float(evader[2]))
-        else:
-            starts["eval_evader_start"] = evader_start
-    game = GameConfig(control_period=control_timestep, **starts, **overrides)
-    physics = PhysicsConfig.coerce(physics)
-    if model is None:
-        simulated = car_model.physics_as_run(physics, game) if mode == "physics" else physics
-        model = car_model.compile_team_model(simulated, game)
-    scene = TeamPhysics.from_model(mujoco.wrapper.MjModel(model))
-    task = TeamChase(mode, game, fixed_evaders=evader_start is not None, random=random, physics=physics,
-                     model=scene.model.ptr)
-    return ChaseEnvironment(scene, task, time_limit=time_limit, control_timestep=control_timestep)
 
 
 def task_option_names() -> tuple[str, ...]:

@@ -91,6 +91,11 @@ def load(task: str = "chase", mode: str = "kinematic", *, agent: str | None = No
     if agent is None:
         if opponent is not None:
             raise ValueError("opponent is only for the single-agent view: pass agent='pursuer' or agent='evader' too")
+        if options.get("pursuers", 1) != 1 or options.get("evaders", 1) != 1:       # a team game
+            if task != "chase":
+                raise ValueError(f"task must be 'chase', got {task!r}")
+            from .team_chase import load_team
+            return load_team(mode, **options)
         return load_chase(task=task, mode=mode, **options)
     return SingleAgentChase(load_chase(task=task, mode=mode, **options), agent=agent,
                             opponent="classical" if opponent is None else opponent)

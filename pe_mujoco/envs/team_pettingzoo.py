@@ -25,8 +25,8 @@ from pettingzoo import ParallelEnv
 
 from ..core.config import ConfigError
 from .adapters import ChaseAdapter, action_value, check_view_options
-from .chase import check_keywords, load_team, task_option_names
-from .team_chase import egocentric_others
+from .chase import check_keywords, task_option_names
+from .team_chase import egocentric_others, load_team
 
 ENV_KEYWORDS = ("mode", "render_mode", "max_cycles", "observation", "normalize_actions", "dtype",
                 "render_width", "render_height", "pursuers", "evaders")

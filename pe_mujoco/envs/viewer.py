@@ -182,8 +182,9 @@ def run_viewer(pursuer, evader, *, mode: str = "kinematic", evader_start=(6.0, 7
     team = game is not None and game.is_team
     if team:                  # the game's own starts (its formation and evaluation start); one policy per role
         from ..control.teams import TeamPlayers
+        from .team_chase import load_team
         players = TeamPlayers(game, pursuer, evader)
-        env = load(mode=mode, **task_options)
+        env = load_team(mode, **task_options)
     else:
         env = load(mode=mode, evader_start=evader_start, **task_options)
     try:

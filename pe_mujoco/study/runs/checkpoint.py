@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.config import GameConfig
 from ...core.errors import UserError
 from ...core.files import CorruptFileError, jsonable, read_npz, write_npz
 
@@ -26,9 +27,25 @@ class CheckpointMismatch(UserError, ValueError):
 
 
 def fingerprint(data) -> str:
-    """A short stable hash of JSON-able data (e.g. the configuration sections a stage depends on)."""
-    text = json.dumps(jsonable(data), sort_keys=True, separators=(",", ":"))
+    """A short stable hash of JSON-able data (e.g. the configuration sections a stage depends on).
+    A game's team fields at their defaults (a 1v1 game) are left out, so that a 1v1 configuration
+    hashes as it did before teams were a parameter, and earlier runs resume."""
+    text = json.dumps(without_default_team_fields(jsonable(data)), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+_TEAM_DEFAULTS = {name: jsonable(getattr(GameConfig(), name)) for name in GameConfig.TEAM_FIELDS}
+
+
+def without_default_team_fields(data):
+    """`data` without the team fields of any game in it that are at their defaults (a 1v1 game's)."""
+    if isinstance(data, dict):
+        game = "pursuers" in data and "evader_speed" in data             # a GameConfig's fields
+        return {key: without_default_team_fields(value) for key, value in data.items()
+                if not (game and key in _TEAM_DEFAULTS and value == _TEAM_DEFAULTS[key])}
+    if isinstance(data, list):
+        return [without_default_team_fields(value) for value in data]
+    return data
 
 
 class Checkpoint:

@@ -44,7 +44,7 @@ from pathlib import Path
 from ...core import files as storage
 from ...core.config import ConfigError, RunConfig
 from ...core.errors import UserError
-from .checkpoint import fingerprint
+from .checkpoint import fingerprint, without_default_team_fields
 
 LOCK_NAME = ".pe-mujoco.lock"
 PREVIOUS_PREFIX = "previous-"
@@ -320,7 +320,7 @@ def config_differences(saved: RunConfig, config: RunConfig) -> list[str]:
                 items[f"{prefix}{key}"] = value
         return items
     from ...core.files import jsonable
-    a, b = flat(jsonable(saved.to_dict())), flat(jsonable(config.to_dict()))
+    a, b = (flat(without_default_team_fields(jsonable(c.to_dict()))) for c in (saved, config))
     return sorted(k for k in set(a) | set(b) if k != "physics.threads" and a.get(k) != b.get(k))
 
 
