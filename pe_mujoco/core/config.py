@@ -234,13 +234,19 @@ class QLambdaConfig:
     # The learning rate, an ablation: "episode" = alpha = 1/i in episode i (eq. 21, the paper);
     # "play" = alpha = 1/t at the t-th play counted over all episodes so far (t >= 1).
     alpha_schedule: str = "episode"
+    # Team games: "team" = one table per role, updated by every member's transitions (each member
+    # with its own trace over it); "robot" = one table per robot. (1v1: the same.)
+    sharing: str = "team"
 
     ALPHA_SCHEDULES = ("episode", "play")   # not a field: the options of `alpha_schedule`
+    SHARINGS = ("team", "robot")
 
     def __post_init__(self) -> None:
         if self.alpha_schedule not in self.ALPHA_SCHEDULES:
             raise ConfigError(f"qlambda.alpha_schedule must be one of {list(self.ALPHA_SCHEDULES)}, "
                               f"got {self.alpha_schedule!r}")
+        if self.sharing not in self.SHARINGS:
+            raise ConfigError(f"qlambda.sharing must be one of {list(self.SHARINGS)}, got {self.sharing!r}")
         _check_count("qlambda.episodes", self.episodes)
         _check_count("qlambda.max_plays", self.max_plays)
         _check_probability("qlambda.discount", self.discount)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.config import GameConfig
+from ...core.config import GameConfig, QLambdaConfig
 from ...core.errors import UserError
 from ...core.files import CorruptFileError, jsonable, read_npz, write_npz
 
@@ -35,14 +35,18 @@ def fingerprint(data) -> str:
 
 
 _TEAM_DEFAULTS = {name: jsonable(getattr(GameConfig(), name)) for name in GameConfig.TEAM_FIELDS}
+_SHARING_DEFAULT = QLambdaConfig().sharing
 
 
 def without_default_team_fields(data):
-    """`data` without the team fields of any game in it that are at their defaults (a 1v1 game's)."""
+    """`data` without the team fields of any game in it that are at their defaults (a 1v1 game's),
+    nor a Q(lambda) section's table sharing at its default."""
     if isinstance(data, dict):
         game = "pursuers" in data and "evader_speed" in data             # a GameConfig's fields
+        qlambda = "trace_decay" in data and "sharing" in data              # a QLambdaConfig's
         return {key: without_default_team_fields(value) for key, value in data.items()
-                if not (game and key in _TEAM_DEFAULTS and value == _TEAM_DEFAULTS[key])}
+                if not (game and key in _TEAM_DEFAULTS and value == _TEAM_DEFAULTS[key])
+                and not (qlambda and key == "sharing" and value == _SHARING_DEFAULT)}
     if isinstance(data, list):
         return [without_default_team_fields(value) for value in data]
     return data
