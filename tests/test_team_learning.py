@@ -89,3 +89,48 @@ def test_with_robot_sharing_each_robot_updates_only_its_own_table():
     assert not np.array_equal(robot.q_tables[0], robot.q_tables[1])
     team = team_qlambda.train(game, SMALL, np.random.default_rng(3))
     assert team.visits[0].sum() == 2 * int(team.episode_plays.sum())
+
+
+def _straight(population: int) -> np.ndarray:
+    """Fuzzy controllers that always steer 0 (every consequent K = 0; sigmas 1)."""
+    params = np.zeros((population, 21))
+    params[:, 6:12] = 1.0
+    return params
+
+
+def test_the_team_fitness_against_hand_timed_games():
+    """Everyone drives straight along +x: a pursuer 1 m/s behind an evader at 0.5 m/s closes at
+    0.5 m/s, so it catches the evader d m ahead at (d - l) / 0.5 s. Two evaders, end = all: the
+    team's time is the later capture; end = first: the earlier; an evader nobody is behind escapes."""
+    from pe_mujoco.learn.coevolution import capture_time_fitness, population_game, population_games
+    radius = 0.1
+    for end, expected in (("all", (6.0 - radius) / 0.5), ("first", (3.0 - radius) / 0.5)):
+        game = GameConfig(pursuers=2, evaders=2, end=end, pursuer_start=[(0.0, 0.0, 0.0), (0.0, 20.0, 0.0)],
+                          eval_evader_start=[(3.0, 0.0, 0.0), (6.0, 20.0, 0.0)])
+        team = population_game(game, 3)
+        rollout = population_games(team, _straight(3), _straight(3), np.array(game.start_poses()), 300)
+        assert np.allclose(rollout.capture_time, expected, atol=1e-9)
+        pursuer_fitness, evader_fitness = capture_time_fitness(30.0)(rollout)
+        assert np.allclose(pursuer_fitness, expected, atol=1e-9) and np.allclose(evader_fitness, expected, atol=1e-9)
+    game = GameConfig(pursuers=2, evaders=2, pursuer_start=[(0.0, 0.0, 0.0), (0.0, 20.0, 0.0)],
+                      eval_evader_start=[(3.0, 0.0, 0.0), (6.0, 40.0, 0.0)])        # evader 1 ahead of nobody
+    rollout = population_games(population_game(game, 2), _straight(2), _straight(2), np.array(game.start_poses()), 300)
+    assert np.isnan(rollout.capture_time).all()
+    assert (capture_time_fitness(30.0)(rollout)[0] == 30.0).all()           # an escape scores the horizon
+
+
+@pytest.mark.parametrize("size", [(2, 1), (2, 2)])
+def test_qlbgfc_and_the_reward_ga_train_team_controllers(size):
+    from pe_mujoco.core.config import preset, with_overrides
+    from pe_mujoco.study.pipeline import driver
+    config = with_overrides(preset("quick"), {"game.pursuers": size[0], "game.evaders": size[1], "qlambda.episodes": 20,
+                                              "stage1.iterations": 5, "stage2.iterations": 5, "reward_ga.iterations": 5})
+    trained = driver.train("qlbgfc", config)
+    assert trained.phase1.q_tables[0].shape == (121, 11) and len(trained.phase1.q_tables) == 2
+    assert trained.stage2.starts.shape == (5, sum(size), 3)                      # one team start per iteration
+    pursuer, evader = trained.controllers("qlbgfc")
+    assert pursuer.shape == (21,) and evader.shape == (21,)
+    again = driver.train("qlbgfc", config)
+    np.testing.assert_array_equal(again.stage2.best[0], pursuer)                  # seeded: the same controllers
+    ga = driver.train("reward_ga", config)
+    assert np.isfinite(ga.reward_ga.best_fitness).all()

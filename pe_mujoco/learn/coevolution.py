@@ -3,6 +3,12 @@ and the reward-based GA): chromosome j of the pursuer population plays chromosom
 evader population, all P games of an iteration in one batched rollout, from one new random
 evader start per iteration.
 
+Team games (game.pursuers or game.evaders above 1) co-evolve team controllers: chromosome j is
+the pursuers' shared controller, playing the evaders' shared controller j in a team game from
+one new random team start per iteration (:meth:`~pe_mujoco.core.team_game.TeamGame.random_starts`);
+a game's capture time is the team's (the last capture under game.end = all, the first under
+first), its rewards each team's summed eq. (8) rewards (:func:`population_games`).
+
 The reported controller of each population (`CoevolutionResult.best`) is chosen by
 :func:`select_controllers` as `GAConfig.select` says: index 0 of the last ranking ("last"), or
 the best of the top `candidates` in a round robin on validation starts ("validation"), which
@@ -18,9 +24,11 @@ import numpy as np
 from ..control.fuzzy import parameter_bounds
 from ..control.policies import FuzzyPolicy
 from ..control.rollout import Rollout, play_games
+from ..control.teams import TeamPlayers, play_team_games
 from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame
 from ..core.progress import progress_bar
+from ..core.team_game import TeamGame
 from .ga import next_generation, parent_count
 
 # A fitness maps the iteration's rollout to (pursuer fitness (P,), evader fitness (P,)).
@@ -64,7 +72,37 @@ class CoevolutionResult:
         return [self.populations[PURSUER][0], self.populations[EVADER][0]]
 
 
-def coevolve(game: BatchedGame, populations: list[np.ndarray], config: GAConfig, rng: np.random.Generator,
+def population_game(game_config: GameConfig, batch_size: int, mode: str = "kinematic",
+                    physics: PhysicsConfig | None = None):
+    """The batched game of populations: a TeamGame for a team game, else the 1v1 BatchedGame."""
+    if game_config.is_team:
+        return TeamGame(game_config, batch_size, mode, physics)
+    return BatchedGame(game_config, batch_size, mode, physics)
+
+
+def random_starts(game, rng: np.random.Generator, count: int) -> np.ndarray:
+    """Training starts: evader positions (count, 2) in 1v1, team poses (count, R, 3) in a team game."""
+    if isinstance(game, TeamGame):
+        return game.random_starts(rng, count)
+    return game.random_evader_starts(rng, count)
+
+
+def population_games(game, pursuers: np.ndarray, evaders: np.ndarray, starts, plays: int) -> Rollout:
+    """Game b of fuzzy controller pursuers[b] against evaders[b] ((B, 21) each) from `starts`
+    (one start or one per game). A team game's pursuers share their row's controller, and so do
+    its evaders; its capture time is the team's (NaN: not every evader caught under end = all),
+    its reward_sum each team's summed eq. (8) rewards [pursuers, evaders]."""
+    config = game.config
+    pursuer, evader = FuzzyPolicy(PURSUER, pursuers, config), FuzzyPolicy(EVADER, evaders, config)
+    if not isinstance(game, TeamGame):
+        return play_games(game, pursuer, evader, starts, plays)
+    outcome = play_team_games(game, TeamPlayers(config, pursuer, evader), starts, plays)
+    n = config.pursuers
+    reward = np.stack([outcome.reward_sum[:, :n].sum(axis=1), outcome.reward_sum[:, n:].sum(axis=1)], axis=1)
+    return Rollout(outcome.team_time, reward, outcome.plays, None, outcome.failed, game.failure_reason.copy())
+
+
+def coevolve(game: BatchedGame | TeamGame, populations: list[np.ndarray], config: GAConfig, rng: np.random.Generator,
              fitness: Fitness, minimize: tuple[bool, bool], *, desc: str, quiet: bool = True,
              resume: CoevolutionResult | None = None, on_checkpoint=None, checkpoint_every: int = 10) -> CoevolutionResult:
     """Run the GA's iterations; `resume` continues a checkpoint (with `rng` restored to its state),
@@ -72,9 +110,11 @@ def coevolve(game: BatchedGame, populations: list[np.ndarray], config: GAConfig,
     if game.batch_size != config.population or any(p.shape[0] != config.population for p in populations):
         raise ValueError(f"game batch and both populations must have ga.population = {config.population} rows")
     bounds = [parameter_bounds(limit) for limit in game.config.steer_limits]
+    start_shape = (game.robots, 3) if isinstance(game, TeamGame) else (2,)
     if resume is None:
         populations = [p.copy() for p in populations]
-        best, mean, starts = (np.zeros((config.iterations, 2)) for _ in range(3))
+        best, mean = (np.zeros((config.iterations, 2)) for _ in range(2))
+        starts = np.zeros((config.iterations, *start_shape))       # each iteration's start
         first = 0
     else:
         populations = [p.copy() for p in resume.populations]
@@ -82,10 +122,9 @@ def coevolve(game: BatchedGame, populations: list[np.ndarray], config: GAConfig,
         first = resume.iterations_done
     for iteration in progress_bar(range(first, config.iterations), desc=desc, quiet=quiet,
                                   total=config.iterations - first):
-        starts[iteration] = game.random_evader_starts(rng, 1)[0]                       # step 2a
-        rollout = play_games(game, FuzzyPolicy(PURSUER, populations[PURSUER], game.config),
-                             FuzzyPolicy(EVADER, populations[EVADER], game.config),
-                             starts[iteration], config.plays)                           # steps 2b i-vi
+        starts[iteration] = random_starts(game, rng, 1)[0]                              # step 2a
+        rollout = population_games(game, populations[PURSUER], populations[EVADER], starts[iteration],
+                                   config.plays)                                         # steps 2b i-vi
         scores = fitness(rollout)
         for role in (PURSUER, EVADER):
             score = np.asarray(scores[role], dtype=float)
@@ -122,9 +161,10 @@ def reward_fitness(rollout: Rollout):
 VALIDATION_SEED = 51_2009
 
 
-def validation_starts(game: BatchedGame, count: int) -> np.ndarray:
-    """(count, 2) evader starts of the training distribution, the same for every run and seed."""
-    return game.random_evader_starts(np.random.default_rng(VALIDATION_SEED), count)
+def validation_starts(game, count: int) -> np.ndarray:
+    """Starts of the training distribution, the same for every run and seed: (count, 2) evader
+    positions, or (count, R, 3) team poses."""
+    return random_starts(game, np.random.default_rng(VALIDATION_SEED), count)
 
 
 def candidate_count(config: GAConfig, population_sizes, ranked_rows: int | None = None) -> int:
@@ -170,11 +210,11 @@ def select_controllers(populations: list[np.ndarray], game_config: GameConfig, c
     n_p, n_e = len(pursuers), len(evaders)
     rows_p = np.repeat(np.arange(n_p), n_e * n_starts)         # distinct game (a * n_e + b) * n_starts + s
     rows_e = np.tile(np.repeat(np.arange(n_e), n_starts), n_p)
-    game = BatchedGame(game_config, n_p * n_e * n_starts, mode, physics)
+    game = population_game(game_config, n_p * n_e * n_starts, mode, physics)
     try:
-        starts = np.tile(validation_starts(game, n_starts), (n_p * n_e, 1))
-        played = play_games(game, FuzzyPolicy(PURSUER, pursuers[rows_p], game_config),
-                            FuzzyPolicy(EVADER, evaders[rows_e], game_config), starts, config.plays)
+        drawn = validation_starts(game, n_starts)
+        starts = np.tile(drawn, (n_p * n_e,) + (1,) * (drawn.ndim - 1))
+        played = population_games(game, pursuers[rows_p], evaders[rows_e], starts, config.plays)
     finally:
         game.close()
     # every (pursuer i, evader j, start s) game of the round robin: game (i * k + j) * n_starts + s

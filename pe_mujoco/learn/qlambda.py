@@ -180,6 +180,10 @@ class QLambdaResult:
                     arrays["q_norm"], arrays["q_min"], arrays["q_max"], arrays["episode_plays"],
                     arrays["episode_captured"], config, arrays.get("episode_failed"))
 
+    def role_q_table(self, role: int, member: int = 0) -> np.ndarray:
+        """The Q table of `role` (as the team learner's, whose members may each have one)."""
+        return self.q_tables[role]
+
     def lookup_table(self, role: int) -> dict:
         """Algorithm 1 steps 7-8: each state's greedy action, and whether the state was visited."""
         index = greedy_actions(self.q_tables[role], self.actions[role])

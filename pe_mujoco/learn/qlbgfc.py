@@ -12,9 +12,8 @@ from numba import njit
 
 from ..control.fuzzy import N_MFS, N_PARAMS, flc_from_tables, membership, membership_tables, parameter_bounds, rule_tables, tensor_axes
 from ..core.config import EVADER, PURSUER, GAConfig, GameConfig, PhysicsConfig
-from ..core.game import BatchedGame
 from ..core.progress import progress_bar
-from .coevolution import CoevolutionResult, capture_time_fitness, coevolve, select_controllers, with_selection
+from .coevolution import CoevolutionResult, capture_time_fitness, coevolve, population_game, select_controllers, with_selection
 from .ga import _breed, initial_population, parent_count
 
 
@@ -319,7 +318,7 @@ def stage2(stage1_result: Stage1Result, game_config: GameConfig, config: GAConfi
     for population in stage1_result.populations:
         take = np.arange(config.population) % population.shape[0]
         populations.append(population[take])
-    game = BatchedGame(game_config, config.population, mode, physics)
+    game = population_game(game_config, config.population, mode, physics)
     fitness = capture_time_fitness(config.plays * game_config.control_period)
     try:
         result = coevolve(game, populations, config, rng, fitness, minimize=(True, False),

@@ -54,6 +54,25 @@ class TeamQLambdaResult:
         played = ~self.episode_failed
         return float(self.episode_captured[played].mean()) if played.any() else float("nan")
 
+    def role_q_table(self, role: int, member: int = 0) -> np.ndarray:
+        """The Q table that steers `role`'s `member` (the role's with sharing = team)."""
+        return self.q_tables[int(self.table_of[member if role == PURSUER else self.pursuers + member])]
+
+    def arrays(self) -> dict:
+        arrays = {f"q_{k}": q for k, q in enumerate(self.q_tables)}
+        arrays.update({f"visits_{k}": v for k, v in enumerate(self.visits)})
+        arrays.update(table_of=self.table_of, q_norm=self.q_norm, episode_plays=self.episode_plays,
+                      episode_captured=self.episode_captured, episode_failed=self.episode_failed)
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, config: QLambdaConfig, game: GameConfig) -> TeamQLambdaResult:
+        tables = int(np.asarray(arrays["table_of"]).max()) + 1
+        actions = [action_values(limit, config.action_step) for limit in game.steer_limits]
+        return cls([arrays[f"q_{k}"] for k in range(tables)], np.asarray(arrays["table_of"]), actions,
+                   [arrays[f"visits_{k}"] for k in range(tables)], arrays["q_norm"], arrays["episode_plays"],
+                   arrays["episode_captured"], arrays["episode_failed"], config, game.pursuers)
+
     def lookup_table(self, role: int, member: int = 0) -> dict:
         """Algorithm 1 steps 7-8 for the table of `role`'s `member` (with sharing = team every
         member's is the role's): each state's greedy action, and whether it was visited."""

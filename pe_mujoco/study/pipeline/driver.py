@@ -40,7 +40,7 @@ from ...control import policy_files
 from ...control.policies import ClassicalPolicy, FuzzyPolicy, LookupTablePolicy
 from ...core.config import EVADER, PURSUER, ROLES, RunConfig
 from ...core.errors import ConfigError
-from ...learn import qlambda, qlbgfc, reward_ga
+from ...learn import qlambda, qlbgfc, reward_ga, team_qlambda
 from ...learn.coevolution import CoevolutionResult
 from ..runs.checkpoint import Checkpoint, fingerprint
 from . import techniques as tech
@@ -108,7 +108,7 @@ class TrainedTechnique:
             if self.phase1 is not None:
                 table = self.phase1.lookup_table(role)
                 written.append(policy_files.save_lookup_table(folder / f"qlambda_{name}.json", role, table["action"],
-                                                              self.phase1.q_tables[role], game, config.qlambda))
+                                                              self.phase1.role_q_table(role), game, config.qlambda))
             if self.stage2 is not None:
                 written.append(policy_files.save_controller(folder / f"qlbgfc_{name}.json", role, self.stage2.best[role],
                                                             game, "qlbgfc"))
@@ -185,12 +185,14 @@ def train(trainer: str, config: RunConfig, checkpoint: Path | None = None, *, qu
 
     if trainer in ("qlambda", "qlbgfc"):                                       # Algorithm 1
         saved = restore("phase1")
+        learner = team_qlambda if config.game.is_team else qlambda          # a team game: Algorithm 1 for teams
+        results = team_qlambda.TeamQLambdaResult if config.game.is_team else qlambda.QLambdaResult
         if saved is not None:
             arrays, meta = saved
-            result.phase1, times["phase1"] = qlambda.QLambdaResult.from_arrays(arrays, config.qlambda, config.game), meta["seconds"]
+            result.phase1, times["phase1"] = results.from_arrays(arrays, config.qlambda, config.game), meta["seconds"]
         else:
             start = time.perf_counter()
-            result.phase1 = qlambda.train(config.game, config.qlambda, rng, **options)
+            result.phase1 = learner.train(config.game, config.qlambda, rng, **options)
             times["phase1"] = time.perf_counter() - start
             save("phase1", result.phase1.arrays(), seconds=times["phase1"])
         log(f"phase 1 (Q(lambda)) done in {times['phase1']:.1f} s: "
