@@ -97,10 +97,10 @@ def _log(args):
     return (lambda *a: None) if args.quiet else print
 
 
-def _config(args, scale: str):
+def _config(args, scale: str, *, teams: bool = False):
     from .core.config import preset
     from .study.runs.validation import apply_overrides
-    return apply_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides))
+    return apply_overrides(preset(scale, seed=args.seed, mode=args.mode), dict(args.overrides), teams=teams)
 
 
 def _given(args) -> set:
@@ -111,7 +111,7 @@ def _reproduce_config(args):
     """The run's configuration; with --resume the saved one, and any --seed, --mode, --scale or
     --set given that would change it is refused, naming the flags."""
     if not args.resume:
-        return _config(args, args.scale)
+        return _config(args, args.scale, teams=True)             # one run learns team games too
     from .study.runs import outdir
     from .study.runs.validation import apply_overrides
     from .study.studies.reproduce import resume_config
@@ -125,7 +125,7 @@ def _reproduce_config(args):
         raise ConfigError(f"--resume continues the run in {args.out} with its saved config.json, and these flags differ "
                           f"from it: {'; '.join(conflicts)}. Drop them, or start over without --resume")
     threads = {k: v for k, v in dict(args.overrides).items() if k == "physics.threads"}
-    return apply_overrides(saved, threads)
+    return apply_overrides(saved, threads, teams=True)
 
 
 # --- reproduce ------------------------------------------------------------------------------------
@@ -161,10 +161,13 @@ def cmd_reproduce(args) -> int:
     failures = results.get("failures", {})
     capture = ", ".join(f"{k} {'FAILED (not a result)' if k in failures else 'escape' if v is None else f'{v:.2f} s'}"
                         for k, v in results["capture_time_s"].items())
+    team = results.get("team")
+    where = (f"{team['pursuers']}v{team['evaders']}, the team's capture time" if team
+             else f"capture from {tuple(results['eval_start'])}")
     print(f"reproduce ({results['mode']}, {results['scale']}, seed {results['seed']}): QLBGFC learned in "
           f"{tech.qlbgfc_wall_s(times):.1f} s, "
           f"reward-based GA in {times['reward_ga']:.1f} s; "
-          f"capture from {tuple(results['eval_start'])}: {capture}. Report: {Path(args.out) / 'report.md'}")
+          f"{where}: {capture}. Report: {Path(args.out) / 'report.md'}")
     if failures:                            # a failed game is not a result: say so in the exit status too (as play)
         print(f"pe-mujoco reproduce: {len(failures)} evaluation game(s) failed ({', '.join(sorted(failures))}): "
               "not results; exit status 1", file=sys.stderr)

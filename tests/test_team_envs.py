@@ -172,7 +172,28 @@ def test_cli_plays_a_team_game_in_both_modes_with_files_and_a_video(tmp_path):
 def test_the_1v1_commands_refuse_a_team_game_in_one_line():
     import subprocess
     import sys
-    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "reproduce", "--scale", "quick", "--set", "game.pursuers=2"],
-                            capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
-    assert "game.pursuers = 2" in result.stderr and "pe-mujoco play --pursuers" in result.stderr
+    for command in (["compare", "--dry-run"], ["reproduce", "--seeds", "2"]):        # the studies over seeds: 1v1
+        result = subprocess.run([sys.executable, "-m", "pe_mujoco", *command, "--scale", "quick", "--set", "game.pursuers=2"],
+                                capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+        assert "game.pursuers = 2" in result.stderr and "pe-mujoco play --pursuers" in result.stderr
+
+
+def test_a_team_of_members_with_their_own_speeds_plays_from_the_cli():
+    import json
+    import subprocess
+    import sys
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "play", "--pursuers", "3", "--max-plays", "50",
+                             "--set", "game.pursuer_speeds=[1, 1, 1.2]"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    result = subprocess.run([sys.executable, "-m", "pe_mujoco", "play", "--pursuers", "3", "--max-plays", "50",
+                             "--set", "game.pursuer_speeds=[1, 2]"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "one value for each of the 3 pursuers, got 2" in result.stderr
+    json.dumps(result.stderr)
+
+
+def test_bad_team_starts_in_suite_load_name_the_parameter():
+    from pe_mujoco.core.config import ConfigError
+    for bad in ("x", [(6, 7), (1, 2, 3, 4)], (np.nan, 7.0, 0.0)):
+        with pytest.raises((ConfigError, ValueError), match="evader_start"):
+            suite.load(task="chase", pursuers=2, evaders=2 if isinstance(bad, list) else 1, evader_start=bad)

@@ -134,3 +134,34 @@ def test_qlbgfc_and_the_reward_ga_train_team_controllers(size):
     np.testing.assert_array_equal(again.stage2.best[0], pursuer)                  # seeded: the same controllers
     ga = driver.train("reward_ga", config)
     assert np.isfinite(ga.reward_ga.best_fitness).all()
+
+
+TINY = {"qlambda.episodes": 8, "qlambda.max_plays": 200, "stage1.iterations": 3, "stage1.population": 10,
+        "stage1.validation_starts": 2, "stage1.candidates": 2, "stage2.iterations": 3, "stage2.population": 10,
+        "stage2.validation_starts": 2, "stage2.candidates": 2, "stage2.plays": 200, "reward_ga.iterations": 3,
+        "reward_ga.population": 10, "reward_ga.validation_starts": 2, "reward_ga.candidates": 2, "reward_ga.plays": 200,
+        "eval_plays": 400}
+
+
+@pytest.mark.parametrize("mode", ["kinematic", "physics"])
+def test_reproduce_learns_and_reports_a_team_game(tmp_path, mode):
+    import json
+
+    from pe_mujoco.core.config import preset, with_overrides
+    from pe_mujoco.study.studies import reproduce
+    config = with_overrides(preset("quick", mode=mode), {"game.pursuers": 2, "game.evaders": 2, **TINY})
+    results = reproduce.run(config, tmp_path / "run", log=lambda *a: None)
+    team = results["team"]
+    assert team["pursuers"] == 2 and team["evaders"] == 2 and len(team["starts"]) == 4
+    for name in ("classical", "qlambda", "reward_ga", "qlbgfc"):
+        played = team["games"][name]
+        assert len(played["capture_time_s"]) == 2                     # each evader's capture time
+        times = [t for t in played["capture_time_s"] if t is not None]
+        expected = max(times) if len(times) == 2 else None           # end = all: the last capture, or none
+        assert results["capture_time_s"][name] == expected
+    paths = np.load(tmp_path / "run" / "trajectories.npz")
+    assert paths["qlbgfc"].shape[1:] == (4, 3)
+    report = (tmp_path / "run" / "report.md").read_text()
+    assert "### Each evader" in report and "evader_1" in report
+    assert (tmp_path / "run" / "figures" / "fig8_paths_techniques.png").is_file()
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["game"]["pursuers"] == 2

@@ -186,7 +186,7 @@ def test_assignment_rules_by_hand():
     # pursuers at x = 0, 1, 2; evaders at x = 10 and x = -9 (all on y = 0)
     starts = [[0, 0, 0], [1, 0, 0], [2, 0, 0], [10, 0, 0], [-9, 0, 0]]
     assert _assigned("nearest", starts, 3, 2) == [1, 0, 0, 2, 0]     # pursuer 0 is nearer x = -9
-    assert _assigned("fixed", starts, 3, 2) == [0, 1, 0, 0, 1]       # i mod m; evader j pursuer j mod n
+    assert _assigned("fixed", starts, 3, 2) == [0, 1, 0, 2, 0]       # i mod m; an evader always its nearest
     # balanced: 1 or 2 pursuers each; the least summed distance (9 + 9 + 8) sends pursuer 0 to -9
     assert _assigned("balanced", starts, 3, 2)[:3] == [1, 0, 0]
     starts = [[0, 0, 0], [1, 0, 0], [2, 0, 0], [10, 0, 0], [-10, 0, 0]]
@@ -426,3 +426,52 @@ def test_the_compiled_team_path_is_the_plain_loop_bit_for_bit(size, end):
         np.testing.assert_array_equal(plain_game.simulator.poses, fused_game.simulator.poses)
         captures += np.isfinite(plain.capture_time).sum()
     assert captures > 0
+
+
+def test_the_compiled_and_plain_paths_agree_where_members_have_their_own_steering_limits():
+    from pe_mujoco.control.fuzzy import parameter_bounds
+    from pe_mujoco.control.policies import FuzzyPolicy
+    game = GameConfig(pursuers=2, pursuer_steer_limits=(0.5, 0.9))
+    params = np.random.default_rng(2).uniform(*parameter_bounds(0.5), (64, 21))
+    params[:, 12:] *= 3.0                                   # consequents beyond the role's limit: clipped to it
+    players = TeamPlayers(game, FuzzyPolicy(PURSUER, params, game), ClassicalPolicy(EVADER, game))
+    starts = TeamGame(game, 64).random_starts(np.random.default_rng(1))
+    plain = play_team_games(TeamGame(game, 64), players, starts, 200, fused=False)
+    fused = play_team_games(TeamGame(game, 64), players, starts, 200)
+    np.testing.assert_array_equal(plain.capture_time, fused.capture_time)
+    np.testing.assert_array_equal(plain.reward_sum, fused.reward_sum)
+
+
+def test_a_failed_team_game_reports_no_capture_even_of_evaders_caught_before():
+    game = GameConfig(pursuers=1, evaders=2, eval_evader_start=[(0.5, 0.0, 0.0), (3.0, 0.0, 0.0)], evader_speed=0.5)
+
+    class RunAway:                 # the far evader's steering is fine; its position is made to diverge below
+        role = EVADER
+
+        def __call__(self, obs):
+            return np.zeros(obs.delta.shape[0])
+    team = TeamGame(game, 1)
+    players = TeamPlayers(game, ClassicalPolicy(PURSUER, game), RunAway())
+    team.reset(None, 200)
+    for _ in range(30):
+        team.play_step(players(team.live_observation()))
+    assert np.isfinite(team.capture_time[0, 0])            # evader_0 was caught
+    team.simulator.poses[0, 2, 0] = 1e13                     # evader_1 beyond kinematic.FAR: the world fails
+    team.play_step(players(team.live_observation()))
+    assert team.failed[0] and np.isnan(team.team_time[0]) and team.captured_count[0] == 0
+    from pe_mujoco.control.teams import _outcome
+    outcome = _outcome(team, None, np.zeros((1, 3)))
+    assert np.isnan(outcome.capture_time).all() and (outcome.captured_by == -1).all()
+    assert outcome.outcomes() == ["failed"]
+
+
+def test_random_team_starts_keep_every_evader_clear_of_the_other_cars():
+    game = GameConfig(pursuers=8, evaders=2)
+    starts = TeamGame(game, 400).random_starts(np.random.default_rng(0))
+    n, low = 8, game.train_start_distance[0]
+    to_pursuers = np.linalg.norm(starts[:, n:, None, :2] - starts[:, None, :n, :2], axis=-1)
+    between = np.linalg.norm(starts[:, n, :2] - starts[:, n + 1, :2], axis=-1)
+    assert to_pursuers.min() >= low and between.min() >= low
+    centre = starts[:, :n, :2].mean(axis=1)
+    distance = np.linalg.norm(starts[:, n:, :2] - centre[:, None], axis=-1)
+    assert distance.min() >= low and distance.max() <= game.train_start_distance[1]

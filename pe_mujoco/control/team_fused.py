@@ -24,15 +24,17 @@ CLASSICAL, FUZZY = 0, 1           # a role's controller kind
 
 
 @njit(cache=True, parallel=True)
-def team_rollout(poses, n, kinds, params_p, params_e, limits, speeds, wheelbases, rules, max_plays, alive, pair_delta,
+def team_rollout(poses, n, kinds, params_p, params_e, role_limits, limits, speeds, wheelbases, rules, max_plays, alive, pair_delta,
                  pair_rate, pair_distance, target, previous_reward, capture_time, captured_by, delta, delta_rate, distance,
                  plays, done, failed, reward_sum, start, turn_rates, moving, pair_fraction, fraction_now, capturer_now,
                  reward, steering):
     """Play every game not yet `done` of the started team games to its end, in place: the team
     game's own arrays (see :class:`~pe_mujoco.core.team_game.TeamGame`). kinds (2,): the pursuers'
-    and the evaders' controller (CLASSICAL or FUZZY, params_p / params_e (B, 21)); limits (R,) each
-    robot's steering limit. reward_sum (B, R) adds each robot's rewards; failed (B,): a position
-    beyond kinematic.FAR or not finite (the game ends, its period without reward or capture)."""
+    and the evaders' controller (CLASSICAL or FUZZY, params_p / params_e (B, 21)); role_limits (2,)
+    the steering limit a role's fuzzy controller outputs within (its policy's), limits (R,) each
+    robot's own, to which every steering is clipped (as the game clips a policy's). reward_sum
+    (B, R) adds each robot's rewards; failed (B,): a position beyond kinematic.FAR or not finite
+    (the game ends, its period without reward or capture)."""
     robots = poses.shape[1]
     m = robots - n
     dt, radius = rules[0], rules[1]
@@ -50,9 +52,9 @@ def team_rollout(poses, n, kinds, params_p, params_e, limits, speeds, wheelbases
                 if kind == CLASSICAL:
                     u = delta[b, r]
                 elif r < n:
-                    u = flc_scalar(params_p, b, delta[b, r], delta_rate[b, r], limits[r])
+                    u = flc_scalar(params_p, b, delta[b, r], delta_rate[b, r], role_limits[0])
                 else:
-                    u = flc_scalar(params_e, b, delta[b, r], delta_rate[b, r], limits[r])
+                    u = flc_scalar(params_e, b, delta[b, r], delta_rate[b, r], role_limits[1])
                 steering[b, r] = min(max(u, -limits[r]), limits[r])
             advance_team_game(b, poses, steering, alive, speeds, wheelbases, n, dt, radius, start, turn_rates, moving,
                               pair_fraction)

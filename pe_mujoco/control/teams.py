@@ -67,8 +67,8 @@ class TeamPlayers:
 
 @dataclass
 class TeamOutcome:
-    capture_time: np.ndarray        # (B, m) s, NaN: escaped (or a failed game)
-    captured_by: np.ndarray         # (B, m) the pursuer that caught each evader, -1: none
+    capture_time: np.ndarray        # (B, m) s, NaN: escaped, or any evader of a failed game
+    captured_by: np.ndarray         # (B, m) the pursuer that caught each evader, -1: none (or a failed game)
     team_time: np.ndarray           # (B,) the last capture (end = all) or the first (end = first); NaN: none
     captured_count: np.ndarray      # (B,) evaders captured
     failed: np.ndarray              # (B,) the game failed (a diverged world): neither capture nor escape
@@ -101,8 +101,16 @@ def play_team_games(game: TeamGame, players, starts=None, max_plays: int = 6000,
         reward_sum += game.last_reward
         if record:
             track.append(game.simulator.poses.copy())
-    return TeamOutcome(game.capture_time.copy(), game.captured_by.copy(), game.team_time, game.captured_count,
-                       game.failed.copy(), game.game_plays.copy(), np.array(track) if record else None, reward_sum)
+    return _outcome(game, np.array(track) if record else None, reward_sum)
+
+
+def _outcome(game: TeamGame, trajectories, reward_sum) -> TeamOutcome:
+    """The games' results; a failed game's are neither captures nor escapes: no capture time, no captor."""
+    failed = game.failed.copy()
+    capture_time = np.where(failed[:, None], np.nan, game.capture_time)
+    captured_by = np.where(failed[:, None], -1, game.captured_by)
+    return TeamOutcome(capture_time, captured_by, game.team_time, game.captured_count, failed, game.game_plays.copy(),
+                       trajectories, reward_sum)
 
 
 def _fused_kinds(game: TeamGame, players) -> tuple[int, int] | None:
@@ -127,20 +135,21 @@ def _fused_kinds(game: TeamGame, players) -> tuple[int, int] | None:
 def _fused_team_games(game: TeamGame, players: TeamPlayers, kinds, max_plays: int) -> TeamOutcome:
     from .team_fused import FUZZY, team_rollout
     b, n = game.batch_size, game.pursuers
-    params = []
+    params, role_limits = [], []
     for kind, policy in zip(kinds, (players.policies[0], players.policies[n])):
         values = policy.params if kind == FUZZY else np.zeros(21)
         params.append(np.ascontiguousarray(np.broadcast_to(values, (b, 21)), dtype=np.float64))
+        role_limits.append(float(policy.steer_limit))
     simulator = game.simulator
     reward_sum = np.zeros((b, game.robots))
     scratch = np.zeros((b, game.robots))
     team_rollout(simulator.poses, np.int64(n), np.array(kinds, dtype=np.int64), params[0], params[1],
-                 np.asarray(players.limits, dtype=float), simulator.speeds, simulator.wheelbases, game.rules, max_plays,
+                 np.array(role_limits), np.asarray(players.limits, dtype=float), simulator.speeds, simulator.wheelbases,
+                 game.rules, max_plays,
                  game.alive, game.pair_delta, game.pair_rate, game.pair_distance, game.target, game.previous_reward,
                  game.capture_time, game.captured_by, game.delta, game.delta_rate, game.distance, game.game_plays,
                  game.done, game.failed, reward_sum, simulator._start, simulator._turn_rates, simulator._moving,
                  simulator._pair_fraction, game._fraction_now, game._capturer_now, game._reward, scratch)
     game.failure_reason[game.failed] = "the kinematic world diverged (MuJoCo warning or non-finite state)"
     simulator.failed[:] = game.failed
-    return TeamOutcome(game.capture_time.copy(), game.captured_by.copy(), game.team_time, game.captured_count,
-                       game.failed.copy(), game.game_plays.copy(), None, reward_sum)
+    return _outcome(game, None, reward_sum)

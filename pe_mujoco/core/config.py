@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,20 +53,21 @@ def _start_field(name: str, value, size: int, members: int):
     try:
         value = tuple(tuple(float(v) for v in pose) if isinstance(pose, (tuple, list)) else pose for pose in value)
     except (TypeError, ValueError):
-        raise ConfigError(f"{name} must be a pose or a list of poses, got {value!r}") from None
+        raise ConfigError(f"game.{name} must be a pose or a list of poses, got {value!r}") from None
     poses = (value,) if _is_pose(value) else value
     allowed = (size,) if size == 3 or _is_pose(value) else (2, 3)      # a listed evader may give its heading
     for pose in poses:
         if not isinstance(pose, tuple) or len(pose) not in allowed or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pose):
-            shape = "(x, y, theta)" if size == 3 else "(x, y)"
-            raise ConfigError(f"{name} must be {shape} or a list of {members} of them, got {value!r}")
+            shape = "(x, y, theta)" if size == 3 else "(x, y) (or, listed, (x, y, theta))"
+            raise ConfigError(f"game.{name} must be {shape} of finite numbers, or a list of {members} of them, got {value!r}")
     if _is_pose(value):
         return value
     if len(poses) == 1:
         return poses[0]
     if len(poses) != members:
-        raise ConfigError(f"{name} lists {len(poses)} poses but the team has {members} members")
+        raise ConfigError(f"game.{name} lists {len(poses)} poses but the team has {members} "
+                          f"member{'s' if members != 1 else ''}")
     return poses
 
 
@@ -136,8 +138,9 @@ class GameConfig:
         _check_finite("evader_heading", self.evader_heading)
         for name in ("pursuers", "evaders"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= self.MAX_TEAM:
+            if not isinstance(value, numbers.Integral) or isinstance(value, bool) or not 1 <= value <= self.MAX_TEAM:
                 raise ConfigError(f"game.{name} must be an integer in [1, {self.MAX_TEAM}], got {value!r}")
+            object.__setattr__(self, name, int(value))
         if self.end not in self.ENDS:
             raise ConfigError(f"game.end must be one of {list(self.ENDS)}, got {self.end!r}")
         if self.assignment not in self.ASSIGNMENTS:
@@ -150,10 +153,12 @@ class GameConfig:
                 object.__setattr__(self, name, values)
                 if not values:
                     continue
-                if members == 1 or len(values) != members:
+                if members == 1:
                     single = f"game.{role}_{kind[:-1]}" if kind != "steer_limits" else f"game.{role}_steer_limit"
-                    raise ConfigError(f"game.{name} gives one value for each of the {members} {role}s, got {len(values)}"
-                                      + (f": a team of one takes {single}" if members == 1 else ""))
+                    raise ConfigError(f"game.{name} is for a team of several {role}s: with one {role}, leave it "
+                                      f"empty and set {single}")
+                if len(values) != members:
+                    raise ConfigError(f"game.{name} gives one value for each of the {members} {role}s, got {len(values)}")
                 for value in values:
                     _check_positive(f"game.{name}", value)
                     if kind == "steer_limits" and value >= math.pi / 2:

@@ -39,7 +39,7 @@ class TeamObservation:
         """The 1v1 :class:`~pe_mujoco.core.game.Observation` of `robot` and its assigned opponent,
         [pursuer, evader]: a 1v1 policy of the robot's role steers it from this (its own column is
         its delta and delta_rate toward the opponent; the other column the opponent's delta toward
-        it, with the same rate of the pair the opponent would see)."""
+        it, with rate 0: the 1v1 policies read only their own rate)."""
         from .game import Observation
         from .geometry import line_of_sight
         n = self.pursuers
@@ -74,6 +74,9 @@ def make_team_simulator(mode: str, config: GameConfig, batch_size: int, physics:
         from .team_physics import TeamPhysicsSimulator
         return TeamPhysicsSimulator(config, batch_size, physics)
     raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
+
+
+RESAMPLE_TRIES = 100          # redraws of a crowded evader start
 
 
 class TeamGame:
@@ -123,15 +126,19 @@ class TeamGame:
         poses = np.asarray(starts, dtype=float)
         if poses.shape == (self.robots, 3):
             poses = np.broadcast_to(poses, (count, self.robots, 3))
-        if poses.shape != (count, self.robots, 3) or not np.isfinite(poses).all():
-            raise ValueError(f"starts must be finite poses of shape ({self.robots}, 3) or ({count}, {self.robots}, 3) "
+        if poses.shape != (count, self.robots, 3):
+            raise ValueError(f"starts must be poses of shape ({self.robots}, 3) or ({count}, {self.robots}, 3) "
                              f"[pursuers..., evaders...], got shape {poses.shape}")
+        if not np.isfinite(poses).all():
+            raise ValueError("starts must be finite (no NaN or inf)")
         return np.array(poses)
 
     def random_starts(self, rng: np.random.Generator, count: int | None = None) -> np.ndarray:
         """Training starts (count, R, 3): the pursuers in their formation around game.pursuer_start,
         each evader at bearing ~ U[-pi, pi) and distance ~ U[lo, hi] (game.train_start_distance)
-        from the formation's centre, heading game.evader_heading (the 1v1 rule, per evader)."""
+        from the formation's centre, heading game.evader_heading (the 1v1 rule, per evader); an
+        evader nearer than lo to a pursuer or to another evader is drawn again (at most
+        RESAMPLE_TRIES times), so that no game starts with cars on top of each other."""
         count = self.batch_size if count is None else count
         config, n, m = self.config, self.pursuers, self.evaders
         poses = np.empty((count, self.robots, 3))
@@ -143,7 +150,27 @@ class TeamGame:
         poses[:, n:, 0] = centre[:, None, 0] + radius * np.cos(bearing)
         poses[:, n:, 1] = centre[:, None, 1] + radius * np.sin(bearing)
         poses[:, n:, 2] = config.evader_heading
+        if config.is_team:       # (1v1: the one evader is at least `low` from the one pursuer by construction)
+            for _ in range(RESAMPLE_TRIES):
+                crowded = self._crowded(poses, low)
+                if not crowded.any():
+                    break
+                games, evaders = np.nonzero(crowded)
+                bearing = rng.uniform(-np.pi, np.pi, games.size)
+                radius = rng.uniform(low, high, games.size)
+                poses[games, n + evaders, 0] = centre[games, 0] + radius * np.cos(bearing)
+                poses[games, n + evaders, 1] = centre[games, 1] + radius * np.sin(bearing)
         return poses
+
+    def _crowded(self, poses: np.ndarray, low: float) -> np.ndarray:
+        """(count, m) the evaders nearer than `low` to a pursuer or to an evader before them."""
+        n = self.pursuers
+        evaders = poses[:, n:, None, :2]
+        to_pursuers = np.linalg.norm(evaders - poses[:, None, :n, :2], axis=-1).min(axis=2)
+        between = np.linalg.norm(evaders - poses[:, None, n:, :2], axis=-1)        # (count, m, m)
+        earlier = np.tril(np.ones((self.evaders, self.evaders), dtype=bool), k=-1)
+        to_evaders = np.where(earlier, between, np.inf).min(axis=2)
+        return (to_pursuers < low) | (to_evaders < low)
 
     # -- the game -------------------------------------------------------------------------
     def reset(self, starts=None, max_plays: int = 6000) -> TeamObservation:
@@ -153,6 +180,7 @@ class TeamGame:
         self.simulator.set_poses(poses)
         self.max_plays = int(max_plays)
         self.game_plays[:] = 0
+        self._reward[:] = 0.0
         self._start(np.arange(self.batch_size))
         return self.observation()
 

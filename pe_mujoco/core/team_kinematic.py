@@ -106,7 +106,9 @@ class TeamKinematicSimulator:
 
     def set_poses_at(self, rows: np.ndarray, poses: np.ndarray) -> None:
         self.poses[rows] = poses
-        self.failed[rows] = False
+        failed = np.zeros(len(rows), dtype=bool)
+        mark_far_team(np.ascontiguousarray(self.poses[rows]), failed)      # a start beyond FAR fails, as set_poses
+        self.failed[rows] = failed
 
     def advance(self, steering: np.ndarray, active: np.ndarray, alive: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """steering (B, R) held for one period; returns poses (B, R, 3) and the pairs' capture

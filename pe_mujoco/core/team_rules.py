@@ -15,10 +15,11 @@ every pursuer-evader pair (i, j) and then give each robot the pair of its *assig
                         nearest   each pursuer its nearest uncaught evader, each evader its nearest
                                   pursuer; ties go to the lower index
                         fixed     pursuer i evader i mod m (while it is uncaught, else its nearest
-                                  uncaught one), evader j pursuer j mod n
+                                  uncaught one)
                         balanced  the pursuers split over the uncaught evaders, floor(n/k) or
                                   ceil(n/k) on each of the k, with the least summed distance (the
-                                  first such split in index order); evaders as `nearest`
+                                  first such split in index order)
+                      an evader always takes its nearest pursuer
     reward            pursuer i: eq. (8) on its pair (i, target), Delta D_max = (V_i + V_j) T; evader
                       j: minus eq. (8) on (target, j); clipped to [-1, 1]. game.reward = "difference"
                       takes each robot's difference of successive values, as in 1v1. A captured
@@ -147,15 +148,12 @@ def assign(b, n, m, alive, pair_distance, kind, target):
             j = _nearest_evader(b, i, m, alive, pair_distance)
             if j >= 0:                               # none left: the game is over, the target stays
                 target[b, i] = j
-    for j in range(m):
-        if kind == FIXED:
-            target[b, n + j] = j % n
-        else:
-            best = 0
-            for i in range(1, n):
-                if pair_distance[b, i, j] < pair_distance[b, best, j]:
-                    best = i
-            target[b, n + j] = best
+    for j in range(m):                           # every evader: its nearest pursuer, whatever the rule
+        best = 0
+        for i in range(1, n):
+            if pair_distance[b, i, j] < pair_distance[b, best, j]:
+                best = i
+        target[b, n + j] = best
 
 
 @njit(cache=True)

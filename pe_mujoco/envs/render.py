@@ -385,7 +385,11 @@ def write_chase_video(path, games, *, labels=("", ""), game: GameConfig | None =
         fps = 1.0 / game.control_period if fps is None else fps
         if max_seconds is not None:
             keep = int(round(max_seconds / game.control_period)) + 1
-            games = [(t[:keep], c if c is None or c <= max_seconds else None, m) for t, c, m in games]
+            def within(capture):      # a capture after the cut is not shown (one time, or one per evader)
+                if capture is None or np.isscalar(capture):
+                    return capture if capture is None or capture <= max_seconds else None
+                return [c if c is not None and c <= max_seconds else np.nan for c in capture]
+            games = [(t[:keep], within(c), m) for t, c, m in games]
         everything = [t for t, _, _ in games]
         streams = [r.trajectory_frames(t, fps=fps, capture_time=c, labels=labels, mode=m,
                                        fit_trajectories=[o for o in everything if o is not t])

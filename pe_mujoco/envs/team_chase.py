@@ -33,7 +33,7 @@ from dm_control.suite import base
 from dm_env import specs
 
 from ..core import scene as car_model
-from ..core.config import GameConfig, PhysicsConfig
+from ..core.config import ConfigError, GameConfig, PhysicsConfig
 from ..core.team_game import TeamGame
 from ..core.team_physics import TeamPhysicsSimulator
 from ..core.team_rules import robot_steer_limits
@@ -235,7 +235,13 @@ def load_team(mode: str = "kinematic", *, pursuer_start=(0.0, 0.0, 0.0), evader_
     if evader_start is None and "eval_evader_start" in overrides:    # the config's evaluation start, every episode
         evader_start = overrides.pop("eval_evader_start")
     if evader_start is not None:
-        evader = np.asarray(evader_start, dtype=float)
+        try:
+            evader = np.asarray(evader_start, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"evader_start must be one pose (x, y, theta) or a list of one (x, y) or (x, y, theta) per "
+                              f"evader, of finite numbers; got {evader_start!r}") from None
+        if not np.isfinite(evader).all():
+            raise ConfigError(f"evader_start must be finite (no NaN or inf), got {evader_start!r}")
         if evader.shape in ((3,), (1, 3)):               # one pose: the evaders' formation centre and heading
             evader = evader.reshape(3)
             starts.update(eval_evader_start=tuple(evader[:2]), evader_heading=float(evader[2]))

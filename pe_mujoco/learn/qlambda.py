@@ -180,6 +180,10 @@ class QLambdaResult:
                     arrays["q_norm"], arrays["q_min"], arrays["q_max"], arrays["episode_plays"],
                     arrays["episode_captured"], config, arrays.get("episode_failed"))
 
+    def role_columns(self) -> list[int]:
+        """[pursuer, evader]: the columns of q_norm, q_min and q_max of each role."""
+        return [PURSUER, EVADER]
+
     def role_q_table(self, role: int, member: int = 0) -> np.ndarray:
         """The Q table of `role` (as the team learner's, whose members may each have one)."""
         return self.q_tables[role]

@@ -43,6 +43,8 @@ class TeamQLambdaResult:
     actions: list[np.ndarray]           # [pursuer, evader] steering of each action index
     visits: list[np.ndarray]            # (S,) visits per state, one per table
     q_norm: np.ndarray                  # (episodes, tables) ||Q||_1 after each episode, eq. (25)
+    q_min: np.ndarray                   # (episodes, tables)
+    q_max: np.ndarray                   # (episodes, tables)
     episode_plays: np.ndarray           # (episodes,)
     episode_captured: np.ndarray        # (episodes,) the game ended by capture (game.end)
     episode_failed: np.ndarray          # (episodes,) the world failed (physics)
@@ -54,6 +56,11 @@ class TeamQLambdaResult:
         played = ~self.episode_failed
         return float(self.episode_captured[played].mean()) if played.any() else float("nan")
 
+    def role_columns(self) -> list[int]:
+        """[the pursuers' table, the evaders' table] (member 0's of each role with sharing = robot):
+        the columns of q_norm, q_min and q_max that a 1v1 report reads as [pursuer, evader]."""
+        return [int(self.table_of[0]), int(self.table_of[self.pursuers])]
+
     def role_q_table(self, role: int, member: int = 0) -> np.ndarray:
         """The Q table that steers `role`'s `member` (the role's with sharing = team)."""
         return self.q_tables[int(self.table_of[member if role == PURSUER else self.pursuers + member])]
@@ -61,7 +68,8 @@ class TeamQLambdaResult:
     def arrays(self) -> dict:
         arrays = {f"q_{k}": q for k, q in enumerate(self.q_tables)}
         arrays.update({f"visits_{k}": v for k, v in enumerate(self.visits)})
-        arrays.update(table_of=self.table_of, q_norm=self.q_norm, episode_plays=self.episode_plays,
+        arrays.update(table_of=self.table_of, q_norm=self.q_norm, q_min=self.q_min, q_max=self.q_max,
+                      episode_plays=self.episode_plays,
                       episode_captured=self.episode_captured, episode_failed=self.episode_failed)
         return arrays
 
@@ -70,7 +78,8 @@ class TeamQLambdaResult:
         tables = int(np.asarray(arrays["table_of"]).max()) + 1
         actions = [action_values(limit, config.action_step) for limit in game.steer_limits]
         return cls([arrays[f"q_{k}"] for k in range(tables)], np.asarray(arrays["table_of"]), actions,
-                   [arrays[f"visits_{k}"] for k in range(tables)], arrays["q_norm"], arrays["episode_plays"],
+                   [arrays[f"visits_{k}"] for k in range(tables)], arrays["q_norm"], arrays["q_min"], arrays["q_max"],
+                   arrays["episode_plays"],
                    arrays["episode_captured"], arrays["episode_failed"], config, game.pursuers)
 
     def lookup_table(self, role: int, member: int = 0) -> dict:
@@ -199,7 +208,7 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
     trace_action = np.zeros((robots, capacity), dtype=np.int64)
     trace_value = np.zeros((robots, capacity))
     trace_count = np.zeros((robots, 1), dtype=np.int64)
-    q_norm = np.zeros((config.episodes, tables_p + tables_e))
+    q_norm, q_min, q_max = (np.zeros((config.episodes, tables_p + tables_e)) for _ in range(3))
     plays = np.zeros(config.episodes, dtype=np.int64)
     captured = np.zeros(config.episodes, dtype=bool)
     failed = np.zeros(config.episodes, dtype=bool)
@@ -233,10 +242,12 @@ def train(game_config: GameConfig, config: QLambdaConfig, rng: np.random.Generat
                     trace_count, actions, first, draws, alpha, per_play, total_plays, epsilon, per_axis)
             total_plays += int(plays[episode])
             q_norm[episode] = [np.abs(q).sum() for q in (*q_p, *q_e)]                  # eq. (25)
+            q_min[episode] = [q.min() for q in (*q_p, *q_e)]
+            q_max[episode] = [q.max() for q in (*q_p, *q_e)]
     finally:
         game.close()
-    return TeamQLambdaResult([*q_p, *q_e], table_of, actions, [*visits_p, *visits_e], q_norm, plays, captured, failed,
-                             config, n)
+    return TeamQLambdaResult([*q_p, *q_e], table_of, actions, [*visits_p, *visits_e], q_norm, q_min, q_max, plays,
+                             captured, failed, config, n)
 
 
 def _plain_episode(game: TeamGame, config, q_p, q_e, visits_p, visits_e, table_of, trace_state, trace_action, trace_value,

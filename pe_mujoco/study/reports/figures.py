@@ -20,17 +20,23 @@ LABELS = {**tech.LABELS, SHARP_TURN: "classical vs sharp-turn evader"}
 COLORS = {**tech.COLORS, SHARP_TURN: "tab:purple"}
 
 
-def plot_paths(ax, paths: dict, names, *, title: str, max_samples: int = 601) -> None:
-    """Pursuer solid, evader dashed; a game longer than max_samples (60 s at T = 0.1 s) is cut there."""
+def plot_paths(ax, paths: dict, names, *, title: str, max_samples: int = 601, pursuers: int = 1) -> None:
+    """Pursuers solid, evaders dashed (every robot of a team game: paths (T + 1, R, 3), the first
+    `pursuers` the pursuers); a game longer than max_samples (60 s at T = 0.1 s) is cut there."""
     for name in names:
         path = paths[name]
         label = LABELS[name]
         if len(path) > max_samples:
             label += f" (first {max_samples - 1} of {len(path) - 1} plays)"
             path = path[:max_samples]
-        ax.plot(path[:, 0, 0], path[:, 0, 1], "-", color=COLORS[name], label=f"{label}: pursuer")
-        ax.plot(path[:, 1, 0], path[:, 1, 1], "--", color=COLORS[name], label=f"{label}: evader")
-        ax.plot(path[-1, 0, 0], path[-1, 0, 1], "o", color=COLORS[name], ms=4)
+        robots = path.shape[1]
+        for r in range(robots):
+            role, member = ("pursuer", r) if r < pursuers else ("evader", r - pursuers)
+            who = role if robots == 2 else f"{role}_{member}"
+            ax.plot(path[:, r, 0], path[:, r, 1], "-" if r < pursuers else "--", color=COLORS[name],
+                    label=f"{label}: {who}" if robots == 2 or member == 0 else None)
+            if r < pursuers:
+                ax.plot(path[-1, r, 0], path[-1, r, 1], "o", color=COLORS[name], ms=4)
     ax.plot(0, 0, "k^", ms=6)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -54,12 +60,17 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
     written = []
     paths = read_npz(out / "trajectories.npz")
     tag = f"({results['mode']}, seed {results['seed']})" if results else ""
+    team = (results or {}).get("team")
+    pursuers = team["pursuers"] if team else 1
+    if team:
+        tag = f"({team['pursuers']}v{team['evaders']}, " + tag[1:]
 
     fig, ax = plt.subplots(figsize=(6, 5))
-    plot_paths(ax, paths, ["qlambda"], title=f"Fig. 7: paths with Q(λ)-learning only {tag}")
+    plot_paths(ax, paths, ["qlambda"], title=f"Fig. 7: paths with Q(λ)-learning only {tag}", pursuers=pursuers)
     save(fig, figures / "fig7_paths_qlambda.png")
     fig, ax = plt.subplots(figsize=(6, 5))
-    plot_paths(ax, paths, ["classical", "reward_ga", "qlbgfc"], title=f"Fig. 8: paths of the techniques {tag}")
+    plot_paths(ax, paths, ["classical", "reward_ga", "qlbgfc"], title=f"Fig. 8: paths of the techniques {tag}",
+               pursuers=pursuers)
     save(fig, figures / "fig8_paths_techniques.png")
     written += [figures / "fig7_paths_qlambda.png", figures / "fig8_paths_techniques.png"]
 

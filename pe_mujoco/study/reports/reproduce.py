@@ -295,6 +295,35 @@ def q_ablation_lines(config: RunConfig, summary: dict | None = None) -> list[str
     return lines
 
 
+def team_lead(team: dict) -> list[str]:
+    """The team game's sizes, rules and starts, for the head of report.md."""
+    n, m = team["pursuers"], team["evaders"]
+    starts = team["starts"]
+    where = ", ".join(f"pursuer_{i} ({starts[i][0]:g}, {starts[i][1]:g})" for i in range(n))
+    where += "; " + ", ".join(f"evader_{j} ({starts[n + j][0]:g}, {starts[n + j][1]:g})" for j in range(m))
+    return [f"**A team game: {n} pursuer(s) against {m} evader(s)** (game.end = {team['end']}, game.assignment = "
+            f"{team['assignment']}, qlambda.sharing = {team['sharing']}): each team shares its role's controller, every "
+            "robot steering toward its assigned opponent; the team's capture time is the last capture under end = all, "
+            "the first under end = first. Learning in team games is this project's choice where the paper is silent "
+            "(see the README's Teams).", "", f"Evaluation start: {where}.", ""]
+
+
+def team_captures(team: dict, failures: dict, sharp_key: str) -> list[str]:
+    """Each evader's capture time and captor, per technique."""
+    m = team["evaders"]
+    lines = ["### Each evader", "", "| technique | " + " | ".join(f"evader_{j}" for j in range(m)) + " |",
+             "|---|" + "---|" * m]
+    for name, played in team["games"].items():
+        label = tech.LABELS.get(name, "classical pursuer vs sharp-turn evader" if name == sharp_key else name)
+        if name in failures:
+            cells = ["failed"] * m
+        else:
+            cells = [f"{t:.2f} s (pursuer_{by})" if t is not None else "escape"
+                     for t, by in zip(played["capture_time_s"], played["captured_by"])]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | None = None) -> str:
     """report.md; `across_seeds` (a `--seeds K` summary) puts the figures over seeds first."""
     times = results["learning_time_s"]
@@ -310,15 +339,23 @@ def report_markdown(results: dict, config: RunConfig, *, across_seeds: dict | No
         lines += [f"{most}: {len(failures)} of the {games} games from the evaluation start failed ({', '.join(sorted(failures))}: "
                   "diverged physics). They are not results: no capture time, escape or path gap is read from them.", ""]
     lines += across_seeds_lead(results, config, across_seeds)
-    lines += [f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; "
-              f"horizon {results['eval_horizon_s']:.0f} s.", "",
-              "## Capture time from the evaluation start", "", "| technique | capture time |", "|---|---|"]
+    team = results.get("team")
+    if team:
+        lines += team_lead(team)
+    else:
+        lines += [f"Evaluation start: evader at {tuple(results['eval_start'])}, pursuer at the origin; "
+                  f"horizon {results['eval_horizon_s']:.0f} s.", ""]
+    lines += ["## Capture time from the evaluation start", "",
+              "| technique | capture time |" if not team else "| technique | the team's capture time |", "|---|---|"]
     for name in tech.NAMES:
         lines.append(f"| {tech.LABELS[name]} | {_seconds(capture[name], results.get('outcome', {}).get(name))} |")
-    sharp = "failed" if tech.matchup_key("classical", "sharp_turn") in failures else None
+    sharp_key = tech.matchup_key("classical", "sharp_turn")
+    sharp = "failed" if sharp_key in failures else None
     lines += [f"| classical pursuer vs sharp-turn evader | {_seconds(results['baselines']['classical_vs_sharp_turn_s'], sharp)} |",
-              "",
-              "## Paper vs this run", "", "| quantity | paper | this run |", "|---|---|---|"]
+              ""]
+    if team:
+        lines += team_captures(team, failures, sharp_key)
+    lines += ["## Paper vs this run", "", "| quantity | paper | this run |", "|---|---|---|"]
     for role in ("pursuer", "evader"):
         lines.append(f"| ‖Q‖₁ at the end, {role} (Fig. 9) | {PAPER['q_norm_final'][role]:g} | {results['q_norm_final'][role]:.1f} |")
     for role in ("pursuer", "evader"):

@@ -133,6 +133,8 @@ def _is_number(value) -> bool:
 
 
 TEAM_STARTS = ("game.pursuer_start", "game.eval_evader_start")     # a pose, or (teams) a list of one per member
+MEMBER_LISTS = tuple(f"game.{role}_{kind}" for role in ("pursuer", "evader")
+                     for kind in ("speeds", "wheelbases", "steer_limits"))   # one number per member: GameConfig checks the length
 
 
 def check_value(name: str, template, value) -> None:
@@ -148,6 +150,8 @@ def check_value(name: str, template, value) -> None:
     elif isinstance(template, (tuple, list)) and name.endswith(TEAM_STARTS) and isinstance(value, (tuple, list)) \
             and value and all(isinstance(v, (tuple, list)) for v in value):     # a team's poses: GameConfig checks them
         ok, kind = all(all(_is_number(x) for x in v) for v in value), "a list of poses of numbers"
+    elif isinstance(template, (tuple, list)) and name.endswith(MEMBER_LISTS):
+        ok, kind = isinstance(value, (tuple, list)) and all(_is_number(v) for v in value), "a list of numbers"
     elif isinstance(template, (tuple, list)):
         ok = isinstance(value, (tuple, list)) and len(value) == len(template) and all(_is_number(v) for v in value)
         kind = f"a list of {len(template)} numbers like {list(template)}"
@@ -222,8 +226,8 @@ def check_run_config(config: RunConfig, *, teams: bool = False) -> RunConfig:
     (game.pursuers or game.evaders above 1) only where the command plays teams (`teams`)."""
     if config.game.is_team and not teams:
         raise ConfigError(f"game.pursuers = {config.game.pursuers}, game.evaders = {config.game.evaders}: this command "
-                          "trains and studies 1v1 games; team games play with `pe-mujoco play --pursuers N --evaders M` "
-                          "(learning in team games is not built yet)")
+                          "studies 1v1 games; team games play with `pe-mujoco play --pursuers N --evaders M` and learn "
+                          "with `pe-mujoco reproduce --set game.pursuers=N` (one seed)")
     q = config.qlambda
     check_plays("eval_plays", config.eval_plays)
     check_plays("qlambda.max_plays", q.max_plays)

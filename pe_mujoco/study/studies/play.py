@@ -233,6 +233,25 @@ class TeamGameResult:
     plays_limit: int = 1
 
 
+def evaluate_team(config: RunConfig, players, starts=None) -> TeamGameResult:
+    """One recorded team game of `players` (:class:`~pe_mujoco.control.teams.TeamPlayers`) in
+    config.mode from `starts` ((R, 3); default the configuration's evaluation start), at most
+    config.eval_plays periods. A failed game (a diverged world) has no capture times."""
+    from ...control.teams import play_team_games
+    from ...core.team_game import TeamGame
+    game = TeamGame(config.game, 1, config.mode, config.physics)
+    try:
+        played = play_team_games(game, players, starts, config.eval_plays, record=True)
+    finally:
+        game.close()
+    failure = str(game.failure_reason[0]) if played.failed[0] else None
+    times = [None if failure or not np.isfinite(t) else float(t) for t in played.capture_time[0]]
+    team_time = None if failure or not np.isfinite(played.team_time[0]) else float(played.team_time[0])
+    return TeamGameResult(config.mode, times, [None if t is None else int(b) for t, b in zip(times, played.captured_by[0])],
+                          team_time, played.trajectories[: played.plays[0] + 1, 0],
+                          config.eval_plays * config.game.control_period, config.game.pursuers, failure, config.eval_plays)
+
+
 def play_teams(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, modes=None,
                out: Path | None = None, video: Path | None = None, video_settings: dict | None = None) -> dict:
     """A team game (game.pursuers against game.evaders) between two policies, each shared by its
@@ -240,8 +259,7 @@ def play_teams(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=
     the evaders' formation centre (default game.eval_evader_start). With `out`: play.json (each
     evader's capture time and captor per mode, the configuration), trajectory.npz ((plays + 1,
     n + m, 3) per mode) and paths.png; `video`: every car, side by side when both modes are played."""
-    from ...control.teams import TeamPlayers, play_team_games
-    from ...core.team_game import TeamGame
+    from ...control.teams import TeamPlayers
     validation.check_plays("--max-plays", config.eval_plays)
     validation.check_run_config(config, teams=True)
     start = validation.check_start(start)
@@ -259,20 +277,7 @@ def play_teams(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=
     players = TeamPlayers(game_config, pursuer, evader)
     labels = (policy_files.policy_label(pursuer_spec), policy_files.policy_label(evader_spec))
     modes = list(modes or [config.mode])
-    horizon = config.eval_plays * game_config.control_period
-    games = []
-    for mode in modes:
-        game = TeamGame(game_config, 1, mode, config.physics)
-        try:
-            played = play_team_games(game, players, None, config.eval_plays, record=True)
-        finally:
-            game.close()
-        failure = str(game.failure_reason[0]) if played.failed[0] else None
-        times = [None if failure or not np.isfinite(t) else float(t) for t in played.capture_time[0]]
-        games.append(TeamGameResult(mode, times, [None if t is None else int(b) for t, b in zip(times, played.captured_by[0])],
-                                    None if failure or not np.isfinite(played.team_time[0]) else float(played.team_time[0]),
-                                    played.trajectories[: played.plays[0] + 1, 0], horizon, game_config.pursuers,
-                                    failure, config.eval_plays))
+    games = [evaluate_team(dataclasses.replace(config, mode=mode), players) for mode in modes]
     starts = [list(pose) for pose in game_config.start_poses()]
     written = []
     if out is not None:
@@ -350,5 +355,5 @@ def draw_paths(path: Path, games: list[Game], labels) -> Path:
     return Path(path)
 
 
-__all__ = ["Game", "TeamGameResult", "check_video_path", "draw_paths", "draw_team_paths", "evaluate_pair", "partial_video",
-           "play", "play_teams", "writing_video"]
+__all__ = ["Game", "TeamGameResult", "check_video_path", "draw_paths", "draw_team_paths", "evaluate_pair", "evaluate_team",
+           "partial_video", "play", "play_teams", "writing_video"]

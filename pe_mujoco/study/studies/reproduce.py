@@ -21,8 +21,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ...control.fuzzy import decision_table
 from ...control.policies import ClassicalPolicy, SharpTurnEvader
+from ...control.teams import TeamPlayers
 from ...core import files as storage
 from ...core.config import EVADER, PURSUER, ROLES, RunConfig
 from ..metrics import mean_path_distance
@@ -46,7 +49,7 @@ def run(config: RunConfig, out: Path, *, quiet: bool = True, log=print, video: d
     moved aside and the run starts over.
     """
     out = Path(out)
-    validation.check_run_config(config)
+    validation.check_run_config(config, teams=True)          # a team game learns as a 1v1 one does
     if video is not None:
         video = validation.check_video(video)
     outdir.check_folder(out)
@@ -71,7 +74,7 @@ def resume_config(out: Path) -> RunConfig:
     saved = Path(out) / "config.json"
     if not saved.is_file():
         raise FileNotFoundError(f"nothing to resume in {out}: no config.json")
-    return validation.check_run_config(outdir.load_run_config(saved))
+    return validation.check_run_config(outdir.load_run_config(saved), teams=True)
 
 
 def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, resume: bool) -> dict:
@@ -84,9 +87,11 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
     qlbgfc_run, reward_run = trained["qlbgfc"], trained["reward_ga"]
     phase1, stage1, stage2, baseline = qlbgfc_run.phase1, qlbgfc_run.stage1, qlbgfc_run.stage2, reward_run.reward_ga
     controllers = stage2.best
-    storage.write_npz(out / "history" / "phase1.npz", q_norm=phase1.q_norm, q_min=phase1.q_min, q_max=phase1.q_max,
+    columns = phase1.role_columns()            # [pursuer, evader]: a team's shared tables (member 0's, one per robot)
+    q_norm, q_min, q_max = phase1.q_norm[:, columns], phase1.q_min[:, columns], phase1.q_max[:, columns]
+    storage.write_npz(out / "history" / "phase1.npz", q_norm=q_norm, q_min=q_min, q_max=q_max,
                       episode_plays=phase1.episode_plays, episode_captured=phase1.episode_captured,
-                      visits_pursuer=phase1.visits[PURSUER], visits_evader=phase1.visits[EVADER])
+                      visits_pursuer=phase1.visits[columns[PURSUER]], visits_evader=phase1.visits[columns[EVADER]])
     storage.write_npz(out / "history" / "stage1.npz", best_mse=stage1.best_mse)
     for name, result in (("stage2", stage2), ("reward_ga", baseline)):
         storage.write_npz(out / "history" / f"{name}.npz", best_fitness=result.best_fitness,
@@ -94,17 +99,20 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
 
     # Evaluation from the paper's start (Fig. 7, 8)
     players = {name: driver.policies_of(name, trained, config) for name in tech.NAMES}
+    sharp_key = tech.matchup_key("classical", "sharp_turn")
+    players[sharp_key] = (ClassicalPolicy(PURSUER, game), SharpTurnEvader(game))
     eval_start = game.eval_evader_start
-    capture_time, paths, failures = {}, {}, {}
+    capture_time, paths, failures, team = {}, {}, {}, {}
     for name, (pursuer, evader) in players.items():
-        capture_time[name], paths[name], failure = play.evaluate_pair(config, pursuer, evader, eval_start)
+        if game.is_team:                   # each team shares its role's controller, toward its assigned opponents
+            played = play.evaluate_team(config, TeamPlayers(game, pursuer, evader))
+            capture_time[name], paths[name], failure = played.team_time_s, played.path, played.failure
+            team[name] = {"capture_time_s": played.capture_times_s, "captured_by": played.captured_by}
+        else:
+            capture_time[name], paths[name], failure = play.evaluate_pair(config, pursuer, evader, eval_start)
         if failure:
             failures[name] = failure
-    sharp_key = tech.matchup_key("classical", "sharp_turn")
-    sharp_time, paths[sharp_key], failure = play.evaluate_pair(config, ClassicalPolicy(PURSUER, game), SharpTurnEvader(game),
-                                                          eval_start)
-    if failure:
-        failures[sharp_key] = failure
+    sharp_time = capture_time.pop(sharp_key)
     if failures:
         log(f"warning: {len(failures)} evaluation game(s) failed (diverged physics), reported as failures: {sorted(failures)}")
     storage.write_npz(out / "trajectories.npz", **paths)
@@ -118,14 +126,14 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
         "failures": failures,                 # technique (or matchup) -> why its game failed
         "baselines": {f"{sharp_key}_s": sharp_time},
         "learning_time_s": learning_time,
-        "q_norm_final": {ROLES[r]: float(phase1.q_norm[-1, r]) for r in (PURSUER, EVADER)},
-        "q_range": {ROLES[r]: [float(phase1.q_min[:, r].min()), float(phase1.q_max[:, r].max())] for r in (PURSUER, EVADER)},
-        "q_range_final": {ROLES[r]: [float(phase1.q_min[-1, r]), float(phase1.q_max[-1, r])] for r in (PURSUER, EVADER)},
+        "q_norm_final": {ROLES[r]: float(q_norm[-1, r]) for r in (PURSUER, EVADER)},
+        "q_range": {ROLES[r]: [float(q_min[:, r].min()), float(q_max[:, r].max())] for r in (PURSUER, EVADER)},
+        "q_range_final": {ROLES[r]: [float(q_min[-1, r]), float(q_max[-1, r])] for r in (PURSUER, EVADER)},
         # the episodes (1-based) where the training range's min and max were reached, and the range after episode 1
-        "q_range_episode": {ROLES[r]: [int(phase1.q_min[:, r].argmin()) + 1, int(phase1.q_max[:, r].argmax()) + 1]
+        "q_range_episode": {ROLES[r]: [int(q_min[:, r].argmin()) + 1, int(q_max[:, r].argmax()) + 1]
                             for r in (PURSUER, EVADER)},
-        "q_range_after_episode1": {ROLES[r]: ([float(phase1.q_min[1:, r].min()), float(phase1.q_max[1:, r].max())]
-                                              if len(phase1.q_min) > 1 else None) for r in (PURSUER, EVADER)},
+        "q_range_after_episode1": {ROLES[r]: ([float(q_min[1:, r].min()), float(q_max[1:, r].max())]
+                                              if len(q_min) > 1 else None) for r in (PURSUER, EVADER)},
         "phase1_capture_rate": phase1.capture_rate,             # failed episodes (physics) apart
         "phase1_failed_episodes": int(phase1.episode_failed.sum()),
         "stage1_mse_final": {ROLES[r]: float(stage1.best_mse[-1, r]) for r in (PURSUER, EVADER)},
@@ -134,12 +142,18 @@ def _run(config: RunConfig, out: Path, *, quiet: bool, log, video: dict | None, 
                                     else mean_path_distance(paths[name], paths["classical"]) for name in tech.LEARNED},
         "decision_tables": {ROLES[r]: decision_table(controllers[r]) for r in (PURSUER, EVADER)},
     }
+    if game.is_team:                       # each evader's capture time and captor, and the team's sizes and rules
+        results["team"] = {"pursuers": game.pursuers, "evaders": game.evaders, "end": game.end,
+                           "assignment": game.assignment, "sharing": config.qlambda.sharing,
+                           "starts": [list(pose) for pose in game.start_poses()], "games": team}
     if video is not None:
         from ...envs import render
         seconds = video.pop("max_seconds", None) or 60.0
         name = f"qlbgfc_{config.mode}.mp4"
         with play.writing_video(out / name):
-            render.write_chase_video(out / name, [(paths["qlbgfc"], capture_time["qlbgfc"], config.mode)],
+            caught = ([np.nan if t is None else t for t in team["qlbgfc"]["capture_time_s"]] if game.is_team
+                      else capture_time["qlbgfc"])
+            render.write_chase_video(out / name, [(paths["qlbgfc"], caught, config.mode)],
                                      labels=("QLBGFC", "QLBGFC"), game=game, physics=config.physics, max_seconds=seconds,
                                      **video)
         results["video"] = name
