@@ -390,6 +390,54 @@ subcommand("sweep", "the same study as compare (another name, another default --
            arguments=_study_arguments("runs/sweep"))(cmd_compare)
 
 
+# --- teams ----------------------------------------------------------------------------------------
+def _teams_arguments(parser) -> None:
+    from .core.config import MODES
+    from .study.pipeline.techniques import LEARNED
+    from .study.studies.teams import EVADER_KINDS, SIZES
+    _common(parser, out_default="runs/teams", study=True)
+    parser.add_argument("--sizes", default=",".join(SIZES), help="comma-separated team sizes (default " + ",".join(SIZES) + ")")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per size, technique and mode (default 3)")
+    parser.add_argument("--techniques", type=_comma_list("--techniques", LEARNED), default=list(LEARNED),
+                        help="comma-separated: " + ", ".join(LEARNED) + " (default all; the classical team always plays)")
+    parser.add_argument("--modes", type=_comma_list("--modes", MODES), default=list(MODES),
+                        help="comma-separated training and evaluation modes (default both; physics is evaluated with "
+                             "the cars passing through each other and colliding)")
+    parser.add_argument("--evaders", type=_comma_list("--evaders", EVADER_KINDS), default=list(EVADER_KINDS),
+                        help="comma-separated evaders the pursuers meet: " + ", ".join(EVADER_KINDS) + " (default all)")
+    parser.add_argument("--starts", type=int, default=40, help="held-out team starts per size (default 40)")
+    parser.add_argument("--scale", default="quick", help="quick (default) or paper")
+    parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
+    parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
+    parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
+    parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+
+
+@subcommand("teams", "what team size changes: each technique trained and evaluated in n-versus-m games over seeds",
+            "pe-mujoco teams --out runs/teams --scale quick --seeds 3",
+            "pe-mujoco teams --out runs/teams_paper --scale paper --seeds 5 --modes kinematic --sizes 1v1,2v1,3v1,2v2",
+            arguments=_teams_arguments)
+def cmd_teams(args) -> int:
+    from .core.config import preset
+    from .study.reports.teams import reading
+    from .study.studies.teams import run
+    if args.seed is not None:
+        raise ConfigError(f"teams has no --seed: --seeds N runs seeds 0..N-1 (got --seed {args.seed})")
+    if args.mode is not None:
+        raise ConfigError(f"teams has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
+    preset(args.scale)
+    sizes = [size.strip() for size in args.sizes.split(",") if size.strip()]
+    results = run(Path(args.out), sizes=sizes, seeds=args.seeds, scale=args.scale, modes=args.modes,
+                  techniques=args.techniques, evaders=args.evaders, starts=args.starts, horizon_s=args.horizon,
+                  backend=args.backend, address=args.address, workers=args.jobs, overrides=dict(args.overrides),
+                  quiet=args.quiet, resume=args.resume, log=_log(args))
+    first = [line.lstrip("- ") for line in reading(results)[2:3]]
+    print(f"teams ({args.seeds} seeds, {args.scale}, sizes {', '.join(sizes)} in {', '.join(args.modes)}): "
+          + " ".join(first) + f" Results: {Path(args.out) / 'results.json'}, report: {Path(args.out) / 'report.md'}")
+    return 0
+
+
 # --- bench ----------------------------------------------------------------------------------------
 def _bench_arguments(parser) -> None:
     _common(parser, out_default=None)
@@ -398,8 +446,9 @@ def _bench_arguments(parser) -> None:
                         help="only time `pe-mujoco reproduce --out DIR` (at --scale) twice, the first time with an empty "
                              "numba cache (kernels compiled), and print the ratio (target <= 2x)")
     parser.add_argument("--teams", action="store_true",
-                        help="only team games: game-plays/s (and per robot) for 1v1 against 3v1 in both modes, and the "
-                             "physics batch's closed loop against open-loop mujoco.batch (under a minute)")
+                        help="only team games: game-plays/s (and per robot) for 1v1 against 3v1 in both modes, the "
+                             "physics batch's closed loop against open-loop mujoco.batch, and QLBGFC for 2v1 next to 1v1 "
+                             "at --scale (about a minute)")
     parser.add_argument("--vector", action="store_true",
                         help="only the vector environments: env-steps/s of pe_mujoco.vector against B in both modes, "
                              "beside gymnasium.make_vec of the single env and open-loop mujoco.batch (a few minutes)")
@@ -416,7 +465,7 @@ def cmd_bench(args) -> int:
         return _bench_first_run(args)
     if args.teams:
         from .study.bench.teams import format_team_rates, team_rates
-        print(format_team_rates(team_rates(_config(args, args.scale).physics)))
+        print(format_team_rates(team_rates(_config(args, args.scale).physics, scale=args.scale)))
         return 0
     if args.vector:
         from .study.bench.vector import format_vector_rates, vector_rates

@@ -165,3 +165,32 @@ def test_reproduce_learns_and_reports_a_team_game(tmp_path, mode):
     assert "### Each evader" in report and "evader_1" in report
     assert (tmp_path / "run" / "figures" / "fig8_paths_techniques.png").is_file()
     assert json.loads((tmp_path / "run" / "config.json").read_text())["game"]["pursuers"] == 2
+
+
+def test_the_team_size_study_trains_evaluates_and_resumes(tmp_path):
+    import json
+
+    from pe_mujoco.study.studies import teams
+    tiny = {"qlambda.episodes": 6, "qlambda.max_plays": 150, "stage1.iterations": 2, "stage1.population": 8,
+            "stage1.validation_starts": 2, "stage1.candidates": 2, "stage2.iterations": 2, "stage2.population": 8,
+            "stage2.validation_starts": 2, "stage2.candidates": 2, "stage2.plays": 150, "reward_ga.iterations": 2,
+            "reward_ga.population": 8, "reward_ga.validation_starts": 2, "reward_ga.candidates": 2, "reward_ga.plays": 150}
+    arguments = dict(sizes=["1v1", "2v1"], seeds=2, modes=["kinematic"], starts=6, horizon_s=30.0, workers=1,
+                     overrides=tiny, log=lambda *a: None)
+    results = teams.run(tmp_path / "study", **arguments)
+    data = results["results"]["kinematic"]
+    assert set(data["qlbgfc@kinematic/team/vs_classical"]) == {"1v1", "2v1"}
+    assert "2v1" in data["qlbgfc@kinematic/1v1/vs_learned"] and "1v1" not in data["qlbgfc@kinematic/1v1/vs_learned"]
+    # the rate over seeds from the job files themselves: the share of games whose team time is a number
+    rates = []
+    for seed in range(2):
+        job = json.loads((tmp_path / "study" / "jobs" / f"eval_2v1_kinematic_s{seed}" / "result.json").read_text())
+        times = np.array(job["games"]["classical/vs_classical"]["team_time"], dtype=float)
+        rates.append(np.isfinite(times).mean())
+    entry = data["classical/vs_classical"]["2v1"]
+    assert entry["rate"]["mean"] == pytest.approx(np.mean(rates))
+    assert [e["rate"] for e in entry["per_seed"]] == pytest.approx(rates)
+    assert (tmp_path / "study" / "figures" / "capture_time_vs_size.png").is_file()
+    assert "## Evaluated in ideal (kinematic)" in (tmp_path / "study" / "report.md").read_text()
+    again = teams.run(tmp_path / "study", resume=True, **arguments)              # every job done: nothing reruns
+    assert again["results"] == results["results"]

@@ -201,7 +201,7 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
         print_fn(f"rendering: not measured ({error})")
     vector = vector_rates(physics=config.physics)
     print_fn(format_vector_rates(vector))
-    teams = team_rates(config.physics)
+    teams = team_rates(config.physics, scale=config.scale)
     print_fn(format_team_rates(teams))
     figures = {"compile_s": compile_s, "render": render, "vector": vector, "teams": teams, "phase1_s": t_phase1, "stage1_s": t_stage1,
                "stage1_validation_s": t_choice, "stage2_s": t_stage2, "reward_ga_s": t_reward,

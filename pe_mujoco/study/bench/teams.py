@@ -1,5 +1,6 @@
 """Team games' speed, measured in one run: game-plays/s (and per robot) for 1v1 against 3v1 in both
-modes, and the physics batch's closed loop against open-loop ``mujoco.batch`` on the same scene.
+modes, the physics batch's closed loop against open-loop ``mujoco.batch`` on the same scene, and
+paper-scale QLBGFC for 2v1 next to 1v1.
 
     pe-mujoco bench --teams
 """
@@ -88,8 +89,30 @@ def physics_team_rates(physics: PhysicsConfig | None = None, population: int = 1
     return rates
 
 
-def team_rates(physics: PhysicsConfig | None = None) -> dict:
-    return {"kinematic": kinematic_team_rates(), "physics": physics_team_rates(physics)}
+def team_training(scale: str = "paper") -> dict:
+    """QLBGFC at `scale` in kinematic mode for 1v1 and 2v1, in one run: each one's wall time, its
+    phase-1 game-plays and robot-plays, and 2v1 over 1v1 (a 2v1 game-play moves three robots)."""
+    from ...core.config import preset, with_overrides
+    from ..pipeline import driver
+    from ..pipeline import techniques as tech
+    times = {}
+    for pursuers in (1, 2):
+        config = with_overrides(preset(scale), {"game.pursuers": pursuers})
+        driver.train("qlbgfc", with_overrides(config, {"qlambda.episodes": 2, "stage1.iterations": 1, "stage2.iterations": 1}))
+        trained = driver.train("qlbgfc", config)                                       # (compiled above)
+        plays = int(trained.phase1.episode_plays.sum())
+        times[f"{pursuers}v1"] = {"wall_s": tech.qlbgfc_wall_s(trained.learning_time_s), "phase1_game_plays": plays,
+                                  "phase1_robot_plays": plays * (pursuers + 1)}
+    times["ratio_2v1_over_1v1"] = times["2v1"]["wall_s"] / times["1v1"]["wall_s"]
+    times["scale"] = scale
+    return times
+
+
+def team_rates(physics: PhysicsConfig | None = None, *, scale: str = "paper", training: bool = True) -> dict:
+    rates = {"kinematic": kinematic_team_rates(), "physics": physics_team_rates(physics)}
+    if training:
+        rates["training"] = team_training(scale)
+    return rates
 
 
 def format_team_rates(rates: dict) -> str:
@@ -101,4 +124,10 @@ def format_team_rates(rates: dict) -> str:
                      f"physics {p['game_plays_per_s']:,.0f} ({p['robot_plays_per_s']:,.0f}), closed loop "
                      f"{p['mujoco_steps_per_s']:,.0f} against open-loop mujoco.batch {p['open_loop_mujoco_steps_per_s']:,.0f} "
                      f"MuJoCo steps/s: {p['closed_over_open_loop']:.0%}")
+    training = rates.get("training")
+    if training:
+        one, two = training["1v1"], training["2v1"]
+        lines.append(f"  QLBGFC at the {training['scale']} scale, kinematic: 1v1 {one['wall_s']:.2f} s, 2v1 {two['wall_s']:.2f} s "
+                     f"({training['ratio_2v1_over_1v1']:.2f}x; phase 1 {one['phase1_game_plays']:,} and "
+                     f"{two['phase1_game_plays']:,} game-plays)")
     return "\n".join(lines)
