@@ -7,7 +7,7 @@ import argparse
 
 import numpy as np
 
-from pe_mujoco.pettingzoo import parallel_env
+from pe_mujoco.pettingzoo import EVADER_NAME, PURSUER_NAME, parallel_env
 
 
 def state(observation):
@@ -41,8 +41,8 @@ def main() -> None:
                 q[a][states[a], chosen[a]] += alpha * (target - q[a][states[a], chosen[a]])
             captures += any(terminations.values())
     env.close()
-    print(f"{args.episodes} episodes, {captures} captures; ||Q||_1 pursuer {np.abs(q['pursuer']).sum():.1f}, "
-          f"evader {np.abs(q['evader']).sum():.1f}")
+    print(f"{args.episodes} episodes, {captures} captures; ||Q||_1 pursuer {np.abs(q[PURSUER_NAME]).sum():.1f}, "
+          f"evader {np.abs(q[EVADER_NAME]).sum():.1f}")
 
 
 if __name__ == "__main__":

@@ -32,18 +32,18 @@ def test_pettingzoo_capture_terminates_and_time_limit_truncates(mode):
     observations, _ = env.reset(seed=0)
     steps = 0
     while env.agents:
-        actions = {"pursuer": np.clip(observations["pursuer"][:1], -0.5, 0.5), "evader": np.clip(observations["evader"][:1], -1, 1)}
+        actions = {"pursuer_0": np.clip(observations["pursuer_0"][:1], -0.5, 0.5), "evader_0": np.clip(observations["evader_0"][:1], -1, 1)}
         observations, rewards, terminations, truncations, infos = env.step(actions)
-        assert rewards["pursuer"] == -rewards["evader"]
+        assert rewards["pursuer_0"] == -rewards["evader_0"]
         steps += 1
-    assert terminations == {"pursuer": True, "evader": True} and truncations == {"pursuer": False, "evader": False}
-    assert 180 <= steps <= 195 and infos["pursuer"]["captured"]
+    assert terminations == {"pursuer_0": True, "evader_0": True} and truncations == {"pursuer_0": False, "evader_0": False}
+    assert 180 <= steps <= 195 and infos["pursuer_0"]["captured"]
     env.close()
     env = parallel_env(mode=mode, evader_start=(6.0, 7.0, 0.0), time_limit=1.0)
     env.reset(seed=0)
     while env.agents:
         _, _, terminations, truncations, _ = env.step({a: np.zeros(1) for a in env.agents})
-    assert truncations == {"pursuer": True, "evader": True} and not any(terminations.values())
+    assert truncations == {"pursuer_0": True, "evader_0": True} and not any(terminations.values())
     env.close()
 
 
@@ -53,9 +53,9 @@ def test_pettingzoo_renders_rgb_arrays_and_rejects_bad_actions():
     frame = env.render()
     assert frame.shape == (120, 160, 3) and frame.std() > 5
     with pytest.raises(ValueError, match="finite"):
-        env.step({"pursuer": [np.nan], "evader": [0.0]})
+        env.step({"pursuer_0": [np.nan], "evader_0": [0.0]})
     with pytest.raises(ValueError, match="missing"):
-        env.step({"pursuer": [0.0]})
+        env.step({"pursuer_0": [0.0]})
     env.close()
 
 

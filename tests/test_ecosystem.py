@@ -69,7 +69,7 @@ def test_max_cycles_truncates_before_the_time_limit():
         _, _, terminations, truncations, infos = env.step({a: np.zeros(1) for a in env.agents})
         steps += 1
     assert steps == 7 and all(truncations.values()) and not any(terminations.values())
-    assert infos["pursuer"]["time"] == pytest.approx(0.7)
+    assert infos["pursuer_0"]["time"] == pytest.approx(0.7)
     with pytest.raises(ValueError, match="max_cycles"):
         chase.parallel_env(max_cycles=0)
 
@@ -81,7 +81,7 @@ def test_state_is_the_global_state_of_the_game():
     assert env.state_space.contains(state)
     np.testing.assert_allclose(state[:6], [0, 0, 0, 6, 7, 0], atol=1e-9)
     assert state[6] == pytest.approx(math.atan2(7, 6)) and state[10] == pytest.approx(math.hypot(6, 7))
-    env.step({"pursuer": [0.5], "evader": [1.0]})
+    env.step({"pursuer_0": [0.5], "evader_0": [1.0]})
     assert env.state()[2] == pytest.approx(TURN_P, rel=1e-6) and env.state()[5] == pytest.approx(TURN_E, rel=1e-6)
 
 
@@ -89,11 +89,11 @@ def test_state_is_the_global_state_of_the_game():
 def test_reset_options_set_the_start_for_that_episode_only(mode):
     env = chase.parallel_env(mode=mode)
     observations, _ = env.reset(seed=3, options={"evader_start": (4.0, -3.0, 1.0)})
-    np.testing.assert_allclose(observations["evader"][3:6], [4.0, -3.0, 1.0], atol=1e-6)
-    assert observations["pursuer"][2] == pytest.approx(5.0)
+    np.testing.assert_allclose(observations["evader_0"][3:6], [4.0, -3.0, 1.0], atol=1e-6)
+    assert observations["pursuer_0"][2] == pytest.approx(5.0)
     observations, _ = env.reset(seed=3)              # back to the random starts: 2 to 10 m, heading 0
-    assert not np.allclose(observations["evader"][3:5], [4.0, -3.0])
-    assert 2.0 <= observations["pursuer"][2] <= 10.0 and observations["evader"][5] == pytest.approx(0.0, abs=1e-6)
+    assert not np.allclose(observations["evader_0"][3:5], [4.0, -3.0])
+    assert 2.0 <= observations["pursuer_0"][2] <= 10.0 and observations["evader_0"][5] == pytest.approx(0.0, abs=1e-6)
     with pytest.raises(ValueError, match="evader_start"):
         env.reset(options={"evader_start": (1.0, 2.0)})
     env.close()
@@ -102,8 +102,8 @@ def test_reset_options_set_the_start_for_that_episode_only(mode):
 def test_unknown_agents_and_keywords_are_named():
     env = chase.parallel_env()
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"unknown agent.*'pilot'.*\['pursuer', 'evader'\]"):
-        env.step({"pursuer": [0.0], "evader": [0.0], "pilot": [0.0]})
+    with pytest.raises(ValueError, match=r"unknown agent.*'pilot'.*\['pursuer_0', 'evader_0'\]"):
+        env.step({"pursuer_0": [0.0], "evader_0": [0.0], "pilot": [0.0]})
     with pytest.raises(KeyError, match="pilot"):
         env.action_space("pilot")
     for make in (chase.parallel_env, chase.env, chase.raw_env):
@@ -120,7 +120,7 @@ def test_use_after_close_is_refused_in_both_modes(mode):
     env.reset(seed=0)
     env.close()
     env.close()                                      # twice is fine
-    for call in (lambda: env.reset(seed=0), lambda: env.step({"pursuer": [0.0], "evader": [0.0]}), env.state, env.render):
+    for call in (lambda: env.reset(seed=0), lambda: env.step({"pursuer_0": [0.0], "evader_0": [0.0]}), env.state, env.render):
         with pytest.raises(RuntimeError, match=r"after close\(\)"):
             call()
     gym_env = pe_mujoco.gym.ChaseEnv(mode=mode)
@@ -132,8 +132,8 @@ def test_use_after_close_is_refused_in_both_modes(mode):
 @pytest.mark.parametrize("mode", MODES)
 def test_no_cache_keeps_a_closed_env_alive(mode):
     env = chase.parallel_env(mode=mode)
-    env.observation_space("pursuer"), env.action_space("evader")
-    assert env.action_space("evader") is env.action_space("evader")       # stable, so seeding it works
+    env.observation_space("pursuer_0"), env.action_space("evader_0")
+    assert env.action_space("evader_0") is env.action_space("evader_0")       # stable, so seeding it works
     ref = weakref.ref(env)
     env.close()
     del env
@@ -155,28 +155,28 @@ def test_normalized_actions_scale_to_each_robots_limit():
         space = env.action_space(agent)
         assert space.low[0] == -1.0 and space.high[0] == 1.0
     env.reset(seed=0)
-    env.step({"pursuer": [1.0], "evader": [-1.0]})
+    env.step({"pursuer_0": [1.0], "evader_0": [-1.0]})
     state = env.state()
     assert state[2] == pytest.approx(TURN_P, rel=1e-6) and state[5] == pytest.approx(-TURN_E, rel=1e-6)
-    env.step({"pursuer": [0.5], "evader": [0.5]})     # half of each limit: 0.25 rad, 0.5 rad
+    env.step({"pursuer_0": [0.5], "evader_0": [0.5]})     # half of each limit: 0.25 rad, 0.5 rad
     state = env.state()
     assert state[2] == pytest.approx(TURN_P + math.tan(0.25) * T, rel=1e-6)
     assert state[5] == pytest.approx(-TURN_E + 0.5 * math.tan(0.5) * T, rel=1e-6)
     default = chase.parallel_env()
-    assert default.action_space("pursuer").high[0] == 0.5 and default.action_space("evader").high[0] == 1.0
+    assert default.action_space("pursuer_0").high[0] == 0.5 and default.action_space("evader_0").high[0] == 1.0
 
 
 def test_relative_observations_are_egocentric():
     env = chase.parallel_env(observation="relative", evader_start=(6.0, 7.0, math.pi / 2))
     observations, _ = env.reset(seed=0)
-    pursuer, evader = observations["pursuer"], observations["evader"]
-    assert pursuer.shape == (4,) and env.observation_space("pursuer").contains(pursuer)
+    pursuer, evader = observations["pursuer_0"], observations["evader_0"]
+    assert pursuer.shape == (4,) and env.observation_space("pursuer_0").contains(pursuer)
     assert pursuer[0] == pytest.approx(math.atan2(7, 6)) and pursuer[2] == pytest.approx(math.hypot(6, 7))
     assert pursuer[3] == pytest.approx(math.pi / 2) and evader[3] == pytest.approx(-math.pi / 2)
     shifted = chase.parallel_env(observation="relative", pursuer_start=(10.0, -5.0, 0.0), evader_start=(16.0, 2.0, math.pi / 2))
     moved, _ = shifted.reset(seed=0)
     for _ in range(5):
-        actions = {"pursuer": [0.3], "evader": [-0.7]}
+        actions = {"pursuer_0": [0.3], "evader_0": [-0.7]}
         observations, *_ = env.step(actions)
         moved, *_ = shifted.step(actions)
     for agent in env.possible_agents:                 # no absolute position in them: a shifted game looks the same
@@ -192,7 +192,7 @@ def test_float32_observations_and_state(mode):
     assert all(o.dtype == np.float32 for o in observations.values()) and env.state().dtype == np.float32
     observations, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
     assert all(env.observation_space(a).contains(o) for a, o in observations.items())
-    assert env.action_space("pursuer").dtype == np.float32
+    assert env.action_space("pursuer_0").dtype == np.float32
 
 
 def _vec_env(mode, copies, seed=0):
@@ -213,9 +213,9 @@ def test_supersuit_pettingzoo_env_to_vec_env(mode):
     expected, _ = reference.reset(seed=0)
     for _ in range(4):
         observations, rewards, *_ = vec.step(np.array([[1.0], [-0.5]], np.float32))
-        expected, expected_rewards, *_ = reference.step({"pursuer": [1.0], "evader": [-0.5]})
-    np.testing.assert_allclose(observations, np.stack([expected["pursuer"], expected["evader"]]), rtol=1e-6)
-    assert rewards[0] == pytest.approx(expected_rewards["pursuer"]) and rewards[0] == pytest.approx(-rewards[1])
+        expected, expected_rewards, *_ = reference.step({"pursuer_0": [1.0], "evader_0": [-0.5]})
+    np.testing.assert_allclose(observations, np.stack([expected["pursuer_0"], expected["evader_0"]]), rtol=1e-6)
+    assert rewards[0] == pytest.approx(expected_rewards["pursuer_0"]) and rewards[0] == pytest.approx(-rewards[1])
     vec.close()
 
 

@@ -238,20 +238,20 @@ def test_pettingzoo_observations_rewards_and_infos_are_the_dm_envs(mode, options
         return flatten(dm_observation[r], dtype)
 
     for actions in steering_sequence(25, seed=4):
-        for r, agent in enumerate(("pursuer", "evader")):
+        for r, agent in enumerate(("pursuer_0", "evader_0")):
             np.testing.assert_array_equal(observations[agent], expected(dm.observation, r))
             assert observations[agent].dtype == dtype
         if not env.agents:
             break
         given = actions / [0.5, 1.0] if options.get("normalize_actions") else actions
         observations, rewards, terminations, truncations, infos = env.step(
-            {"pursuer": given[:1].astype(dtype), "evader": given[1:].astype(dtype)})
+            {"pursuer_0": given[:1].astype(dtype), "evader_0": given[1:].astype(dtype)})
         dm = reference.step([np.asarray(given[:1].astype(dtype), dtype=np.float64) * scale[0],
                              np.asarray(given[1:].astype(dtype), dtype=np.float64) * scale[1]])
-        assert [rewards["pursuer"], rewards["evader"]] == dm.reward
-        assert infos["pursuer"] == infos["evader"] and infos["pursuer"] is not infos["evader"]
-        assert infos["pursuer"]["time"] == reference.physics.data.time
-        assert truncations["pursuer"] == (dm.last() and dm.discount == 1.0)
+        assert [rewards["pursuer_0"], rewards["evader_0"]] == dm.reward
+        assert infos["pursuer_0"] == infos["evader_0"] and infos["pursuer_0"] is not infos["evader_0"]
+        assert infos["pursuer_0"]["time"] == reference.physics.data.time
+        assert truncations["pursuer_0"] == (dm.last() and dm.discount == 1.0)
     assert not env.agents                                     # 2 s: the time limit ended it
     env.close(), reference.close()
 
@@ -291,7 +291,7 @@ def _aec_record(env, actions):
         if termination or truncation:
             env.step(None)
         else:
-            env.step(actions[k // 2, 0 if agent == "pursuer" else 1:][:1])
+            env.step(actions[k // 2, 0 if agent == "pursuer_0" else 1:][:1])
             k += 1
     seen.append(("end", env.agents, getattr(env, "agent_selection", None)))
     return seen

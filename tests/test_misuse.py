@@ -773,10 +773,10 @@ def test_the_aec_env_refuses_a_bad_pursuer_action_on_its_own_turn():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="pursuer action must be finite"):
         env.step(np.array([np.nan]))
-    assert env.agent_selection == "pursuer"              # not jammed: the pursuer acts again
+    assert env.agent_selection == "pursuer_0"            # not jammed: the pursuer acts again
     env.step(np.array([0.1]))
     env.step(np.array([0.0]))
-    assert env.agent_selection == "pursuer" and env.rewards["pursuer"] == -env.rewards["evader"]
+    assert env.agent_selection == "pursuer_0" and env.rewards["pursuer_0"] == -env.rewards["evader_0"]
     env.close()
 
 

@@ -56,7 +56,7 @@ def test_agent_names_do_not_change_with_the_team_size():
     assert chase.parallel_env(pursuers=1, evaders=1).possible_agents == ["pursuer_0", "evader_0"]
     assert chase.parallel_env(pursuers=3, evaders=2).possible_agents == [
         "pursuer_0", "pursuer_1", "pursuer_2", "evader_0", "evader_1"]
-    assert chase.parallel_env().possible_agents == ["pursuer", "evader"]          # the 1v1 env of before
+    assert chase.parallel_env().possible_agents == ["pursuer_0", "evader_0"]      # the 1v1 env: the same names
 
 
 def test_a_captured_evader_leaves_the_agents_and_the_others_play_on():

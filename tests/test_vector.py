@@ -276,7 +276,7 @@ def _parallel_step(env, actions, ended):
         observations, _ = env.reset()
         return observations, {agent: 0.0 for agent in env.possible_agents}, False, False, None
     observations, rewards, terminations, truncations, infos = env.step(actions)
-    return observations, rewards, terminations["pursuer"], truncations["pursuer"], infos["pursuer"]
+    return observations, rewards, terminations["pursuer_0"], truncations["pursuer_0"], infos["pursuer_0"]
 
 
 @pytest.mark.parametrize("mode, atol", [("kinematic", 0.0), ("physics", 1e-9)])
@@ -285,7 +285,7 @@ def test_multi_agent_batch_is_b_parallel_envs_in_the_agents_order(mode, atol):
     options = {"mode": mode, "time_limit": 2.0, "max_cycles": 15, "normalize_actions": True}
     batch = pe_mujoco.vector.MultiAgentChaseBatch(num_envs, **options)
     singles = [pe_mujoco.pettingzoo.parallel_env(**options) for _ in range(num_envs)]
-    assert batch.possible_agents == singles[0].possible_agents == ["pursuer", "evader"]
+    assert batch.possible_agents == singles[0].possible_agents == ["pursuer_0", "evader_0"]
     observations, _ = batch.reset(seed=4)
     for i, env in enumerate(singles):
         single, _ = env.reset(seed=4 + i)

@@ -19,6 +19,9 @@ OBSERVATIONS = ("absolute", "relative")
 STATE_SIZE = 11               # pursuer pose (3), evader pose (3), delta, delta_rate of each, distance
 RESET_OPTIONS = ("evader_start", "pursuer_start")
 RENDER_MODES = ("human", "rgb_array")
+# the 1v1 PettingZoo agents (the team envs' names for one pursuer and one evader), in ROLES' order
+PURSUER_NAME, EVADER_NAME = AGENT_NAMES = ("pursuer_0", "evader_0")
+AGENT_ROLES = dict(zip(AGENT_NAMES, ROLES))     # agent name -> role ("pursuer_0" -> "pursuer")
 
 
 def flatten(agent_observation, dtype=np.float64) -> np.ndarray:

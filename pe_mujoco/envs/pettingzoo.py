@@ -5,11 +5,12 @@
     env = chase.env(mode="kinematic")                          # AEC (agent by agent), order-enforced
     env = chase.raw_env(...)                                   # AEC without the order-enforcing wrapper
 
-Agents "pursuer" and "evader" act at once every control period; rewards by eq. (8);
-`terminations` at capture, `truncations` at the time limit, at `max_cycles` steps or at a
-physics failure. Options for learners: `normalize_actions=True` (both act in [-1, 1], scaled to
-each robot's steering limit), `observation="relative"` (egocentric: delta, delta_rate, distance,
-relative heading), `dtype=np.float32`. `state()` is the global state for centralised critics.
+Agents "pursuer_0" and "evader_0" (the team envs' names at one a side) act at once every control
+period; rewards by eq. (8); `terminations` at capture, `truncations` at the time limit, at
+`max_cycles` steps or at a physics failure. Options for learners: `normalize_actions=True` (both
+act in [-1, 1], scaled to each robot's steering limit), `observation="relative"` (egocentric:
+delta, delta_rate, distance, relative heading), `dtype=np.float32`. `state()` is the global state
+for centralised critics.
 Install with ``pip install "pe-mujoco[pettingzoo]"``.
 """
 from __future__ import annotations
@@ -18,11 +19,9 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import conversions, wrappers
 
-from ..core.config import ROLES
-from .adapters import ChaseAdapter, action_value
+from .adapters import AGENT_NAMES, AGENT_ROLES, EVADER_NAME, PURSUER_NAME, ChaseAdapter, action_value
 
-PURSUER_NAME, EVADER_NAME = ROLES
-_BOTH = frozenset(ROLES)
+_BOTH = frozenset(AGENT_NAMES)
 
 ENV_KEYWORDS = ("mode", "render_mode", "max_cycles", "observation", "normalize_actions", "dtype",
                 "render_width", "render_height")
@@ -42,11 +41,11 @@ class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
                     dtype=dtype, render_width=render_width, render_height=render_height, task_options=task_options,
                     extra_keywords=ENV_KEYWORDS)
         self.max_cycles = None if max_cycles is None else int(max_cycles)
-        self.possible_agents = list(ROLES)
+        self.possible_agents = list(AGENT_NAMES)
         self.agents = []
         self.cycles = 0
-        self.observation_spaces = {agent: self._make_observation_space() for agent in ROLES}
-        self.action_spaces = {agent: self._make_action_space(agent) for agent in ROLES}
+        self.observation_spaces = {agent: self._make_observation_space() for agent in AGENT_NAMES}
+        self.action_spaces = {agent: self._make_action_space(AGENT_ROLES[agent]) for agent in AGENT_NAMES}
         self.state_space = self._make_state_space()
 
     def _check_agent(self, agent) -> None:
@@ -91,8 +90,8 @@ class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
             missing = [agent for agent in self.agents if agent not in actions]
             if missing:
                 raise ValueError(f"actions must name every live agent {self.agents}, missing {missing}")
-        pursuer = self._steering_value(PURSUER_NAME, actions[PURSUER_NAME])
-        evader = self._steering_value(EVADER_NAME, actions[EVADER_NAME])
+        pursuer = self._steering_value("pursuer", actions[PURSUER_NAME])      # role names: scales and messages
+        evader = self._steering_value("evader", actions[EVADER_NAME])
         reward, discount = self.env.advance([pursuer, evader])
         self.cycles += 1
         observation_p, observation_e = self._observations()
@@ -113,7 +112,7 @@ class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
 
 class ChaseAECEnv(conversions.parallel_to_aec_wrapper):
     """PettingZoo's parallel_to_aec_wrapper around the chase's ParallelEnv, with a step written
-    for its two agents that always finish together (pursuer acts, then evader, then the period
+    for its two agents that always finish together (pursuer_0 acts, then evader_0, then the period
     is played): the same agents, order, rewards, terminations, truncations, infos and dead steps
     as the generic wrapper's, without its per-step copies and agent bookkeeping."""
 
@@ -123,7 +122,7 @@ class ChaseAECEnv(conversions.parallel_to_aec_wrapper):
             super().step(action)                         # a dead step: the generic wrapper's
             return
         if agent != EVADER_NAME:
-            action_value(agent, action)                   # refused on its own turn, before anything changes
+            action_value(AGENT_ROLES[agent], action)      # refused on its own turn, before anything changes
         self._actions[agent] = action
         if agent != EVADER_NAME:                          # the pursuer acts first: rewards clear, the evader is next
             self._clear_rewards()
@@ -156,9 +155,10 @@ class ChaseOrderEnforcingWrapper(wrappers.OrderEnforcingWrapper):
 
 
 def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **options):
-    """The chase as a PettingZoo ParallelEnv (see the module's docstring for the options). With
-    `pursuers` or `evaders` (team sizes, 1 and 1 included) it is the team chase
-    (:class:`~pe_mujoco.envs.team_pettingzoo.TeamParallelEnv`: agents pursuer_0 ..., evader_0 ...)."""
+    """The chase as a PettingZoo ParallelEnv, agents pursuer_0 and evader_0 (see the module's
+    docstring for the options). With `pursuers` or `evaders` (team sizes, 1 and 1 included) it is
+    the team chase (:class:`~pe_mujoco.envs.team_pettingzoo.TeamParallelEnv`: agents pursuer_0 ...,
+    evader_0 ..., the same names at 1v1)."""
     if "pursuers" in options or "evaders" in options:
         from .team_pettingzoo import TeamParallelEnv
         return TeamParallelEnv(mode=mode, render_mode=render_mode, **options)
@@ -166,7 +166,7 @@ def parallel_env(mode: str = "kinematic", render_mode: str | None = None, **opti
 
 
 def raw_env(mode: str = "kinematic", render_mode: str | None = None, **options):
-    """The chase as a PettingZoo AEC env (pursuer, then evader, each period; a team's agents in
+    """The chase as a PettingZoo AEC env (pursuer_0, then evader_0, each period; a team's agents in
     their order, by PettingZoo's own conversion), without wrappers."""
     parallel = parallel_env(mode=mode, render_mode=render_mode, **options)
     if not isinstance(parallel, ChaseParallelEnv):

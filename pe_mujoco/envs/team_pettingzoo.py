@@ -6,8 +6,8 @@
 
 The agents are ``pursuer_0 ... pursuer_{n-1}`` and ``evader_0 ... evader_{m-1}`` whenever team sizes
 are given, 1v1 included (``parallel_env(pursuers=1, evaders=1)``), so that code written for one
-size runs on another. (``parallel_env()`` without team sizes is the 1v1 env of today, agents
-"pursuer" and "evader".)
+size runs on another. (``parallel_env()`` without team sizes is the 1v1 env, with the same agent
+names "pursuer_0" and "evader_0".)
 
 Each agent observes (`observation="absolute"`) its delta, delta_rate and distance toward its
 assigned opponent, its pose, the opponent's position and its own in-game flag (9 values), then

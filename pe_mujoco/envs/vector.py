@@ -33,7 +33,7 @@ worlds step as the single env's world does). So:
   ``render_envs``.
 
 :class:`MultiAgentChaseBatch` is the PettingZoo parallel view batched: both robots' observations
-(B, 2, D), actions (B, 2, 1) and rewards (B, 2) in the agents' order ["pursuer", "evader"], one
+(B, 2, D), actions (B, 2, 1) and rewards (B, 2) in the agents' order ["pursuer_0", "evader_0"], one
 termination and truncation per game (B,) (both robots' episodes end together), the same
 autoreset modes and per-game restarts.
 """
@@ -51,7 +51,7 @@ from numba import njit
 
 from ..core.config import ROLES, ConfigError, GameConfig, PhysicsConfig
 from ..core.game import BatchedGame, check_steering, steering_action
-from .adapters import RENDER_MODES, RESET_OPTIONS, check_keywords, check_view_options, observation_bounds, resolve_opponent
+from .adapters import AGENT_NAMES, RENDER_MODES, RESET_OPTIONS, check_keywords, check_view_options, observation_bounds, resolve_opponent
 from .chase import DEFAULT_TIME_LIMIT
 
 AUTORESET_MODES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
@@ -506,7 +506,7 @@ class MultiAgentChaseBatch(_ChaseBatch):
     (`max_cycles`, ...) and the vector env's (`autoreset_mode`, `episode_statistics`, ...);
     infos["episode"]["r"] is (B, 2)."""
 
-    possible_agents = list(ROLES)
+    possible_agents = list(AGENT_NAMES)
     metadata = {"name": "pe_mujoco_chase_batch_v0", "render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, num_envs: int = 1, mode: str = "kinematic", render_mode: str | None = None, *,
@@ -522,22 +522,22 @@ class MultiAgentChaseBatch(_ChaseBatch):
         self.max_cycles = max_cycles
         if max_cycles is not None:
             self._cycle_limit = max_cycles
-        self.agents = list(ROLES)
-        spaces = {role: self._single_spaces(role) for role in ROLES}
-        self.observation_spaces = {role: pair[0] for role, pair in spaces.items()}
-        self.action_spaces = {role: pair[1] for role, pair in spaces.items()}
+        self.agents = list(AGENT_NAMES)
+        spaces = {agent: self._single_spaces(role) for agent, role in zip(AGENT_NAMES, ROLES)}
+        self.observation_spaces = {agent: pair[0] for agent, pair in spaces.items()}
+        self.action_spaces = {agent: pair[1] for agent, pair in spaces.items()}
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.control_timestep,
                          "autoreset_mode": self.autoreset_name}
 
     def observation_space(self, agent: str):
         """One robot's observation space in one game (the PettingZoo view's)."""
-        if agent not in ROLES:
-            raise KeyError(f"unknown agent {agent!r}; the agents are {list(ROLES)}")
+        if agent not in AGENT_NAMES:
+            raise KeyError(f"unknown agent {agent!r}; the agents are {list(AGENT_NAMES)}")
         return self.observation_spaces[agent]
 
     def action_space(self, agent: str):
-        if agent not in ROLES:
-            raise KeyError(f"unknown agent {agent!r}; the agents are {list(ROLES)}")
+        if agent not in AGENT_NAMES:
+            raise KeyError(f"unknown agent {agent!r}; the agents are {list(AGENT_NAMES)}")
         return self.action_spaces[agent]
 
     def reset(self, seed: int | list | None = None, options: dict | None = None):

@@ -166,7 +166,7 @@ def _mode_workloads(mode: str, physics, steps: int, steering_kind: str, notes: l
     else:
         parallel = chase_pettingzoo.parallel_env(mode=mode, **options)
         closers.append(parallel.close)
-        parallel_actions = [{"pursuer": p, "evader": e} for p, e in dm_actions]
+        parallel_actions = [{chase_pettingzoo.PURSUER_NAME: p, chase_pettingzoo.EVADER_NAME: e} for p, e in dm_actions]
 
         def parallel_run():
             step = parallel.step
