@@ -191,6 +191,8 @@ def test_the_team_size_study_trains_evaluates_and_resumes(tmp_path):
     assert entry["rate"]["mean"] == pytest.approx(np.mean(rates))
     assert [e["rate"] for e in entry["per_seed"]] == pytest.approx(rates)
     assert (tmp_path / "study" / "figures" / "capture_time_vs_size.png").is_file()
+    assert (tmp_path / "study" / "figures" / "paths_ideal_vs_physics.png").is_file()
+    assert results["paths"]["size"] == "2v1" and np.load(tmp_path / "study" / "paths.npz")["kinematic"].shape[1:] == (3, 3)
     assert "## Evaluated in ideal (kinematic)" in (tmp_path / "study" / "report.md").read_text()
     again = teams.run(tmp_path / "study", resume=True, **arguments)              # every job done: nothing reruns
     assert again["results"] == results["results"]

@@ -127,4 +127,35 @@ def draw_all(out: Path, results: dict | None = None) -> list[Path]:
         ax.legend(fontsize=6)
     path = out / "figures" / "capture_time_vs_size.png"
     save(fig, path)
-    return [path]
+    written = [path]
+    played = results.get("paths")
+    if played and (out / "paths.npz").is_file():
+        written.append(draw_paths(out, played))
+    return written
+
+
+def draw_paths(out: Path, played: dict) -> Path:
+    """figures/paths_ideal_vs_physics.png: the one team game of paths.npz in each setting, side by side."""
+    import matplotlib.pyplot as plt
+
+    from ...core.files import read_npz
+    paths = read_npz(Path(out) / "paths.npz")
+    n = played["pursuers"]
+    fig, axes = plt.subplots(1, len(paths), figsize=(4.5 * len(paths), 4.2), squeeze=False)
+    for ax, (setting, path) in zip(axes[0], paths.items()):
+        for r in range(path.shape[1]):
+            pursuer = r < n
+            color = plt.cm.Reds(0.9 - 0.4 * r / max(n, 1)) if pursuer else plt.cm.Blues(0.9 - 0.4 * (r - n) / max(path.shape[1] - n, 1))
+            ax.plot(path[:, r, 0], path[:, r, 1], "-" if pursuer else "--", color=color,
+                    label=f"pursuer_{r}" if pursuer else f"evader_{r - n}")
+        outcome = played["games"][setting]
+        caught = ", ".join("escape" if t is None else f"{t:.1f} s" for t in outcome["capture_time_s"])
+        ax.set_title(f"{SETTING_LABELS.get(setting, setting)}: {caught}", fontsize=8)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+    fig.suptitle(f"{tech.LABELS[played['technique']]} ({played['size']}, trained in {played['trained_in']}, seed 0) from "
+                 "held-out start 0", fontsize=9)
+    path = Path(out) / "figures" / "paths_ideal_vs_physics.png"
+    save(fig, path)
+    return path

@@ -55,7 +55,7 @@ SEEDS_OUTPUTS = ("seeds.json", "summary.json", "summary.md", "seed_*", "jobs")
 REGIMES_OUTPUTS = ("results.json", "report.md", "figures", "policies", "jobs")
 MODELS_OUTPUTS = ("results.json", "table.md")
 PLAY_OUTPUTS = ("play.json", "trajectory.npz", "paths.png")
-TEAMS_OUTPUTS = ("study.json", "results.json", "report.md", "figures", "jobs")
+TEAMS_OUTPUTS = ("study.json", "results.json", "report.md", "figures", "jobs", "paths.npz")
 MARKER_NAME = "pe-mujoco.json"            # which subcommand wrote the folder, and under which settings
 OUTPUTS = {"reproduce": REPRODUCE_OUTPUTS, "reproduce --seeds": SEEDS_OUTPUTS, "compare": COMPARE_OUTPUTS,
            "regimes": REGIMES_OUTPUTS, "models": MODELS_OUTPUTS, "play": PLAY_OUTPUTS, "teams": TEAMS_OUTPUTS}

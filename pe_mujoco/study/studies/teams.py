@@ -201,6 +201,32 @@ def aggregate(sizes, seeds: int, eval_results: list[dict]) -> dict:
     return results
 
 
+def save_paths(out: Path, settings: dict, threads: int) -> dict:
+    """paths.npz: one team game of the largest size, seed 0, the first learned technique (QLBGFC
+    when studied) trained in the first mode, from the first held-out start, played in every
+    evaluation setting; returns what was played."""
+    from .play import evaluate_team
+    size = max(settings["sizes"], key=lambda s: sum(parse_size(s)))
+    technique = "qlbgfc" if "qlbgfc" in settings["techniques"] else [t for t in settings["techniques"] if t != "classical"][0]
+    train_mode = settings["modes"][0]
+    period = size_config(settings["scale"], 0, train_mode, size, settings["overrides"]).game.control_period
+    horizon_plays = validation.check_horizon(settings["horizon_s"], period)
+    played, paths = {}, {}
+    for mode in settings["modes"]:
+        for collide in ((False, True) if mode == "physics" else (False,)):
+            config = size_config(settings["scale"], 0, mode, size, settings["overrides"], threads, horizon_plays)
+            if collide:
+                config = with_overrides(config, {"physics.collide_cars": True})
+            pursuer, evader = _learned_pair(out, technique, settings["techniques"], size, train_mode, 0, config.game)
+            game = evaluate_team(config, TeamPlayers(config.game, pursuer, evader), held_out_starts(config.game, 1)[0])
+            key = setting_key(mode, collide)
+            paths[key] = game.path
+            played[key] = {"capture_time_s": game.capture_times_s, "captured_by": game.captured_by, "failure": game.failure}
+    storage.write_npz(Path(out) / "paths.npz", **paths)
+    return {"size": size, "technique": technique, "trained_in": train_mode, "seed": 0, "start": 0,
+            "pursuers": parse_size(size)[0], "games": played}
+
+
 def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=MODES, techniques=LEARNED,
         evaders=EVADER_KINDS, starts: int = 40, horizon_s: float = 60.0, backend: str = "local", address: str | None = None,
         workers: int | None = None, overrides: dict | None = None, quiet: bool = True, resume: bool | None = None,
@@ -250,6 +276,7 @@ def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=M
         finally:
             job_runner.shutdown(backend, address)
         results = {"settings": settings, "results": aggregate(sizes, seeds, eval_results)}
+        results["paths"] = save_paths(out, settings, threads)
         storage.write_json(out / "results.json", results)
         from ..reports import teams as report
         report.draw_all(out, results)
