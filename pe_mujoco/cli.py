@@ -203,7 +203,7 @@ def _reproduce_seeds(args) -> int:
         if given:
             raise ConfigError(f"--resume continues the study in {args.out} with its saved seeds.json; drop {', '.join(given)}")
     else:
-        _config(args, args.scale)                         # validates scale, mode and --set before any work
+        _config(args, args.scale, teams=True)             # validates scale, mode and --set before any work
     video = _reproduce_video(args)
     summary = seeds.run(Path(args.out), seeds=args.seeds, scale=args.scale, mode=args.mode, overrides=dict(args.overrides),
                         backend=args.backend or "local", address=args.address, workers=args.jobs, video=video,

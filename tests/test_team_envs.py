@@ -172,7 +172,7 @@ def test_cli_plays_a_team_game_in_both_modes_with_files_and_a_video(tmp_path):
 def test_the_1v1_commands_refuse_a_team_game_in_one_line():
     import subprocess
     import sys
-    for command in (["compare", "--dry-run"], ["reproduce", "--seeds", "2"]):        # the studies over seeds: 1v1
+    for command in (["compare", "--dry-run"], ["sweep", "--dry-run"]):        # the ideal-vs-physics study: 1v1
         result = subprocess.run([sys.executable, "-m", "pe_mujoco", *command, "--scale", "quick", "--set", "game.pursuers=2"],
                                 capture_output=True, text=True, timeout=120)
         assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr

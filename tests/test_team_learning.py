@@ -196,3 +196,20 @@ def test_the_team_size_study_trains_evaluates_and_resumes(tmp_path):
     assert "## Evaluated in ideal (kinematic)" in (tmp_path / "study" / "report.md").read_text()
     again = teams.run(tmp_path / "study", resume=True, **arguments)              # every job done: nothing reruns
     assert again["results"] == results["results"]
+
+
+def test_reproduce_over_seeds_evaluates_a_team_game_on_held_out_team_starts(tmp_path):
+    import json
+
+    from pe_mujoco.study.studies import seeds
+    overrides = {**TINY, "game.pursuers": 2}
+    summary = seeds.run(tmp_path / "seeds", seeds=2, scale="quick", mode="kinematic", overrides=overrides, workers=1,
+                        video=None, log=lambda *a: None)
+    assert len(summary["per_seed"]) == 2
+    heldout = json.loads((tmp_path / "seeds" / "seed_0" / "heldout.json").read_text())
+    starts = np.array(heldout["starts"])
+    assert starts.shape == (seeds.HELDOUT_STARTS, 3, 3)                 # team starts, drawn for 2v1
+    times = np.array(heldout["capture_time_s"]["classical_vs_classical"], dtype=float)
+    entry = summary["per_seed"][0]["heldout"]["classical_vs_classical"]
+    assert entry["capture_rate"] == pytest.approx(np.isfinite(times).mean())
+    assert (tmp_path / "seeds" / "summary.md").is_file()

@@ -91,6 +91,12 @@ def summary_markdown(summary: dict, game_config) -> str:
              f"Seeds {seeds[0]}–{seeds[-1]}; held-out set: {n} random starts (bearing U[−π, π), distance U[{low:g}, {high:g}] m, "
              f"`default_rng({summary['heldout_seed']})`, the same for every seed and technique); horizon "
              f"{summary['horizon_s']:.0f} s. Means are over seeds with a 95% Student-t interval (±).", ""]
+    if getattr(game_config, "is_team", False):
+        lines += [f"**A team game: {game_config.pursuers} pursuer(s) against {game_config.evaders} evader(s)** "
+                  f"(game.end = {game_config.end}, game.assignment = {game_config.assignment}). Each team shares its "
+                  "role's controller, every robot steering toward its assigned opponent; \"pursuer\" and \"evader\" below "
+                  "are the teams, a held-out start places every robot (the pursuers in formation, each evader drawn "
+                  "around its centre) and a capture is the team's (every evader caught under end = all).", ""]
     lines += headline(summary)
     lines += ["", f"- {caveat(game_config)}", "",
               "## Held-out capture rate, pursuer (rows) against evader (columns): mean over seeds (range over seeds)", "",

@@ -226,8 +226,8 @@ def check_run_config(config: RunConfig, *, teams: bool = False) -> RunConfig:
     (game.pursuers or game.evaders above 1) only where the command plays teams (`teams`)."""
     if config.game.is_team and not teams:
         raise ConfigError(f"game.pursuers = {config.game.pursuers}, game.evaders = {config.game.evaders}: this command "
-                          "studies 1v1 games; team games play with `pe-mujoco play --pursuers N --evaders M` and learn "
-                          "with `pe-mujoco reproduce --set game.pursuers=N` (one seed)")
+                          "studies 1v1 games; team games play with `pe-mujoco play --pursuers N --evaders M`, learn "
+                          "with `pe-mujoco reproduce --set game.pursuers=N` and are studied by `pe-mujoco teams`")
     q = config.qlambda
     check_plays("eval_plays", config.eval_plays)
     check_plays("qlambda.max_plays", q.max_plays)

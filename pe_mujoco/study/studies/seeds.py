@@ -41,11 +41,13 @@ from pathlib import Path
 import numpy as np
 
 from ...control.policies import FuzzyPolicy, SharpTurnEvader
-from ...control.rollout import play_games
+from ...control.rollout import Rollout, play_games
+from ...control.teams import TeamPlayers, play_team_games
 from ...core import files as storage
 from ...core.config import EVADER, PURSUER, RunConfig, preset, with_overrides
 from ...core.errors import ConfigError
 from ...core.game import BatchedGame
+from ...core.team_game import TeamGame
 from ...learn.coevolution import capture_time_fitness, parents_kept, reward_fitness, select_controllers
 from .. import metrics as stats
 from ..pipeline import driver
@@ -65,7 +67,10 @@ SELECTION_KEYS = ("qlbgfc_vs_classical", "classical_vs_qlbgfc", "reward_ga_vs_cl
 
 
 def heldout_starts(game_config, count: int = HELDOUT_STARTS) -> np.ndarray:
-    """(count, 2) evader starts of the training distribution, fixed by HELDOUT_SEED."""
+    """(count, 2) evader starts of the training distribution, fixed by HELDOUT_SEED; for a team
+    game (count, R, 3) team starts drawn for its size (:meth:`TeamGame.random_starts`)."""
+    if game_config.is_team:
+        return TeamGame(game_config, count).random_starts(np.random.default_rng(HELDOUT_SEED), count)
     game = BatchedGame(game_config, 1)
     try:
         return game.random_evader_starts(np.random.default_rng(HELDOUT_SEED), count)
@@ -92,11 +97,20 @@ class HeldoutGames:
 
     def __init__(self, config: RunConfig, starts: np.ndarray):
         self.config, self.starts = config, np.asarray(starts, dtype=float)
-        self.game = BatchedGame(config.game, len(self.starts), config.mode, config.physics)
+        game = TeamGame if config.game.is_team else BatchedGame
+        self.game = game(config.game, len(self.starts), config.mode, config.physics)
 
     def play(self, pursuer, evader, *, record: bool = False):
-        """The games' rollout (its `failed` (B,) marks the games that failed)."""
-        return play_games(self.game, pursuer, evader, self.starts, self.config.eval_plays, record=record)
+        """The games' rollout (its `failed` (B,) marks the games that failed). A team game's: each
+        team sharing its role's policy, the capture time the team's, the rewards each team's sum."""
+        if not self.config.game.is_team:
+            return play_games(self.game, pursuer, evader, self.starts, self.config.eval_plays, record=record)
+        game_config, n = self.config.game, self.config.game.pursuers
+        played = play_team_games(self.game, TeamPlayers(game_config, pursuer, evader), self.starts, self.config.eval_plays,
+                                 record=record)
+        reward = np.stack([played.reward_sum[:, :n].sum(axis=1), played.reward_sum[:, n:].sum(axis=1)], axis=1)
+        return Rollout(played.team_time, reward, played.plays, played.trajectories, played.failed,
+                       self.game.failure_reason.copy())
 
     def close(self) -> None:
         self.game.close()
