@@ -314,6 +314,16 @@ def _comma_list(name: str, allowed):
     return parse
 
 
+def _runner_arguments(parser) -> None:
+    """The options of a study of jobs (compare, sweep, teams): scale, backend, jobs, horizon, resume."""
+    parser.add_argument("--scale", default="quick", help="quick (default) or paper")
+    parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
+    parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
+    parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
+    parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+
+
 def _study_arguments(out_default: str):
     def add(parser) -> None:
         from .core.config import MODES
@@ -324,12 +334,7 @@ def _study_arguments(out_default: str):
                             help="comma-separated: " + ", ".join(LEARNED) + " (default all; classical is always evaluated)")
         parser.add_argument("--modes", type=_comma_list("--modes", MODES), default=list(MODES),
                             help="comma-separated: " + ", ".join(MODES) + " (default both)")
-        parser.add_argument("--scale", default="quick", help="quick (default) or paper")
-        parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
-        parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
-        parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
-        parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
-        parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+        _runner_arguments(parser)
         parser.add_argument("--dry-run", action="store_true",
                             help="print the study's estimated time (rates from a tiny run of each kind of job here, "
                                  "seconds) and exit: nothing is run or written")
@@ -406,12 +411,7 @@ def _teams_arguments(parser) -> None:
     parser.add_argument("--evaders", type=_comma_list("--evaders", EVADER_KINDS), default=list(EVADER_KINDS),
                         help="comma-separated evaders the pursuers meet: " + ", ".join(EVADER_KINDS) + " (default all)")
     parser.add_argument("--starts", type=int, default=40, help="held-out team starts per size (default 40)")
-    parser.add_argument("--scale", default="quick", help="quick (default) or paper")
-    parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
-    parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
-    parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
-    parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
-    parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+    _runner_arguments(parser)
 
 
 @subcommand("teams", "what team size changes: each technique trained and evaluated in n-versus-m games over seeds",

@@ -101,6 +101,14 @@ def steering_action(name: str, value, shape: tuple[int, ...], row_name: str = "r
     return array
 
 
+def game_rows(rows, batch_size: int) -> np.ndarray:
+    """`rows` as distinct game indices (n,) in [0, batch_size), or a ValueError saying so."""
+    rows = np.asarray(rows, dtype=np.intp).reshape(-1)
+    if rows.size and (rows.min() < 0 or rows.max() >= batch_size or np.unique(rows).size != rows.size):
+        raise ValueError(f"rows must be distinct game indices in [0, {batch_size}), got {rows.tolist()}")
+    return rows
+
+
 @njit(cache=True)
 def _close_period(poses, fraction, active, plays, max_plays, rules, delta, delta_rate, distance, previous_reward, reward,
                   captured_now, capture_time, simulator_failed, failed, captured, done):
@@ -220,11 +228,9 @@ class BatchedGame:
         the capture radius), their clocks `game_plays` at 0; max_plays is the last reset()'s."""
         if self.max_plays == 0:
             raise RuntimeError("call reset() before reset_games()")
-        rows = np.asarray(rows, dtype=np.intp).reshape(-1)
+        rows = game_rows(rows, self.batch_size)
         if rows.size == 0:
             return
-        if rows.min() < 0 or rows.max() >= self.batch_size or np.unique(rows).size != rows.size:
-            raise ValueError(f"rows must be distinct game indices in [0, {self.batch_size}), got {rows.tolist()}")
         poses = self.start_poses(evader_starts, pursuer_starts, count=rows.size)
         simulator = self.simulator
         if rows.size == self.batch_size and np.array_equal(rows, np.arange(self.batch_size)):

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import MODES, ConfigError, GameConfig, PhysicsConfig
+from .game import game_rows
 from .team_rules import ASSIGNMENTS, BALANCED, MAX_BALANCED_SPLITS, first_captures, period_team, robot_steer_limits, start_team, team_rules
 
 
@@ -188,11 +189,9 @@ class TeamGame:
         """Start the games `rows` (n,) anew from `starts` ((R, 3) or (len(rows), R, 3)), in place."""
         if self.max_plays == 0:
             raise RuntimeError("call reset() before reset_games()")
-        rows = np.asarray(rows, dtype=np.intp).reshape(-1)
+        rows = game_rows(rows, self.batch_size)
         if rows.size == 0:
             return
-        if rows.min() < 0 or rows.max() >= self.batch_size or np.unique(rows).size != rows.size:
-            raise ValueError(f"rows must be distinct game indices in [0, {self.batch_size}), got {rows.tolist()}")
         self.simulator.set_poses_at(rows, self.start_poses(starts, count=rows.size))
         self.game_plays[rows] = 0
         self._reward[rows] = 0.0

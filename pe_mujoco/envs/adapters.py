@@ -96,6 +96,23 @@ def resolve_opponent(opponent, role: int, game):
     return opponent
 
 
+class AgentSpaces:
+    """PettingZoo's per-agent spaces of a parallel env with `possible_agents`, `observation_spaces`
+    and `action_spaces` dicts: an unknown agent is a KeyError naming the agents."""
+
+    def _check_agent(self, agent) -> None:
+        if agent not in self.possible_agents:
+            raise KeyError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
+
+    def observation_space(self, agent):
+        self._check_agent(agent)
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent):
+        self._check_agent(agent)
+        return self.action_spaces[agent]
+
+
 class ChaseAdapter:
     """The dm_control chase task (self.env) seen by a Gymnasium or PettingZoo adapter.
 

@@ -152,6 +152,16 @@ class _KinematicScene:
         mj.mj_sensorPos(model, data)
 
 
+def agent_observation_spec() -> collections.OrderedDict:
+    """One agent's observation spec: OBSERVATION_KEYS, each a float64 array."""
+    return collections.OrderedDict(
+        delta=specs.BoundedArray((1,), np.float64, -np.pi, np.pi, name="delta"),
+        delta_rate=specs.Array((1,), np.float64, name="delta_rate"),
+        distance=specs.BoundedArray((1,), np.float64, 0.0, np.inf, name="distance"),
+        pose=specs.Array((3,), np.float64, name="pose"),
+        opponent_position=specs.Array((2,), np.float64, name="opponent_position"))
+
+
 class Chase(base.Task):
     """Pursuer and evader; rewards by eq. (8); capture ends the episode with discount 0."""
 
@@ -285,14 +295,7 @@ class Chase(base.Task):
                 for role, limit in zip(ROLES, self.game_config.steer_limits)]
 
     def observation_spec(self, physics: Physics):
-        def agent():
-            return collections.OrderedDict(
-                delta=specs.BoundedArray((1,), np.float64, -np.pi, np.pi, name="delta"),
-                delta_rate=specs.Array((1,), np.float64, name="delta_rate"),
-                distance=specs.BoundedArray((1,), np.float64, 0.0, np.inf, name="distance"),
-                pose=specs.Array((3,), np.float64, name="pose"),
-                opponent_position=specs.Array((2,), np.float64, name="opponent_position"))
-        return [agent(), agent()]
+        return [agent_observation_spec(), agent_observation_spec()]
 
     def reward_spec(self):
         return [specs.Array((), np.float64, name=f"{role}_reward") for role in ROLES]

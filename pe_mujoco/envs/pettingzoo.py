@@ -19,7 +19,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import conversions, wrappers
 
-from .adapters import AGENT_NAMES, AGENT_ROLES, EVADER_NAME, PURSUER_NAME, ChaseAdapter, action_value
+from .adapters import AGENT_NAMES, AGENT_ROLES, EVADER_NAME, PURSUER_NAME, AgentSpaces, ChaseAdapter, action_value
 
 _BOTH = frozenset(AGENT_NAMES)
 
@@ -27,7 +27,7 @@ ENV_KEYWORDS = ("mode", "render_mode", "max_cycles", "observation", "normalize_a
                 "render_width", "render_height")
 
 
-class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
+class ChaseParallelEnv(AgentSpaces, ChaseAdapter, ParallelEnv):
     metadata = {"name": "pe_mujoco_chase_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
                 "is_parallelizable": True}
 
@@ -47,18 +47,6 @@ class ChaseParallelEnv(ChaseAdapter, ParallelEnv):
         self.observation_spaces = {agent: self._make_observation_space() for agent in AGENT_NAMES}
         self.action_spaces = {agent: self._make_action_space(AGENT_ROLES[agent]) for agent in AGENT_NAMES}
         self.state_space = self._make_state_space()
-
-    def _check_agent(self, agent) -> None:
-        if agent not in self.possible_agents:
-            raise KeyError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
-
-    def observation_space(self, agent):
-        self._check_agent(agent)
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent):
-        self._check_agent(agent)
-        return self.action_spaces[agent]
 
     def state(self) -> np.ndarray:
         """[pursuer x, y, theta, evader x, y, theta, delta_p, delta_rate_p, delta_e, delta_rate_e, distance]."""

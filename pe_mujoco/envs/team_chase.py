@@ -37,9 +37,7 @@ from ..core.config import ConfigError, GameConfig, PhysicsConfig
 from ..core.team_game import TeamGame
 from ..core.team_physics import TeamPhysicsSimulator
 from ..core.team_rules import robot_steer_limits
-from .chase import DEFAULT_TIME_LIMIT, ChaseEnvironment, Physics, _steering_value, check_keywords, task_option_names
-
-TEAM_OBSERVATION_KEYS = ("delta", "delta_rate", "distance", "pose", "opponent_position", "alive", "others")
+from .chase import DEFAULT_TIME_LIMIT, ChaseEnvironment, Physics, _steering_value, agent_observation_spec, check_keywords, task_option_names
 
 
 class TeamPhysics(Physics):
@@ -181,15 +179,11 @@ class TeamChase(base.Task):
     def observation_spec(self, physics: TeamPhysics):
         others = self.game_config.robots - 1
 
-        def agent():
-            return collections.OrderedDict(
-                delta=specs.BoundedArray((1,), np.float64, -np.pi, np.pi, name="delta"),
-                delta_rate=specs.Array((1,), np.float64, name="delta_rate"),
-                distance=specs.BoundedArray((1,), np.float64, 0.0, np.inf, name="distance"),
-                pose=specs.Array((3,), np.float64, name="pose"),
-                opponent_position=specs.Array((2,), np.float64, name="opponent_position"),
-                alive=specs.BoundedArray((1,), np.float64, 0.0, 1.0, name="alive"),
-                others=specs.Array((others, 4), np.float64, name="others"))
+        def agent():                  # the 1v1 keys, and what a team needs
+            spec = agent_observation_spec()
+            spec["alive"] = specs.BoundedArray((1,), np.float64, 0.0, 1.0, name="alive")
+            spec["others"] = specs.Array((others, 4), np.float64, name="others")
+            return spec
         return [agent() for _ in self.names]
 
     def reward_spec(self):

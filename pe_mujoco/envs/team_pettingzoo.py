@@ -24,7 +24,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from ..core.config import ConfigError
-from .adapters import ChaseAdapter, action_value, check_view_options
+from .adapters import AgentSpaces, ChaseAdapter, action_value, check_view_options
 from .chase import check_keywords, task_option_names
 from .team_chase import egocentric_others, load_team
 
@@ -33,7 +33,7 @@ ENV_KEYWORDS = ("mode", "render_mode", "max_cycles", "observation", "normalize_a
 RESET_OPTIONS = ("starts",)
 
 
-class TeamParallelEnv(ChaseAdapter, ParallelEnv):
+class TeamParallelEnv(AgentSpaces, ChaseAdapter, ParallelEnv):
     metadata = {"name": "pe_mujoco_team_chase_v0", "render_modes": ["human", "rgb_array"], "render_fps": 10,
                 "is_parallelizable": True}
 
@@ -85,22 +85,6 @@ class TeamParallelEnv(ChaseAdapter, ParallelEnv):
         state_size = 6 * robots + self.evaders
         self.state_space = spaces.Box(np.full(state_size, -np.inf, dtype=self.dtype),
                                       np.full(state_size, np.inf, dtype=self.dtype), dtype=self.dtype)
-
-    def observation_space(self, agent):
-        self._check_agent(agent)
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent):
-        self._check_agent(agent)
-        return self.action_spaces[agent]
-
-    def _check_agent(self, agent) -> None:
-        if agent not in self.possible_agents:
-            raise KeyError(f"unknown agent {agent!r}; the agents are {self.possible_agents}")
-
-    def _failure_info(self) -> dict:
-        task = self.env.task
-        return {"failed": bool(task.failed), "failure_reason": str(task.game.failure_reason[0]) if task.failed else ""}
 
     # -- observations --------------------------------------------------------------------------
     def _in_game(self) -> np.ndarray:

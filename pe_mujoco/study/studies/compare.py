@@ -71,12 +71,12 @@ def evaluation_starts(paper_start=(6.0, 7.0)) -> np.ndarray:
 
 
 def study_config(scale: str, seed: int, mode: str, overrides: dict | None = None, threads: int | None = None,
-                 horizon_plays: int | None = None) -> RunConfig:
+                 horizon_plays: int | None = None, *, teams: bool = False) -> RunConfig:
     """The run configuration of one job. `threads` sizes the physics thread pool through
     physics.threads (no effect on results) unless the overrides set physics.threads themselves;
-    `horizon_plays` is the evaluation horizon (eval_plays)."""
+    `horizon_plays` is the evaluation horizon (eval_plays); `teams`: a team game is allowed."""
     overrides = dict(overrides or {})
-    config = validation.apply_overrides(preset(scale, seed=seed, mode=mode), overrides)
+    config = validation.apply_overrides(preset(scale, seed=seed, mode=mode), overrides, teams=teams)
     extra = {}
     if threads and "physics.threads" not in overrides:
         extra["physics.threads"] = threads

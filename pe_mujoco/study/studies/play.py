@@ -148,6 +148,19 @@ def check_video_path(video) -> None:
         outdir.check_file(video, "--video")
 
 
+def check_play_arguments(config: RunConfig, start, out, video, video_settings):
+    """Every argument of a game to play, checked before it is played: (start, video settings)."""
+    validation.check_plays("--max-plays", config.eval_plays)
+    validation.check_run_config(config, teams=config.game.is_team)
+    start = validation.check_start(start)
+    check_video_path(video)
+    if video is not None:
+        video_settings = validation.check_video(video_settings or {})
+    if out is not None:
+        outdir.check_folder(out)
+    return start, video_settings
+
+
 def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, modes=None, out: Path | None = None,
          video: Path | None = None, video_settings: dict | None = None, quiet: bool = True) -> dict:
     """Play the two policies (names or saved files) in each of `modes` (default [config.mode]).
@@ -157,14 +170,7 @@ def play(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=None, 
     if config.game.is_team:
         return play_teams(config, pursuer_spec, evader_spec, start=start, modes=modes, out=out, video=video,
                           video_settings=video_settings)
-    validation.check_plays("--max-plays", config.eval_plays)
-    validation.check_run_config(config)
-    start = validation.check_start(start)
-    check_video_path(video)
-    if video is not None:
-        video_settings = validation.check_video(video_settings or {})
-    if out is not None:
-        outdir.check_folder(out)
+    start, video_settings = check_play_arguments(config, start, out, video, video_settings)
     pursuer = policy_files.load_policy(pursuer_spec, PURSUER, config.game)
     evader = policy_files.load_policy(evader_spec, EVADER, config.game)
     start = tuple(float(v) for v in (start if start is not None else config.game.eval_evader_start))
@@ -260,14 +266,7 @@ def play_teams(config: RunConfig, pursuer_spec: str, evader_spec: str, *, start=
     evader's capture time and captor per mode, the configuration), trajectory.npz ((plays + 1,
     n + m, 3) per mode) and paths.png; `video`: every car, side by side when both modes are played."""
     from ...control.teams import TeamPlayers
-    validation.check_plays("--max-plays", config.eval_plays)
-    validation.check_run_config(config, teams=True)
-    start = validation.check_start(start)
-    check_video_path(video)
-    if video is not None:
-        video_settings = validation.check_video(video_settings or {})
-    if out is not None:
-        outdir.check_folder(out)
+    start, video_settings = check_play_arguments(config, start, out, video, video_settings)
     game_config = config.game
     if start is not None:
         game_config = dataclasses.replace(game_config, eval_evader_start=tuple(start))

@@ -30,7 +30,7 @@ from ...control import policy_files
 from ...control.policies import ClassicalPolicy, SharpTurnEvader
 from ...control.teams import TeamPlayers, play_team_games
 from ...core import files as storage
-from ...core.config import EVADER, MODES, PURSUER, ROLES, GameConfig, RunConfig, preset, with_overrides
+from ...core.config import EVADER, MODES, PURSUER, ROLES, GameConfig, RunConfig, with_overrides
 from ...core.errors import ConfigError
 from ...core.team_game import TeamGame
 from .. import metrics as stats
@@ -65,13 +65,7 @@ def size_config(scale: str, seed: int, mode: str, size: str, overrides: dict | N
     """One job's configuration: the scale's, the overrides, and the team size."""
     pursuers, evaders = parse_size(size)
     overrides = {**dict(overrides or {}), "game.pursuers": pursuers, "game.evaders": evaders}
-    config = validation.apply_overrides(preset(scale, seed=seed, mode=mode), overrides, teams=True)
-    extra = {}
-    if threads and "physics.threads" not in overrides:
-        extra["physics.threads"] = threads
-    if horizon_plays is not None:
-        extra["eval_plays"] = horizon_plays
-    return with_overrides(config, extra)
+    return compare.study_config(scale, seed, mode, overrides, threads, horizon_plays, teams=True)
 
 
 def held_out_starts(game: GameConfig, count: int) -> np.ndarray:
@@ -177,7 +171,7 @@ def study_jobs(study: Path, sizes, seeds: int, scale: str, horizon_plays: int, m
     return train, evaluate
 
 
-def aggregate(sizes, seeds: int, eval_results: list[dict]) -> dict:
+def aggregate(eval_results: list[dict]) -> dict:
     """results[setting][matchup][size]: capture rate and team capture time, each a mean with its 95%
     t-interval over seeds ("rate", "time_s") and each seed's figure ("per_seed"), failed games apart."""
     results: dict = {}
@@ -275,7 +269,7 @@ def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=M
             log(f"evaluation done ({len(evaluate)} jobs)")
         finally:
             job_runner.shutdown(backend, address)
-        results = {"settings": settings, "results": aggregate(sizes, seeds, eval_results)}
+        results = {"settings": settings, "results": aggregate(eval_results)}
         results["paths"] = save_paths(out, settings, threads)
         storage.write_json(out / "results.json", results)
         from ..reports import teams as report
