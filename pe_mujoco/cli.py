@@ -322,6 +322,9 @@ def _runner_arguments(parser) -> None:
     parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
     parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
     parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the study's estimated time (rates from a tiny run of each kind of job here, "
+                             "seconds) and exit: nothing is run or written")
 
 
 def _study_arguments(out_default: str):
@@ -335,9 +338,6 @@ def _study_arguments(out_default: str):
         parser.add_argument("--modes", type=_comma_list("--modes", MODES), default=list(MODES),
                             help="comma-separated: " + ", ".join(MODES) + " (default both)")
         _runner_arguments(parser)
-        parser.add_argument("--dry-run", action="store_true",
-                            help="print the study's estimated time (rates from a tiny run of each kind of job here, "
-                                 "seconds) and exit: nothing is run or written")
     return add
 
 
@@ -352,6 +352,17 @@ def _log_estimate(log, resume: bool):
     return before_jobs
 
 
+def _print_estimate(study, title: str, resume: bool) -> int:
+    """A study's --dry-run: its estimated time, then each kind of job's (nothing run or written)."""
+    from .study.bench.estimate import study_estimate
+    lines = study_estimate(study, resume=resume).lines()
+    print(f"{title}: {lines[0]}")
+    for line in lines[1:]:
+        print("  " + line)
+    print("  nothing was run or written; drop --dry-run to run it")
+    return 0
+
+
 def cmd_compare(args) -> int:
     from .core.config import preset
     from .study.reports.compare import failure_lead, reading
@@ -362,18 +373,12 @@ def cmd_compare(args) -> int:
         raise ConfigError(f"{args.command} has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
     preset(args.scale)                                    # validates the scale before any work
     if args.dry_run:
-        from .study.bench.estimate import study_estimate
         from .study.studies.compare import dry_run
         study = dry_run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
                         backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
                         overrides=dict(args.overrides), resume=args.resume)
-        lines = study_estimate(study, resume=args.resume).lines()
-        print(f"{args.command} --dry-run ({args.seeds} seeds, {args.scale}, {', '.join(args.techniques)} in "
-              f"{', '.join(args.modes)}): {lines[0]}")
-        for line in lines[1:]:
-            print("  " + line)
-        print("  nothing was run or written; drop --dry-run to run it")
-        return 0
+        return _print_estimate(study, f"{args.command} --dry-run ({args.seeds} seeds, {args.scale}, "
+                                      f"{', '.join(args.techniques)} in {', '.join(args.modes)})", args.resume)
     results = run(Path(args.out), seeds=args.seeds, scale=args.scale, techniques=args.techniques, modes=args.modes,
                   backend=args.backend, address=args.address, workers=args.jobs, horizon_s=args.horizon,
                   overrides=dict(args.overrides), quiet=args.quiet, log=_log(args), resume=args.resume,
@@ -410,13 +415,18 @@ def _teams_arguments(parser) -> None:
                              "the cars passing through each other and colliding)")
     parser.add_argument("--evaders", type=_comma_list("--evaders", EVADER_KINDS), default=list(EVADER_KINDS),
                         help="comma-separated evaders the pursuers meet: " + ", ".join(EVADER_KINDS) + " (default all)")
-    parser.add_argument("--starts", type=int, default=40, help="held-out team starts per size (default 40)")
+    parser.add_argument("--starts", type=int, default=None,
+                        help="held-out team starts per size (default 10 at --scale quick, 40 at paper)")
     _runner_arguments(parser)
+    parser.set_defaults(horizon=None)
+    next(action for action in parser._actions if action.dest == "horizon").help = (
+        "seconds per evaluation game (default 30 at --scale quick, 60 at paper)")
 
 
 @subcommand("teams", "what team size changes: each technique trained and evaluated in n-versus-m games over seeds",
             "pe-mujoco teams --out runs/teams --scale quick --seeds 3",
             "pe-mujoco teams --out runs/teams_paper --scale paper --seeds 5 --modes kinematic --sizes 1v1,2v1,3v1,2v2",
+            "pe-mujoco teams --out runs/teams --dry-run       # the study's estimated time, nothing run",
             arguments=_teams_arguments)
 def cmd_teams(args) -> int:
     from .core.config import preset
@@ -428,10 +438,17 @@ def cmd_teams(args) -> int:
         raise ConfigError(f"teams has no --mode: use --modes (comma-separated: kinematic,physics), got --mode {args.mode}")
     preset(args.scale)
     sizes = [size.strip() for size in args.sizes.split(",") if size.strip()]
-    results = run(Path(args.out), sizes=sizes, seeds=args.seeds, scale=args.scale, modes=args.modes,
-                  techniques=args.techniques, evaders=args.evaders, starts=args.starts, horizon_s=args.horizon,
-                  backend=args.backend, address=args.address, workers=args.jobs, overrides=dict(args.overrides),
-                  quiet=args.quiet, resume=args.resume, log=_log(args))
+    arguments = dict(sizes=sizes, seeds=args.seeds, scale=args.scale, modes=args.modes, techniques=args.techniques,
+                     evaders=args.evaders, starts=args.starts, horizon_s=args.horizon, backend=args.backend,
+                     address=args.address, workers=args.jobs, overrides=dict(args.overrides))
+    if args.dry_run:
+        from .study.studies.teams import dry_run
+        study = dry_run(Path(args.out), resume=args.resume, **arguments)
+        return _print_estimate(study, f"teams --dry-run ({args.seeds} seeds, {args.scale}, sizes {', '.join(sizes)} in "
+                                      f"{', '.join(args.modes)})", args.resume)
+    # no estimate before the jobs (its calibration, a tiny run of each size's kinds, would cost a
+    # minute of a quick study): --dry-run prints it, and the runner's ETA follows every finished job
+    results = run(Path(args.out), quiet=args.quiet, resume=args.resume, log=_log(args), **arguments)
     first = [line.lstrip("- ") for line in reading(results)[2:3]]
     print(f"teams ({args.seeds} seeds, {args.scale}, sizes {', '.join(sizes)} in {', '.join(args.modes)}): "
           + " ".join(first) + f" Results: {Path(args.out) / 'results.json'}, report: {Path(args.out) / 'report.md'}")

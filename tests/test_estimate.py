@@ -247,3 +247,58 @@ def test_cli_dry_run_prints_the_estimate_and_writes_nothing(tmp_path):
         assert lines[-1].strip().startswith("nothing was run or written")
     assert sorted(os.listdir(tmp_path)) == before                   # no folder created
     assert os.listdir(existing) == ["notes.txt"]                    # no lock, no study.json, nothing moved aside
+
+
+# --- the team-size study (`pe-mujoco teams --dry-run`) ----------------------------------------------
+def team_plan(tmp_path, **arguments):
+    from pe_mujoco.study.studies import teams
+    return teams.plan(tmp_path / "teams", **{"sizes": ["1v1", "2v1"], "seeds": 1, "workers": 1, **arguments})
+
+
+def test_a_team_studys_jobs_count_their_work_by_hand(tmp_path):
+    study = team_plan(tmp_path, modes=["kinematic", "physics"])
+    kinds = {job.name: job.kind for job in study.train + study.evaluate}
+    assert kinds["train_qlbgfc_2v1_physics_s0"] == "train qlbgfc 2v1 in physics"       # the size is in the kind
+    assert kinds["eval_2v1_physics_collide_s0"] == "evaluate 2v1 in physics+collide"
+    work = {job.name: job.work for job in study.train + study.evaluate}
+    # quick: 10 held-out starts of 30 s (300 periods); matchups: the classical team against 2 stock
+    # evaders, then 3 learned techniques x 2 training modes x (team-trained, 1v1-transferred) x 3 evaders
+    assert work["eval_2v1_kinematic_s0"] == {"evaluation": (2 + 3 * 2 * 2 * 3) * 10 * 300}
+    # the study's quick budget: stage 2 of 16 generations of 16 games of 300 plays, then a round
+    # robin of 4 x 4 candidates from 10 starts; stage 1's round robin the same
+    assert work["train_qlbgfc_2v1_physics_s0"]["stage2"] == 16 * 16 * 300 + 4 * 4 * 10 * 300
+    assert work["train_qlbgfc_2v1_physics_s0"]["stage1_validation"] == 4 * 4 * 10 * 300
+    assert work["train_reward_ga_1v1_kinematic_s0"] == {"reward_ga": 16 * 16 * 300 + 4 * 4 * 10 * 300}
+    assert work["train_qlbgfc_1v1_physics_s0"]["phase1"] == 60 * 1000          # 60 episodes of 1000 plays at most
+    paper = team_plan(tmp_path, scale="paper", modes=["kinematic"], techniques=["qlbgfc"])
+    assert paper.settings["starts"] == 40 and paper.settings["horizon_s"] == 60.0
+    assert {j.name: j.work for j in paper.evaluate}["eval_2v1_kinematic_s0"] == {"evaluation": (2 + 1 * 1 * 2 * 3) * 40 * 600}
+    assert {j.name: j.work for j in paper.train}["train_qlbgfc_2v1_kinematic_s0"] == train_work("qlbgfc", preset("paper"))
+    for job in study.train + study.evaluate:
+        assert estimate.count_work(job.function, job.kwargs) == job.work    # what a tiny run recounts
+
+
+def test_a_team_calibration_measures_every_kind_and_mujocos_share_in_physics(tmp_path):
+    tiny_team = {**TINY, "stage1.validation_starts": 2, "stage1.candidates": 2, "stage2.validation_starts": 2,
+                 "stage2.candidates": 2, "reward_ga.validation_starts": 2, "reward_ga.candidates": 2}
+    study = team_plan(tmp_path, sizes=["2v1"], modes=["kinematic", "physics"], techniques=["reward_ga"], starts=3,
+                      horizon_s=5.0, overrides=tiny_team)
+    rates = estimate.calibrate(study.train + study.evaluate, threads=1)
+    for job in study.train + study.evaluate:
+        assert all(math.isfinite(v) and v > 0 for v in rates.seconds_per_unit[job.kind].values()), job.kind
+        share = rates.mujoco_share[job.kind]
+        assert (0.0 < share <= 1.0) if "physics" in job.kind else share == 0.0, (job.kind, share)
+    assert not study.out.exists()
+
+
+def test_a_team_dry_run_prints_the_estimate_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(estimate, "calibrate", lambda jobs, **k: unit_rates(jobs))
+    out = tmp_path / "teams"
+    assert cli.main(["teams", "--dry-run", "--out", str(out), "--sizes", "1v1,2v1", "--seeds", "2", "--modes", "kinematic",
+                     "--jobs", "1"]) == 0
+    printed = capsys.readouterr().out
+    # 2 seeds x (1v1, 2v1) x 2 trainers = 8 trainings; 2 seeds x 2 sizes = 4 evaluations
+    assert "for 12 jobs (8 training, 4 evaluation)" in printed and "evaluate 2v1 in kinematic x2" in printed
+    assert "nothing was run or written" in printed and not out.exists()
+    assert cli.main(["teams", "--dry-run", "--out", str(out), "--sizes", "2x1"]) == 2
+    assert "--sizes takes team sizes" in capsys.readouterr().err

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 import warnings
 
 import numpy as np
@@ -28,7 +29,7 @@ from numba import njit
 
 from .config import ConfigError, GameConfig, PhysicsConfig
 from .geometry import first_hit_along, segment_first_hit
-from .physics import LIBM_IS_NUMPY, _wheel_targets
+from .physics import LIBM_IS_NUMPY, StepCount, _wheel_targets
 from .scene import CHASSIS_HEIGHT, CarIndex, compile_team_model, mujoco, physics_as_run, robot_names
 from .team_rules import robot_speeds
 
@@ -209,16 +210,24 @@ class TeamPhysicsSimulator:
         sensing = self.touch is not None
         if self.data is not None:
             data = self.data
-            self._write_controls(data.ctrl[None], steering[rows], alive[rows], np.zeros(1, dtype=np.intp))
+            if LIBM_IS_NUMPY:                   # the servo targets compiled, bit for bit numpy's
+                _team_targets(np.ascontiguousarray(steering, dtype=np.float64), np.ascontiguousarray(alive), rows,
+                              self.pursuers, self._geometry, self.speeds, self._steer_columns, self._drive_columns,
+                              data.ctrl[None])
+            else:
+                self._write_controls(data.ctrl[None], steering[rows], alive[rows], np.zeros(1, dtype=np.intp))
             qpos = np.empty((1, substeps, model.nq))
             sensordata = np.empty((1, substeps, model.nsensordata)) if sensing else None
             before = data.warning.number.tolist()
+            started = time.perf_counter()
             for k in range(substeps):
                 mujoco.mj_step(model, data)
                 qpos[0, k] = data.qpos
                 if sensing:
                     sensordata[0, k] = data.sensordata
             mujoco.mj_step1(model, data)          # positions, contacts and sensors of the state now (dm_control's)
+            StepCount.single += substeps
+            StepCount.single_s += time.perf_counter() - started
             return qpos, sensordata, np.array([data.warning.number.tolist() != before])
         from mujoco.batch import SimulationError
         ctrl = self.worlds.bind("ctrl")
@@ -234,11 +243,14 @@ class TeamPhysicsSimulator:
             records["sensordata"] = np.empty((rows.size, substeps, model.nsensordata))
         before = self.worlds.warning[rows, :, 1].sum(axis=1)
         raised = np.zeros(rows.size, dtype=bool)
+        started = time.perf_counter()
         try:
             self.worlds.rollout(substeps, record=tuple(records), ids=None if rows.size == self.batch_size else rows,
                                 out=records)
         except SimulationError as error:
             raised = np.isin(rows, error.ids)
+        StepCount.batched += rows.size * substeps
+        StepCount.batched_s += time.perf_counter() - started
         diverged = raised | (self.worlds.warning[rows, :, 1].sum(axis=1) > before)
         return records["qpos"], records.get("sensordata"), diverged
 

@@ -1,15 +1,17 @@
-"""How long a study (`pe-mujoco compare` / `sweep`) will take, said before it starts.
+"""How long a study (`pe-mujoco compare` / `sweep`, `pe-mujoco teams`) will take, said before it starts.
 
     estimate = study_estimate(compare.plan(out, ...))   # measures its rates here first (seconds)
+    estimate = study_estimate(teams.plan(out, ...))     # the same for the team-size study
     estimate.line()     # "estimated 4 min 10 s for 6 jobs (4 training, 2 evaluation), 2 at a time on ..."
     estimate.lines()    # that line, then each kind of job: its counted work, its rates and its time
 
 The work is the jobs' own: each job counts it from its configuration (`Job.work`, {stage: units};
-:mod:`pe_mujoco.study.pipeline.work` and :func:`pe_mujoco.study.studies.compare.eval_work`). The
+:mod:`pe_mujoco.study.pipeline.work`, :func:`pe_mujoco.study.studies.compare.eval_work` and
+:func:`pe_mujoco.study.studies.teams.eval_work`). The
 rates come from :func:`calibrate`: one tiny run of each kind of job ("train qlbgfc in physics",
 "evaluate in kinematic"), the job's own function on its own configuration with the counts cut
-(TINY, populations cut to TINY_POPULATION, the evaluation horizon to TINY_EVAL_PLAYS), in a
-temporary study; each stage's seconds (the driver's `learning_time_s`; an evaluation: its wall
+(TINY, populations cut to TINY_POPULATION, the evaluation horizon to TINY_EVAL_PLAYS, a team
+study's held-out starts to TINY_STARTS), in a temporary study; each stage's seconds (the driver's `learning_time_s`; an evaluation: its wall
 time) over its counted units is that kind's rate for that stage. The tiny run's games end at
 capture as a real run's do, so the rates include it, for barely trained controllers (their
 warnings, a diverged world's included, are not shown). A first pass
@@ -29,7 +31,9 @@ with the measured seconds per unit of the finished jobs.
 """
 from __future__ import annotations
 
+import dataclasses
 import heapq
+import importlib
 import logging
 import os
 import tempfile
@@ -45,7 +49,7 @@ from ..runs.jobs import format_duration
 GAS = ("stage1", "stage2", "reward_ga")
 TINY = {"qlambda.episodes": 2, **{f"{ga}.{name}": value for ga in GAS
                                   for name, value in (("iterations", 1), ("candidates", 2), ("validation_starts", 2))}}
-TINY_POPULATION, TINY_EVAL_PLAYS = 20, 30              # at most, in the tiny runs
+TINY_POPULATION, TINY_EVAL_PLAYS, TINY_STARTS = 20, 30, 4   # at most, in the tiny runs
 WARM_UP = {"qlambda.max_plays": 2, "eval_plays": 2, **{f"{ga}.plays": 2 for ga in GAS}}
 WORKER_START_S, REPORT_S = 2.0, 3.0                    # measured on a 2-core machine
 
@@ -73,7 +77,6 @@ def calibrate(jobs: list, *, threads: int = 1) -> Rates:
     import numba
 
     from ...core.physics import StepCount
-    from ..studies.compare import study_job
     start, rates = time.perf_counter(), Rates()
     firsts: dict = {}
     for job in jobs:
@@ -90,7 +93,9 @@ def calibrate(jobs: list, *, threads: int = 1) -> Rates:
                     kwargs = {**job.kwargs, "config": tiny_config(job.kwargs["config"], extra)}
                     if "study" in kwargs:
                         kwargs["study"] = str(study)
-                    tiny, steps = study_job(job.name, job.function, kwargs), StepCount.now()
+                    if "starts" in kwargs:                      # a team study's held-out starts
+                        kwargs["starts"] = min(kwargs["starts"], TINY_STARTS)
+                    tiny, steps = dataclasses.replace(job, kwargs=kwargs, work=count_work(job.function, kwargs)), StepCount.now()
                     result = job_runner.execute(tiny, str(study))
                     mujoco, wall = StepCount.since(steps), result["wall_time_s"]
                     seconds = result.get("learning_time_s") or {stage: wall for stage in tiny.work}
@@ -101,6 +106,13 @@ def calibrate(jobs: list, *, threads: int = 1) -> Rates:
         logging.getLogger("absl").setLevel(absl_level)
     rates.seconds = time.perf_counter() - start
     return rates
+
+
+def count_work(function: str, kwargs: dict) -> dict:
+    """{stage: units} of a study's job, counted by its own module's `job_work(function, kwargs)`
+    (compare's jobs, the teams study's evaluation)."""
+    module = importlib.import_module(function.partition(":")[0])
+    return module.job_work(function, kwargs)[1]
 
 
 def job_seconds(job, rates: Rates) -> float:
@@ -141,7 +153,7 @@ def floor_seconds(jobs, rates: Rates, *, cores: int, threads: int) -> float:
 class Estimate:
     """A study's estimated wall time (see the module doc) and its workings."""
 
-    study: object                    # compare.Plan
+    study: object                    # compare.Plan or teams.Plan
     rates: Rates
     seconds: dict                    # job name -> its estimate
     done: set                        # names of the jobs already finished (a resume)
@@ -179,7 +191,7 @@ class Estimate:
 
 
 def study_estimate(study, *, resume: bool = False, rates: Rates | None = None, cores: int | None = None) -> Estimate:
-    """The estimate of a compare.Plan; resume: its finished jobs cost nothing. rates: measured
+    """The estimate of a compare.Plan or teams.Plan; resume: its finished jobs cost nothing. rates: measured
     ones (default: :func:`calibrate` now, on the plan's jobs and threads)."""
     every = study.train + study.evaluate
     if not every:
@@ -196,5 +208,5 @@ def study_estimate(study, *, resume: bool = False, rates: Rates | None = None, c
     return Estimate(study, rates, seconds, done, cores, total, floor)
 
 
-__all__ = ["Estimate", "REPORT_S", "Rates", "TINY", "WORKER_START_S", "calibrate", "floor_seconds", "format_duration",
+__all__ = ["Estimate", "REPORT_S", "Rates", "TINY", "WORKER_START_S", "calibrate", "count_work", "floor_seconds", "format_duration",
            "job_seconds", "makespan", "phase_seconds", "study_estimate", "tiny_config"]

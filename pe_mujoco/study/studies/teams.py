@@ -22,6 +22,7 @@ Ray, and `resume` continues where it stopped.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,6 @@ from ...core.errors import ConfigError
 from ...core.team_game import TeamGame
 from .. import metrics as stats
 from ..pipeline import techniques as tech
-from ..pipeline.work import train_work
 from ..runs import jobs as job_runner
 from ..runs import outdir, validation
 from . import compare
@@ -60,11 +60,24 @@ def parse_size(size: str) -> tuple[int, int]:
     return pursuers, evaders
 
 
+# The study's quick scale, so that its default run (4 sizes x 2 modes x 3 seeds, every technique;
+# a physics play of 3-4 cars costs 100-200x a kinematic one) finishes in 10 minutes on 2 cores: the
+# quick preset with Q(lambda)'s episodes, the GA runs and their validation round robins cut, and
+# fewer held-out games, shorter; --set, --starts and --horizon override each of them.
+QUICK_BUDGET = {"qlambda.episodes": 60,
+                **{f"{ga}.{name}": value for ga in ("stage1", "stage2", "reward_ga")
+                   for name, value in (("candidates", 4), ("validation_starts", 10))},
+                **{f"{ga}.{name}": 16 for ga in ("stage2", "reward_ga") for name in ("iterations", "population")}}
+DEFAULT_STARTS = {"quick": 10, "paper": 40}          # held-out team starts per size
+DEFAULT_HORIZON_S = {"quick": 30.0, "paper": 60.0}    # seconds per evaluation game
+
+
 def size_config(scale: str, seed: int, mode: str, size: str, overrides: dict | None = None, threads: int | None = None,
                 horizon_plays: int | None = None) -> RunConfig:
-    """One job's configuration: the scale's, the overrides, and the team size."""
+    """One job's configuration: the scale's (at quick, with QUICK_BUDGET), the overrides, and the team size."""
     pursuers, evaders = parse_size(size)
-    overrides = {**dict(overrides or {}), "game.pursuers": pursuers, "game.evaders": evaders}
+    budget = QUICK_BUDGET if scale == "quick" else {}
+    overrides = {**budget, **dict(overrides or {}), "game.pursuers": pursuers, "game.evaders": evaders}
     return compare.study_config(scale, seed, mode, overrides, threads, horizon_plays, teams=True)
 
 
@@ -137,7 +150,35 @@ def eval_job(folder: Path, *, study: str, config: dict, size: str, collide: bool
 EVAL_JOB = f"{__name__}:eval_job"
 
 
-def _job(name: str, function: str, kwargs: dict, kind: str, work: dict) -> job_runner.Job:
+def matchups(modes, techniques, evaders) -> int:
+    """The matchups of eval_job at most: the classical team against each stock evader, then every
+    learned technique of every training mode, team-trained and 1v1-transferred, against each evader."""
+    learned = [t for t in techniques if t != "classical"]
+    return 2 + len(list(dict.fromkeys(modes))) * len(learned) * 2 * len(evaders)
+
+
+def eval_work(config: RunConfig, kwargs: dict) -> dict[str, int]:
+    """{"evaluation": game-plays} of eval_job at most: every matchup from every held-out start for
+    config.eval_plays periods."""
+    return {"evaluation": matchups(kwargs["train_modes"], kwargs["techniques"], kwargs["evaders"]) * kwargs["starts"]
+            * config.eval_plays}
+
+
+def job_work(function: str, kwargs: dict) -> tuple[str, dict]:
+    """(kind, {stage: units}) of a team study's job: "train qlbgfc 2v1 in physics" (the work of
+    compare's train_job) or "evaluate 2v1 in physics+collide"; the team size is in the kind, for a
+    game of more cars costs more per play."""
+    config = RunConfig.from_dict(kwargs["config"])
+    size = f"{config.game.pursuers}v{config.game.evaders}"
+    if function == compare.TRAIN_JOB:
+        return f"train {kwargs['trainer']} {size} in {config.mode}", compare.job_work(function, kwargs)[1]
+    if function == EVAL_JOB:
+        return f"evaluate {size} in {setting_key(config.mode, kwargs['collide'])}", eval_work(config, kwargs)
+    raise ValueError(f"function must be compare's train_job or this module's eval_job, got {function!r}")
+
+
+def _job(name: str, function: str, kwargs: dict) -> job_runner.Job:
+    kind, work = job_work(function, kwargs)
     return job_runner.Job(name, function, kwargs, fingerprint=compare.job_fingerprint(function, kwargs), kind=kind, work=work)
 
 
@@ -147,27 +188,16 @@ def study_jobs(study: Path, sizes, seeds: int, scale: str, horizon_plays: int, m
     every size x evaluation setting x seed."""
     train_sizes = list(dict.fromkeys(["1v1", *sizes]))
     trainers = tech.trainers_for(techniques)
-    train = []
-    for seed in range(seeds):
-        for size in train_sizes:
-            for mode in modes:
-                for trainer in trainers:
-                    config = size_config(scale, seed, mode, size, overrides, threads)
-                    train.append(_job(train_name(trainer, size, mode, seed), compare.TRAIN_JOB,
-                                      dict(trainer=trainer, config=config.to_dict()), f"train {trainer} in {mode}",
-                                      train_work(trainer, config)))
-    evaluate = []
-    for seed in range(seeds):
-        for size in sizes:
-            for mode in modes:
-                for collide in ((False, True) if mode == "physics" else (False,)):
-                    config = size_config(scale, seed, mode, size, overrides, threads, horizon_plays)
-                    matchups = 2 + len(modes) * len(LEARNED) * 2 * len(evaders)
-                    evaluate.append(_job(eval_name(size, mode, collide, seed), EVAL_JOB,
-                                         dict(study=str(study), config=config.to_dict(), size=size, collide=collide,
-                                              train_modes=list(modes), techniques=list(techniques), evaders=list(evaders),
-                                              starts=starts),
-                                         f"evaluate in {mode}", {"evaluation": matchups * starts * horizon_plays}))
+    train = [_job(train_name(trainer, size, mode, seed), compare.TRAIN_JOB,
+                  dict(trainer=trainer, config=size_config(scale, seed, mode, size, overrides, threads).to_dict()))
+             for seed in range(seeds) for size in train_sizes for mode in modes for trainer in trainers]
+    evaluate = [_job(eval_name(size, mode, collide, seed), EVAL_JOB,
+                     dict(study=str(study), config=size_config(scale, seed, mode, size, overrides, threads,
+                                                                horizon_plays).to_dict(),
+                          size=size, collide=collide, train_modes=list(modes), techniques=list(techniques),
+                          evaders=list(evaders), starts=starts))
+                for seed in range(seeds) for size in sizes for mode in modes
+                for collide in ((False, True) if mode == "physics" else (False,))]
     return train, evaluate
 
 
@@ -221,11 +251,30 @@ def save_paths(out: Path, settings: dict, threads: int) -> dict:
             "pursuers": parse_size(size)[0], "games": played}
 
 
-def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=MODES, techniques=LEARNED,
-        evaders=EVADER_KINDS, starts: int = 40, horizon_s: float = 60.0, backend: str = "local", address: str | None = None,
-        workers: int | None = None, overrides: dict | None = None, quiet: bool = True, resume: bool | None = None,
-        log=print) -> dict:
-    """The whole study (see the module's docstring); every argument is checked before anything is touched."""
+@dataclass(frozen=True)
+class Plan:
+    """A team study's validated settings and jobs, before anything is touched (what
+    :func:`pe_mujoco.study.bench.estimate.study_estimate` reads, as of compare.Plan)."""
+
+    out: Path
+    settings: dict
+    config: RunConfig
+    backend: str
+    address: str | None
+    workers: int
+    threads: int
+    train: list
+    evaluate: list
+
+
+def plan(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=MODES, techniques=LEARNED,
+         evaders=EVADER_KINDS, starts: int | None = None, horizon_s: float | None = None, backend: str = "local",
+         address: str | None = None, workers: int | None = None, overrides: dict | None = None) -> Plan:
+    """Check every argument of the study (as :func:`run` does, creating nothing) and list its jobs.
+    starts, horizon_s: None takes the scale's (DEFAULT_STARTS, DEFAULT_HORIZON_S)."""
+    config = size_config(scale, 0, "kinematic", "1v1", overrides)          # the scale and --set, checked first
+    starts = DEFAULT_STARTS[scale] if starts is None else starts
+    horizon_s = DEFAULT_HORIZON_S[scale] if horizon_s is None else horizon_s
     sizes = list(dict.fromkeys(sizes))
     if not sizes:
         raise ConfigError("--sizes needs at least one team size, e.g. 1v1,2v1")
@@ -247,19 +296,45 @@ def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=M
         raise ConfigError(f"--evaders must be some of {list(EVADER_KINDS)}, got {evaders}")
     config = size_config(scale, 0, "kinematic", sizes[0], overrides)
     horizon_plays = validation.check_horizon(horizon_s, config.game.control_period)
+    if "physics" in modes:                               # the physics jobs' timestep, before any work
+        config.physics.substeps(config.game.control_period)
     out = outdir.check_folder(out)
     threads = max(1, job_runner.default_workers() // max(1, workers))
     settings = {"sizes": sizes, "seeds": seeds, "scale": scale, "modes": modes, "techniques": techniques,
                 "evaders": evaders, "starts": starts, "horizon_s": horizon_s, "overrides": overrides or {}}
     train, evaluate = study_jobs(out, sizes, seeds, scale, horizon_plays, modes, techniques, evaders, starts, overrides,
                                  threads)
+    return Plan(out, settings, config, backend, address, workers, threads, train, evaluate)
+
+
+def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
+    """`teams --dry-run`: every argument checked as by a real run (and, with resume, the study in
+    `out` and its finished jobs); returns the plan, whose estimate the CLI prints. Nothing is run,
+    created or written, and no lock is taken."""
+    study = plan(out, **arguments)
+    if resume:
+        outdir.check_resume(study.out, "teams")
+        outdir.check_saved_settings(study.out / "study.json", study.settings, SETTINGS_FLAGS, what="study")
+        job_runner.check_results(study.train + study.evaluate, study.out)
+    return study
+
+
+def run(out: Path, *, quiet: bool = True, resume: bool | None = None, log=print, before_jobs=None, **arguments) -> dict:
+    """The whole study (see the module's docstring; the arguments are :func:`plan`'s); every
+    argument is checked before anything is touched. before_jobs: called with the Plan once the
+    folder is the study's, before the first job (the CLI logs the estimated time there)."""
+    study = plan(out, **arguments)
+    out, settings, backend, address, workers = study.out, study.settings, study.backend, study.address, study.workers
+    train, evaluate = study.train, study.evaluate
     if resume:
         outdir.check_resume(out, "teams")
     with outdir.door(out, "teams", settings=settings, resume=resume, log=log):
         if resume is not False:
             outdir.check_saved_settings(out / "study.json", settings, SETTINGS_FLAGS, what="study")
             job_runner.check_results(train + evaluate, out)
-        storage.write_json(out / "study.json", {**settings, "backend": backend, "config": config.to_dict()})
+        if before_jobs is not None:
+            before_jobs(study)
+        storage.write_json(out / "study.json", {**settings, "backend": backend, "config": study.config.to_dict()})
         submit = job_runner.submitter(backend, address, quiet=quiet)
         try:
             job_runner.run_jobs(train, out, workers=workers, quiet=quiet, desc="teams: training", submit=submit, log=log)
@@ -270,7 +345,7 @@ def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=M
         finally:
             job_runner.shutdown(backend, address)
         results = {"settings": settings, "results": aggregate(eval_results)}
-        results["paths"] = save_paths(out, settings, threads)
+        results["paths"] = save_paths(out, settings, study.threads)
         storage.write_json(out / "results.json", results)
         from ..reports import teams as report
         report.draw_all(out, results)
@@ -278,5 +353,5 @@ def run(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=M
     return results
 
 
-__all__ = ["EVADER_KINDS", "SIZES", "aggregate", "eval_job", "held_out_starts", "parse_size", "run", "size_config",
-           "study_jobs"]
+__all__ = ["EVADER_KINDS", "SIZES", "Plan", "aggregate", "dry_run", "eval_job", "eval_work", "held_out_starts", "job_work",
+           "matchups", "parse_size", "plan", "run", "size_config", "study_jobs"]
