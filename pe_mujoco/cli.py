@@ -446,8 +446,8 @@ def cmd_teams(args) -> int:
         study = dry_run(Path(args.out), resume=args.resume, **arguments)
         return _print_estimate(study, f"teams --dry-run ({args.seeds} seeds, {args.scale}, sizes {', '.join(sizes)} in "
                                       f"{', '.join(args.modes)})", args.resume)
-    # no estimate before the jobs (its calibration, a tiny run of each size's kinds, would cost a
-    # minute of a quick study): --dry-run prints it, and the runner's ETA follows every finished job
+    # no estimate before the jobs (its calibration, a tiny run of each of 28 kinds of job, costs about
+    # 30 s, 5% of a quick study): --dry-run prints it, and the runner's ETA follows every finished job
     results = run(Path(args.out), quiet=args.quiet, resume=args.resume, log=_log(args), **arguments)
     first = [line.lstrip("- ") for line in reading(results)[2:3]]
     print(f"teams ({args.seeds} seeds, {args.scale}, sizes {', '.join(sizes)} in {', '.join(args.modes)}): "

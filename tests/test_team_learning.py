@@ -213,3 +213,22 @@ def test_reproduce_over_seeds_evaluates_a_team_game_on_held_out_team_starts(tmp_
     entry = summary["per_seed"][0]["heldout"]["classical_vs_classical"]
     assert entry["capture_rate"] == pytest.approx(np.isfinite(times).mean())
     assert (tmp_path / "seeds" / "summary.md").is_file()
+
+
+def test_the_team_reading_names_each_training_mode_and_compares_intervals():
+    from pe_mujoco.study.reports.teams import reading
+
+    def entry(rate, half):
+        return {"rate": {"mean": rate, "half_width": half}, "time_s": {"mean": 10.0, "half_width": 1.0}, "failed": 0}
+    matchups = {"classical/vs_classical": {"2v1": entry(1.0, 0.0)},
+                "classical/vs_sharp-turn": {"2v1": entry(0.1, 0.0)},
+                "qlbgfc@kinematic/team/vs_classical": {"2v1": entry(0.9, 0.05)},   # 0.85..0.95 above 0.2..0.4
+                "qlbgfc@kinematic/1v1/vs_classical": {"2v1": entry(0.3, 0.1)},
+                "qlbgfc@physics/team/vs_classical": {"2v1": entry(0.5, 0.2)},      # 0.3..0.7 overlaps 0.4..0.6
+                "qlbgfc@physics/1v1/vs_classical": {"2v1": entry(0.5, 0.1)}}
+    lines = reading({"results": {"physics": matchups}, "settings": {"sizes": ["2v1"]}})
+    assert "- physics: the classical team against the sharp-turn evader: 2v1 10% in 10.0 s." in lines
+    kinematic = next(line for line in lines if "trained in kinematic team games" in line)
+    physics = next(line for line in lines if "trained in physics team games" in line)
+    assert " beats its 1v1 controllers (trained in kinematic)" in kinematic and "(90% against 30%" in kinematic
+    assert "is level with" in physics and "(trained in physics)" in physics

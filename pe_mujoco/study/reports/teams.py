@@ -75,13 +75,15 @@ def reading(results: dict) -> list[str]:
     data, sizes = results["results"], results["settings"]["sizes"]
     lines = ["## Reading", ""]
     for setting, matchups in data.items():
-        classical = matchups.get("classical/vs_classical", {})
-        rates = [classical.get(size, {}).get("rate", {}).get("mean") for size in sizes]
-        times = [classical.get(size, {}).get("time_s", {}).get("mean") for size in sizes]
-        if any(r is not None for r in rates):
-            shown = ", ".join(f"{size} {percent(r) if r is not None else '–'}"
-                              + (f" in {t:.1f} s" if t is not None else "") for size, r, t in zip(sizes, rates, times))
-            lines.append(f"- {SETTING_LABELS.get(setting, setting)}: the classical team against the classical evader: {shown}.")
+        for evader in ("classical", "sharp-turn"):
+            classical = matchups.get(f"classical/vs_{evader}", {})
+            rates = [classical.get(size, {}).get("rate", {}).get("mean") for size in sizes]
+            times = [classical.get(size, {}).get("time_s", {}).get("mean") for size in sizes]
+            if any(r is not None for r in rates):
+                shown = ", ".join(f"{size} {percent(r) if r is not None else '–'}"
+                                  + (f" in {t:.1f} s" if t is not None else "") for size, r, t in zip(sizes, rates, times))
+                lines.append(f"- {SETTING_LABELS.get(setting, setting)}: the classical team against the {evader} evader: "
+                             f"{shown}.")
         for key in sorted(k for k in matchups if k.endswith("/team/vs_classical")):
             transfer = key.replace("/team/", "/1v1/")
             for size in sizes:
@@ -89,9 +91,11 @@ def reading(results: dict) -> list[str]:
                 moved = matchups.get(transfer, {}).get(size, {}).get("rate", {}).get("mean")
                 if team_rate is not None and moved is not None and size != "1v1":
                     verdict = _verdict(matchups[key][size]["rate"], matchups[transfer][size]["rate"])
-                    lines.append(f"- {SETTING_LABELS.get(setting, setting)}, {size}: {matchup_label(key).split(' (')[0]} "
-                                 f"trained in team games {verdict} its 1v1 controllers transferred against the classical "
-                                 f"evader ({percent(team_rate)} against {percent(moved)}, means over seeds).")
+                    technique, _, mode = key.split("/")[0].partition("@")
+                    lines.append(f"- {SETTING_LABELS.get(setting, setting)}, {size}: {tech.LABELS[technique]} trained in "
+                                 f"{mode} team games {verdict} its 1v1 controllers (trained in {mode}) transferred, "
+                                 f"against the classical evader ({percent(team_rate)} against {percent(moved)}, "
+                                 "means over seeds).")
     return lines + [""]
 
 
