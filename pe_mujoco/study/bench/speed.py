@@ -57,9 +57,12 @@ def rollout_rates(config: RunConfig, population: int, plays: int, repeats: int =
 
 def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rounds: int = 5) -> dict:
     """MuJoCo throughput of a population: the closed-loop batched game of fuzzy controllers, and the
-    same worlds stepped open-loop by mujoco.batch (no controller: the limit); medians of `rounds`
-    alternating measurements."""
+    same worlds stepped open-loop by mujoco.batch with no controller, two ways (:mod:`.open_loop`): the
+    closed loop's own servo targets replayed (the same MuJoCo work) and the model's resting state with
+    its controls held (MuJoCo's limit at its easiest); medians of `rounds` alternating measurements."""
     from mujoco import batch as mujoco_batch
+
+    from .open_loop import record_controls, replay_timer
     rates = {}
     game = BatchedGame(config.game, population, "physics", config.physics)
     substeps = game.simulator.substeps
@@ -68,20 +71,25 @@ def physics_rates(config: RunConfig, population: int = 100, plays: int = 40, rou
     worlds = mujoco_batch.Batch(game.simulator.model, nsim=population, nthread=game.simulator.threads)
     play_games(game, pursuer, evader, far, 5)                         # warm-up
     worlds.step(nstep=substeps)
-    closed, opened = [], []
-    for _ in range(rounds):                                           # alternate, so both see the same machine
+    replay = replay_timer(game.simulator, record_controls(game.simulator,
+                                                          lambda: play_games(game, pursuer, evader, far, plays)))
+    closed, opened, replayed = [], [], []
+    for _ in range(rounds):                                           # alternate, so all see the same machine
         rollout, elapsed = _timed(play_games, game, pursuer, evader, far, plays)
         closed.append(int(rollout.plays.sum()) * substeps / elapsed)
         start = time.perf_counter()
         for _ in range(plays):
             worlds.step(nstep=substeps)
         opened.append(population * plays * substeps / (time.perf_counter() - start))
+        replayed.append(population * plays * substeps / replay())
     rates["batched_mujoco_steps_per_s"] = float(np.median(closed))
     rates["batched_game_plays_per_s"] = rates["batched_mujoco_steps_per_s"] / substeps
     rates["open_loop_mujoco_steps_per_s"] = float(np.median(opened))
+    rates["replayed_mujoco_steps_per_s"] = float(np.median(replayed))
     threads = game.simulator.threads
     game.close()
     rates["closed_over_open_loop"] = rates["batched_mujoco_steps_per_s"] / rates["open_loop_mujoco_steps_per_s"]
+    rates["closed_over_replay"] = rates["batched_mujoco_steps_per_s"] / rates["replayed_mujoco_steps_per_s"]
     rates["population"], rates["threads"], rates["substeps"] = population, threads, substeps
     return rates
 
@@ -187,8 +195,10 @@ def run_bench(config: RunConfig, *, quiet: bool = True, print_fn=print) -> dict:
     physics = physics_rates(config)
     print_fn(f"physics, population {physics['population']} on {physics['threads']} threads: closed loop "
              f"{physics['batched_game_plays_per_s']:,.0f} game-plays/s = {physics['batched_mujoco_steps_per_s']:,.0f} "
-             f"MuJoCo steps/s; open loop (mujoco.batch, no controller) {physics['open_loop_mujoco_steps_per_s']:,.0f} "
-             f"steps/s; closed/open {physics['closed_over_open_loop']:.0%}")
+             f"MuJoCo steps/s; open loop (mujoco.batch, no controller): its own servo targets replayed "
+             f"{physics['replayed_mujoco_steps_per_s']:,.0f} steps/s (closed/replay {physics['closed_over_replay']:.0%}), "
+             f"the resting cars {physics['open_loop_mujoco_steps_per_s']:,.0f} steps/s "
+             f"(closed/open {physics['closed_over_open_loop']:.0%})")
     try:
         from ...envs import gl
         backend = gl.configure("auto")

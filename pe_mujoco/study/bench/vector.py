@@ -5,7 +5,12 @@ included, finished games restarted in place), against the two things a user coul
 * ``make_vec``: ``gymnasium.make_vec(id, num_envs=B, vectorization_mode="sync")``, B copies of
   the single Gymnasium env stepped one at a time in one process (the ratio is what a user gains);
 * ``open_loop`` (physics): the same B worlds stepped by ``mujoco.batch`` with no controller and
-  no game (``Batch.step(nstep=substeps)`` per period): MuJoCo's own limit on this machine.
+  no game (``Batch.step(nstep=substeps)`` per period): MuJoCo's own limit on this machine, two ways:
+  ``replay``, the servo targets the vector env applied in each period of an untimed pass of the
+  same actions, replayed from that pass's first state (the same MuJoCo work: the share left is
+  what the game, the controllers and the env cost on top of MuJoCo), and ``constant``, the
+  targets of the moment held (cars driving steady circles, which MuJoCo's solver settles
+  faster than steering that changes every period).
 
 Every figure of one B is measured in the same run, in `rounds` rounds that take turns, and
 reported as the median over the rounds; a ratio is the median of its per-round ratios. The
@@ -18,6 +23,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+from .open_loop import record_controls, replay_timer
 
 KINEMATIC_SIZES = (1, 16, 256, 4096)
 PHYSICS_SIZES = (1, 16, 64, 256)
@@ -103,8 +110,10 @@ def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: b
         timers["make_vec"] = lambda: _time_steps(sync, actions)
         closers.append(sync.close)
     if mode == "physics":
-        open_loop, substeps, threads = _open_loop(vector.unwrapped, steps)
-        timers["open_loop"] = open_loop
+        simulator = vector.unwrapped.game.simulator
+        timers["open_loop"], substeps, threads = _open_loop(vector.unwrapped, steps)
+        if hasattr(simulator, "worlds"):                          # B = 1 steps one MjData: no Batch to record
+            timers["replay"] = replay_timer(simulator, record_controls(simulator, lambda: _time_steps(vector, actions)))
         out.update(substeps=substeps, threads=threads)
     seconds = {name: [] for name in timers}
     try:
@@ -120,8 +129,9 @@ def size_rates(mode: str, num_envs: int, *, steps: int, rounds: int, make_vec: b
         out[f"{name}_steps_per_s"] = num_envs * steps / _median(values)
     if "make_vec" in seconds:
         out["over_make_vec"] = _median([m / v for v, m in zip(seconds["vector"], seconds["make_vec"])])
-    if "open_loop" in seconds:
-        out["over_open_loop"] = _median([o / v for v, o in zip(seconds["vector"], seconds["open_loop"])])
+    for reference in ("open_loop", "replay"):
+        if reference in seconds:
+            out[f"over_{reference}"] = _median([o / v for v, o in zip(seconds["vector"], seconds[reference])])
     return out
 
 
@@ -155,8 +165,8 @@ def format_vector_rates(rows: list[dict]) -> str:
     steering = rows[0]["steering"] if rows else "classical"
     lines = [f"vector environments (pe_mujoco.vector.ChaseVectorEnv, classical opponent, {steering} learner steering), "
              f"MuJoCo {mujoco.__version__}, medians of alternating rounds:",
-             "| mode | B | env-steps/s | make_vec (sync) env-steps/s | gain | open-loop mujoco.batch env-steps/s | "
-             "of open loop |", "|---|---:|---:|---:|---:|---:|---:|"]
+             "| mode | B | env-steps/s | make_vec (sync) env-steps/s | gain | open-loop mujoco.batch, the same controls "
+             "replayed | of it | open loop, constant controls | of it |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         if "make_vec_steps_per_s" in row:
             make_vec = f"{row['make_vec_steps_per_s']:,.0f} | {_times(row['over_make_vec'])}"
@@ -164,8 +174,8 @@ def format_vector_rates(rows: list[dict]) -> str:
             make_vec = f"(as at B = {row['over_make_vec_at']}) | ~{_times(row['over_make_vec'])}"
         else:
             make_vec = "not measured | -"
-        open_loop = (f"{row['open_loop_steps_per_s']:,.0f} | {row['over_open_loop']:.0%}" if "over_open_loop" in row
-                     else "- | -")
+        open_loop = " | ".join(f"{row[f'{name}_steps_per_s']:,.0f} | {row[f'over_{name}']:.0%}" if f"over_{name}" in row
+                               else "- | -" for name in ("replay", "open_loop"))
         lines.append(f"| {row['mode']} | {row['num_envs']} | {row['vector_steps_per_s']:,.0f} | {make_vec} | {open_loop} |")
     threads = {row["threads"] for row in rows if "threads" in row}
     if threads:
