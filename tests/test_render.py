@@ -54,6 +54,19 @@ def test_top_view_shows_both_cars_where_they_project():
     assert colour_near(frame, evader, blue) > 20 and colour_near(frame, evader, red) == 0
 
 
+def test_the_chase_camera_draws_the_distant_floor_without_black_streaks():
+    poses = np.array([[0.0, 0.0, 0.0], [6.0, 7.0, 0.0]])
+    with ChaseRenderer(width=640, height=480, quality="default", camera="chase") as renderer:
+        renderer.set_poses(poses)
+        frame = renderer.scene_frame()
+    # the floor from 10 m to the horizon, right of the evader and above the pursuer: only the grey checker
+    band = frame[60:110, 200:].astype(int)
+    assert band.mean() > 60                                          # the floor is there, lit
+    assert (band.max(axis=2) < 40).sum() == 0                        # no near-black pixel on it
+    with ChaseRenderer(width=W, height=H, quality="default") as renderer:
+        assert renderer._shadows                                     # views from above keep their shadows
+
+
 def test_capture_is_marked_and_trails_are_drawn():
     config = GameConfig()
     trajectory = np.zeros((21, 2, 3))

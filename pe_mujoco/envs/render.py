@@ -146,6 +146,11 @@ class ChaseRenderer:
             self._camera_id = self.model.camera(camera).id
         else:
             raise ValueError(f"camera must be 'follow', 'chase' or one of {sorted(names)}, got {camera!r}")
+        # A camera riding on a car looks along the floor to the horizon, far outside the sun's shadow map,
+        # where the map's edge draws black streaks across the distant floor: such views render without
+        # shadows (reflections and anti-aliasing kept). Views from above keep their shadows.
+        self._shadows = quality != "fast" and not (self._camera_id is not None
+                                                   and self.model.camera(self._camera_id).bodyid != 0)
         self._distance = None
 
     @classmethod
@@ -236,7 +241,7 @@ class ChaseRenderer:
         camera = self._update_camera(fit)
         self._renderer.update_scene(self.data, camera)
         fast = self.quality == "fast"
-        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = not fast
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = self._shadows
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = not fast
         marks = list(capture_points) if capture_points is not None else ([] if capture_point is None else [capture_point])
         self._decorate(trails, marks, self.names[self.pursuers:] if rings is None else rings)
