@@ -43,6 +43,14 @@ def check_inputs(args, role: int, game) -> list[int]:
     if args.timesteps < 1 or args.envs < 1 or args.eval_starts < 1:
         raise SystemExit("--timesteps, --envs and --eval-starts must be >= 1")
     try:
+        args.eval_at = sorted({int(steps) for steps in args.eval_at.split(",") if steps}) if args.eval_at else []
+    except ValueError:
+        raise SystemExit(f"--eval-at must be comma-separated step counts such as 60000,120000, got {args.eval_at!r}") from None
+    if any(not 0 < steps < args.timesteps for steps in args.eval_at):
+        raise SystemExit(f"--eval-at: every step count must be > 0 and below --timesteps {args.timesteps}, got {args.eval_at}")
+    if args.results is not None and Path(args.results).is_dir():
+        raise SystemExit(f"--results {args.results} is a folder: give the JSON file's path")
+    try:
         net = [int(size) for size in args.net.split(",") if size]
     except ValueError:
         raise SystemExit(f"--net must be comma-separated layer sizes such as 64,64, got {args.net!r}") from None
@@ -132,6 +140,44 @@ def evaluate(policy, learner: str, mode: str, opponent: str, starts: int, time_l
             "median_closest_approach_m": float(np.median(closest)) if closest else None}
 
 
+def held_out(policy, args, game, role: int) -> dict:
+    """{mode: score} of a policy on the held-out starts in every --eval-mode."""
+    return {mode: evaluate(policy, args.learner, mode, args.opponent, args.eval_starts, args.time_limit,
+                           seed=args.eval_seed) for mode in args.eval_mode or [args.mode]}
+
+
+def checkpoint_callback(args, game, role: int, venv, log: list):
+    """An SB3 callback that, as training passes each --eval-at step count, saves the policy as it is then
+    (beside --out, "<stem>_<steps>.json"), loads it as `play` would and scores it on the held-out starts."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from pe_mujoco.control.policy_files import load_policy, save_sb3_policy
+    out = Path(args.out)
+
+    class Checkpoints(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.pending, self.start = list(args.eval_at), time.perf_counter()   # reset as training starts
+
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            while self.pending and self.num_timesteps >= self.pending[0]:
+                self.pending.pop(0)
+                seconds = time.perf_counter() - self.start
+                path = save_sb3_policy(out.with_name(f"{out.stem}_{self.num_timesteps}.json"), role, self.model, game,
+                                       observation=args.observation, normalize_actions=True, vec_normalize=venv,
+                                       technique="ppo")
+                scores = held_out(load_policy(str(path), role, game), args, game, role)
+                log.append({"steps": self.num_timesteps, "learning_time_s": seconds, "held_out": scores})
+                for mode, score in scores.items():
+                    report(f"at {self.num_timesteps} steps ({seconds:.0f} s), held-out ({mode}): ppo", score, args.learner)
+                self.start += time.perf_counter() - self.start - seconds     # evaluation is not training time
+            return True
+    return Checkpoints()
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--learner", choices=["pursuer", "evader"], default="pursuer")
@@ -167,6 +213,12 @@ def main(argv=None) -> int:
                         help="held-out start i is the random start of reset(seed=EVAL_SEED + i), "
                              "the same for every training seed")
     parser.add_argument("--out", default="runs/sb3/ppo_policy.json", help="the policy file (kind sb3) to write")
+    parser.add_argument("--eval-at", default="", metavar="STEPS",
+                        help="also score the policy on the held-out starts as training passes these step counts "
+                             "(comma-separated, each below --timesteps; saved beside --out as <stem>_<steps>.json)")
+    parser.add_argument("--results", default=None, metavar="JSON",
+                        help="write the arguments and every held-out score (each --eval-at checkpoint, the end, "
+                             "the --compare policies) to this JSON file")
     parser.add_argument("--compare", nargs="*", default=["classical"], metavar="POLICY",
                         help="policies for the learner's robot scored on the same held-out starts (names or files)")
     args = parser.parse_args(argv)
@@ -190,9 +242,12 @@ def main(argv=None) -> int:
                 use_sde=args.use_sde, sde_sample_freq=args.sde_sample_freq if args.use_sde else -1,
                 policy_kwargs={"log_std_init": args.log_std_init, "net_arch": {"pi": net, "vf": net}},
                 seed=args.seed, verbose=0, device="cpu")
+    checkpoints: list[dict] = []
     start = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps)
-    learning_time = time.perf_counter() - start
+    callback = checkpoint_callback(args, game, role, venv, checkpoints) if args.eval_at else None
+    model.learn(total_timesteps=args.timesteps, callback=callback)
+    # the callback's clock started with this one's and skips its own evaluations
+    learning_time = time.perf_counter() - (start if callback is None else callback.start)
     out = save_sb3_policy(Path(args.out), role, model, game, observation=args.observation, normalize_actions=True,
                           vec_normalize=venv, technique="ppo")
     std = float(np.exp(model.policy.log_std.detach().cpu().numpy()).mean())
@@ -205,15 +260,22 @@ def main(argv=None) -> int:
     worst = check_export(model, venv, policy, args.learner, args.mode, args.opponent, args.observation, seed=99)
     venv.close()
     print(f"export check: saved policy vs model.predict(deterministic=True), max |difference| {worst:.1e}")
-    for mode in args.eval_mode or [args.mode]:
+    final = held_out(policy, args, game, role)
+    checkpoints.append({"steps": args.timesteps, "learning_time_s": learning_time, "held_out": final})
+    compared = {}
+    for mode, score in final.items():
         label = f"held-out ({mode}, {args.eval_starts} random starts, opponent {args.opponent})"
-        score = evaluate(policy, args.learner, mode, args.opponent, args.eval_starts, args.time_limit,
-                         seed=args.eval_seed)
         report(f"{label}: ppo", score, args.learner)
         for spec in args.compare:
             other = evaluate(load_policy(spec, role, game), args.learner, mode, args.opponent, args.eval_starts,
                              args.time_limit, seed=args.eval_seed)
+            compared.setdefault(mode, {})[spec] = other
             report(f"  same starts: {Path(spec).stem}", other, args.learner)
+    if args.results is not None:
+        from pe_mujoco.core.files import write_json
+        write_json(Path(args.results), {"arguments": {k: v for k, v in vars(args).items()}, "policy": str(out),
+                                         "checkpoints": checkpoints, "compare": compared})
+        print(f"results: {args.results}")
     return 0
 
 

@@ -67,3 +67,44 @@ def test_sb3_ppo_script_saves_a_policy_that_play_loads(tmp_path):
     game.reset(np.array([[5.0, 1.0, 0.0], [-3.0, 4.0, 0.0], [2.0, -6.0, 0.0]]), max_plays=5)
     steering = policy(game.observation())                       # batched, within the pursuer's limit
     assert steering.shape == (3,) and np.all(np.abs(steering) <= 0.5)
+
+
+def test_the_seeds_driver_scores_each_budget_on_the_same_held_out_starts_and_aggregates_by_hand(tmp_path):
+    sys.path.insert(0, str(SCRIPT.parent))
+    import sb3_ppo
+    import sb3_ppo_seeds
+
+    from pe_mujoco.control.policy_files import load_policy
+    from pe_mujoco.core.files import read_json
+    tiny = ["--envs", "2", "--n-steps", "32", "--batch-size", "32", "--net", "8,8", "--time-limit", "3",
+            "--eval-starts", "3"]
+    out = tmp_path / "seeds"
+    assert sb3_ppo_seeds.main(["--out", str(out), "--seeds", "2", "--timesteps", "128", "--eval-at", "64",
+                               "--eval-mode", "kinematic", "--", *tiny]) == 0
+    summary = read_json(out / "summary.json")
+    assert [budget["steps"] for budget in summary["budgets"]] == [64, 128]
+    for budget in summary["budgets"]:
+        entry = budget["modes"]["kinematic"]
+        rates = [next(p for p in read_json(out / f"seed_{s}.json")["checkpoints"] if p["steps"] == budget["steps"])
+                 ["held_out"]["kinematic"]["capture_rate"] for s in (0, 1)]
+        assert entry["per_seed"] == rates and entry["rate"]["mean"] == pytest.approx(np.mean(rates))
+        assert entry["every_seed_reaches_classical"] == all(r >= entry["classical"] for r in rates)
+    # the checkpoint's saved policy, played again on the same starts, scores what was recorded
+    seed0 = read_json(out / "seed_0.json")
+    policy = load_policy(str(out / "ppo_pursuer_seed0_64.json"), 0, GameConfig())
+    again = sb3_ppo.evaluate(policy, "pursuer", "kinematic", "classical", 3, 3.0, seed=10_000)
+    assert again == seed0["checkpoints"][0]["held_out"]["kinematic"]
+    assert seed0["compare"]["kinematic"]["classical"]["capture_rate"] == summary["budgets"][0]["modes"]["kinematic"]["classical"]
+    assert "| 64 |" in (out / "summary.md").read_text()
+    before = (out / "seed_1.json").stat().st_mtime_ns               # a second call runs no finished seed again
+    assert sb3_ppo_seeds.main(["--out", str(out), "--seeds", "2", "--timesteps", "128", "--eval-at", "64",
+                               "--eval-mode", "kinematic", "--", *tiny]) == 0
+    assert (out / "seed_1.json").stat().st_mtime_ns == before
+
+
+@pytest.mark.parametrize("eval_at", ["64,abc", "0", "128", "500"])
+def test_bad_checkpoints_are_refused_before_training(tmp_path, eval_at):
+    result = subprocess.run([sys.executable, str(SCRIPT), "--timesteps", "128", "--eval-at", eval_at,
+                             "--out", str(tmp_path / "p.json")], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1 and "--eval-at" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "p.json").exists()
