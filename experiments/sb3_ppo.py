@@ -147,8 +147,10 @@ def held_out(policy, args, game, role: int) -> dict:
 
 
 def checkpoint_callback(args, game, role: int, venv, log: list):
-    """An SB3 callback that, as training passes each --eval-at step count, saves the policy as it is then
-    (beside --out, "<stem>_<steps>.json"), loads it as `play` would and scores it on the held-out starts."""
+    """An SB3 callback that, at the first rollout after training has passed each --eval-at step count, saves
+    the policy as it is then (beside --out, "<stem>_<steps>.json"), loads it as `play` would and scores it on
+    the held-out starts: the policy a run of `--timesteps` that count ends with (PPO stops after the update
+    that passes it), and training goes on from there as it would have without the scoring."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from pe_mujoco.control.policy_files import load_policy, save_sb3_policy
@@ -162,9 +164,10 @@ def checkpoint_callback(args, game, role: int, venv, log: list):
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
 
-        def _on_step(self) -> bool:
-            while self.pending and self.num_timesteps >= self.pending[0]:
-                self.pending.pop(0)
+        def _on_rollout_start(self) -> None:
+            if self.pending and self.num_timesteps >= self.pending[0]:
+                while self.pending and self.num_timesteps >= self.pending[0]:
+                    self.pending.pop(0)
                 seconds = time.perf_counter() - self.start
                 path = save_sb3_policy(out.with_name(f"{out.stem}_{self.num_timesteps}.json"), role, self.model, game,
                                        observation=args.observation, normalize_actions=True, vec_normalize=venv,
@@ -174,6 +177,8 @@ def checkpoint_callback(args, game, role: int, venv, log: list):
                 for mode, score in scores.items():
                     report(f"at {self.num_timesteps} steps ({seconds:.0f} s), held-out ({mode}): ppo", score, args.learner)
                 self.start += time.perf_counter() - self.start - seconds     # evaluation is not training time
+
+        def _on_step(self) -> bool:
             return True
     return Checkpoints()
 

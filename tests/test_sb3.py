@@ -108,3 +108,18 @@ def test_bad_checkpoints_are_refused_before_training(tmp_path, eval_at):
                              "--out", str(tmp_path / "p.json")], capture_output=True, text=True, timeout=120)
     assert result.returncode == 1 and "--eval-at" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "p.json").exists()
+
+
+def test_a_checkpoint_is_the_policy_a_shorter_run_ends_with_and_scoring_it_changes_no_training(tmp_path):
+    tiny = ["--envs", "2", "--n-steps", "32", "--batch-size", "16", "--net", "8,8", "--time-limit", "3",
+            "--eval-starts", "2", "--eval-mode", "kinematic"]
+    runs = {"short": ["--timesteps", "128"], "long": ["--timesteps", "256"],
+            "scored": ["--timesteps", "256", "--eval-at", "100"]}            # 100 steps: scored after the update at 128
+    for name, extra in runs.items():
+        result = subprocess.run([sys.executable, str(SCRIPT), *tiny, *extra, "--out", str(tmp_path / f"{name}.json")],
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+    from pe_mujoco.core.files import read_json
+    assert read_json(tmp_path / "scored_128.json") == read_json(tmp_path / "short.json")     # bit for bit
+    assert read_json(tmp_path / "scored.json") == read_json(tmp_path / "long.json")
+    assert read_json(tmp_path / "short.json") != read_json(tmp_path / "long.json")          # it did train on
