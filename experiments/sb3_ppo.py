@@ -140,7 +140,7 @@ def evaluate(policy, learner: str, mode: str, opponent: str, starts: int, time_l
             "median_closest_approach_m": float(np.median(closest)) if closest else None}
 
 
-def held_out(policy, args, game, role: int) -> dict:
+def held_out(policy, args) -> dict:
     """{mode: score} of a policy on the held-out starts in every --eval-mode."""
     return {mode: evaluate(policy, args.learner, mode, args.opponent, args.eval_starts, args.time_limit,
                            seed=args.eval_seed) for mode in args.eval_mode or [args.mode]}
@@ -165,14 +165,14 @@ def checkpoint_callback(args, game, role: int, venv, log: list):
             self.start = time.perf_counter()
 
         def _on_rollout_start(self) -> None:
-            if self.pending and self.num_timesteps >= self.pending[0]:
-                while self.pending and self.num_timesteps >= self.pending[0]:
-                    self.pending.pop(0)
+            passed = [steps for steps in self.pending if steps <= self.num_timesteps]
+            if passed:
+                self.pending = self.pending[len(passed):]
                 seconds = time.perf_counter() - self.start
                 path = save_sb3_policy(out.with_name(f"{out.stem}_{self.num_timesteps}.json"), role, self.model, game,
                                        observation=args.observation, normalize_actions=True, vec_normalize=venv,
                                        technique="ppo")
-                scores = held_out(load_policy(str(path), role, game), args, game, role)
+                scores = held_out(load_policy(str(path), role, game), args)
                 log.append({"steps": self.num_timesteps, "learning_time_s": seconds, "held_out": scores})
                 for mode, score in scores.items():
                     report(f"at {self.num_timesteps} steps ({seconds:.0f} s), held-out ({mode}): ppo", score, args.learner)
@@ -265,7 +265,7 @@ def main(argv=None) -> int:
     worst = check_export(model, venv, policy, args.learner, args.mode, args.opponent, args.observation, seed=99)
     venv.close()
     print(f"export check: saved policy vs model.predict(deterministic=True), max |difference| {worst:.1e}")
-    final = held_out(policy, args, game, role)
+    final = held_out(policy, args)
     checkpoints.append({"steps": args.timesteps, "learning_time_s": learning_time, "held_out": final})
     compared = {}
     for mode, score in final.items():
@@ -278,7 +278,7 @@ def main(argv=None) -> int:
             report(f"  same starts: {Path(spec).stem}", other, args.learner)
     if args.results is not None:
         from pe_mujoco.core.files import write_json
-        write_json(Path(args.results), {"arguments": {k: v for k, v in vars(args).items()}, "policy": str(out),
+        write_json(Path(args.results), {"arguments": dict(vars(args)), "policy": str(out),
                                          "checkpoints": checkpoints, "compare": compared})
         print(f"results: {args.results}")
     return 0

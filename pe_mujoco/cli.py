@@ -314,13 +314,14 @@ def _comma_list(name: str, allowed):
     return parse
 
 
-def _runner_arguments(parser) -> None:
+def _runner_arguments(parser, horizon_default: float | None = 60.0,
+                      horizon_help: str = "seconds per evaluation game (default 60)") -> None:
     """The options of a study of jobs (compare, sweep, teams): scale, backend, jobs, horizon, resume."""
     parser.add_argument("--scale", default="quick", help="quick (default) or paper")
     parser.add_argument("--backend", default="local", help="local (a process pool here, default) or ray")
     parser.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel jobs for the local backend (default: all cores)")
-    parser.add_argument("--horizon", type=float, default=60.0, help="seconds per evaluation game (default 60)")
+    parser.add_argument("--horizon", type=float, default=horizon_default, help=horizon_help)
     parser.add_argument("--resume", action="store_true", help="keep the finished jobs in --out and run only the rest")
     parser.add_argument("--dry-run", action="store_true",
                         help="print the study's estimated time (rates from a tiny run of each kind of job here, "
@@ -417,10 +418,8 @@ def _teams_arguments(parser) -> None:
                         help="comma-separated evaders the pursuers meet: " + ", ".join(EVADER_KINDS) + " (default all)")
     parser.add_argument("--starts", type=int, default=None,
                         help="held-out team starts per size (default 10 at --scale quick, 40 at paper)")
-    _runner_arguments(parser)
-    parser.set_defaults(horizon=None)
-    next(action for action in parser._actions if action.dest == "horizon").help = (
-        "seconds per evaluation game (default 30 at --scale quick, 60 at paper)")
+    _runner_arguments(parser, horizon_default=None,
+                      horizon_help="seconds per evaluation game (default 30 at --scale quick, 60 at paper)")
 
 
 @subcommand("teams", "what team size changes: each technique trained and evaluated in n-versus-m games over seeds",

@@ -272,14 +272,14 @@ def plan(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=
          address: str | None = None, workers: int | None = None, overrides: dict | None = None) -> Plan:
     """Check every argument of the study (as :func:`run` does, creating nothing) and list its jobs.
     starts, horizon_s: None takes the scale's (DEFAULT_STARTS, DEFAULT_HORIZON_S)."""
-    config = size_config(scale, 0, "kinematic", "1v1", overrides)          # the scale and --set, checked first
-    starts = DEFAULT_STARTS[scale] if starts is None else starts
-    horizon_s = DEFAULT_HORIZON_S[scale] if horizon_s is None else horizon_s
     sizes = list(dict.fromkeys(sizes))
     if not sizes:
         raise ConfigError("--sizes needs at least one team size, e.g. 1v1,2v1")
     for size in sizes:
         parse_size(size)
+    config = size_config(scale, 0, "kinematic", sizes[0], overrides)       # the scale and --set, checked first
+    starts = DEFAULT_STARTS[scale] if starts is None else starts
+    horizon_s = DEFAULT_HORIZON_S[scale] if horizon_s is None else horizon_s
     validation.check_seeds(seeds)
     validation.check_int("--starts", starts, 1, validation.MAX_STARTS)
     job_runner.check_backend(backend, address)
@@ -294,7 +294,6 @@ def plan(out: Path, *, sizes=SIZES, seeds: int = 3, scale: str = "quick", modes=
     evaders = list(dict.fromkeys(evaders))
     if not evaders or any(e not in EVADER_KINDS for e in evaders):
         raise ConfigError(f"--evaders must be some of {list(EVADER_KINDS)}, got {evaders}")
-    config = size_config(scale, 0, "kinematic", sizes[0], overrides)
     horizon_plays = validation.check_horizon(horizon_s, config.game.control_period)
     if "physics" in modes:                               # the physics jobs' timestep, before any work
         config.physics.substeps(config.game.control_period)
@@ -319,10 +318,9 @@ def dry_run(out: Path, *, resume: bool = False, **arguments) -> Plan:
     return study
 
 
-def run(out: Path, *, quiet: bool = True, resume: bool | None = None, log=print, before_jobs=None, **arguments) -> dict:
+def run(out: Path, *, quiet: bool = True, resume: bool | None = None, log=print, **arguments) -> dict:
     """The whole study (see the module's docstring; the arguments are :func:`plan`'s); every
-    argument is checked before anything is touched. before_jobs: called with the Plan once the
-    folder is the study's, before the first job (the CLI logs the estimated time there)."""
+    argument is checked before anything is touched."""
     study = plan(out, **arguments)
     out, settings, backend, address, workers = study.out, study.settings, study.backend, study.address, study.workers
     train, evaluate = study.train, study.evaluate
@@ -332,8 +330,6 @@ def run(out: Path, *, quiet: bool = True, resume: bool | None = None, log=print,
         if resume is not False:
             outdir.check_saved_settings(out / "study.json", settings, SETTINGS_FLAGS, what="study")
             job_runner.check_results(train + evaluate, out)
-        if before_jobs is not None:
-            before_jobs(study)
         storage.write_json(out / "study.json", {**settings, "backend": backend, "config": study.config.to_dict()})
         submit = job_runner.submitter(backend, address, quiet=quiet)
         try:
