@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from pe_mujoco.core.config import PHYSICS_PRESETS, GameConfig, PhysicsConfig
+from pe_mujoco.core.config import PHYSICS_PRESETS, SLIDING_STEPS, GameConfig, PhysicsConfig
 from pe_mujoco.study import metrics
 from pe_mujoco.study.reports.models import table_markdown
 from pe_mujoco.study.studies import fidelity
@@ -52,12 +52,15 @@ def test_the_table_changes_one_option_at_a_time_from_the_exact_preset():
     models = fidelity.table_models()
     exact = PhysicsConfig.preset("exact")
     assert models["exact (preset)"] == exact and list(models)[-1].startswith("default")
+    assert list(fidelity.refined_models()) == ["default as refined up to 1.5 μg (2 ms, impratio 10)",
+                                               "default as refined up to 2.3 μg (0.5 ms, impratio 10)",
+                                               "default as refined above 2.3 μg (0.125 ms, impratio 10)"]
+    assert [m.timestep for m in fidelity.refined_models().values()] == [step for _, step, _ in SLIDING_STEPS[1:]]
     changes = {name: {f for f in PhysicsConfig.__dataclass_fields__ if getattr(physics, f) != getattr(exact, f)}
                for name, physics in models.items()}
     combined = {"solver 10 iterations, tol 1e-6": 2, "solver 3 iterations, tol 1e-4": 2, "20 ms + impratio 1": 2,
                 "default (20 ms, impratio 1, servos 200/12)": 4,
-                "default as refined up to 1.5 μg (2 ms, impratio 10)": 3,
-                "default as refined above 1.5 μg (1 ms, impratio 10)": 3}
+                **{name: 3 for name in fidelity.refined_models()}}      # the default's step and impratio
     for name, changed in changes.items():
         assert len(changed) == (0 if name == "exact (preset)" else combined.get(name, 1)), (name, changed)
     assert set(PHYSICS_PRESETS["exact"]) <= set(PhysicsConfig.__dataclass_fields__)
@@ -114,7 +117,7 @@ def test_the_models_command_measures_steady_states_against_the_converged_referen
 
     from pe_mujoco import cli
     from pe_mujoco.core import steady
-    one_point = {"friction": (0.1,), "speed_scale": (3,), "steer": (0.3,), "force_limit": (None,)}
+    one_point = {"friction": (0.1,), "speed_scale": (4,), "steer": (0.3,), "force_limit": (None,)}
     monkeypatch.setattr(steady, "GRID", one_point)
     monkeypatch.setattr(fidelity, "steady_models", lambda: {"kept at 20 ms": PhysicsConfig(sliding="allow"),
                                                             "refused": PhysicsConfig(sliding="refuse")})
@@ -122,7 +125,8 @@ def test_the_models_command_measures_steady_states_against_the_converged_referen
     printed = capsys.readouterr().out
     saved = json.loads((tmp_path / "steady" / "results.json").read_text())["steady"]
     reference = {p["role"]: p for p in saved["reference"]["points"]}
-    assert saved["reference"]["physics"]["timestep"] == 0.001 and reference["pursuer"]["class"] == "spin-out"
+    assert saved["reference"]["physics"]["timestep"] == PHYSICS_PRESETS["converged"]["timestep"]
+    assert reference["pursuer"]["class"] == "spin-out"          # at 4 m/s, u = 0.3 on ice (tests/test_steady.py)
     refused = saved["models"]["refused"]
     assert refused["refused"] == 2 and refused["right"] == refused["wrong"] == 0      # refused: neither right nor wrong
     assert saved["models"]["kept at 20 ms"]["count"] == 2

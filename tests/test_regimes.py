@@ -70,12 +70,12 @@ def test_the_path_measures_are_four_different_figures():
 
 
 def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path):
-    grid = {"physics.friction": [1.2, 0.1], "speed_scale": [3]}
+    grid = {"physics.friction": [1.2, 0.1], "speed_scale": [2]}
     study = regimes.run(tmp_path, grid=grid, policies="none", starts=2, horizon_s=6.0, workers=1, log=lambda *a: None)
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["training"] is None and not (tmp_path / "policies").exists()      # --policies none: no training
-    assert [p["values"] for p in saved["points"]] == [{"physics.friction": 1.2, "speed_scale": 3},
-                                                     {"physics.friction": 0.1, "speed_scale": 3}]
+    assert [p["values"] for p in saved["points"]] == [{"physics.friction": 1.2, "speed_scale": 2},
+                                                     {"physics.friction": 0.1, "speed_scale": 2}]
     for point in saved["points"]:
         assert list(point["pairs"]) == ["classical"]
         classical = point["pairs"]["classical"]
@@ -87,7 +87,7 @@ def test_a_small_study_writes_points_figures_and_a_reading_and_resumes(tmp_path)
         assert (tmp_path / "figures" / name).stat().st_size > 1000
     report = (tmp_path / "report.md").read_text()
     assert "prediction holds" in report and "prediction fails" in report and "μg" in report
-    # the steady state at each point: at mu = 1.2 both full-lock circles grip; at mu = 0.1 and 3x the speeds the
+    # the steady state at each point: at mu = 1.2 both full-lock circles grip; at mu = 0.1 and 2x the speeds the
     # ideal circles need more than mu g, and the run stepped finer (physics.sliding = refine)
     assert [grippy["probe"][role]["steady_state"] for role in ("pursuer", "evader")] == ["grip", "grip"]
     assert grippy["probe"]["pursuer"]["timestep"] == 0.02 and icy["probe"]["pursuer"]["timestep"] < 0.02

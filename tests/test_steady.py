@@ -1,10 +1,10 @@
 """Steady states where tyres slide (pe_mujoco.core.steady): the converged preset is the reference, the
 default as a run steps it (physics.sliding) gives its answer, and every answer keeps Coulomb's bound.
 
-The expected values are computed here by the converged preset (1 ms steps, at which halving the step
-changes no steady radius or speed of `pe-mujoco models`' grid by more than 1%), never copied from a run;
-each is checked against Coulomb's bound at the centre of mass: a car that turns on a circle of radius R
-at speed v needs v^2 / R of lateral acceleration, and tyres give at most mu g."""
+The expected values are computed here by the converged preset (0.125 ms steps: `pe-mujoco models --part
+steady --check` measures it against half that step and ten times its impratio on the whole grid), never
+copied from a run; each is checked against Coulomb's bound at the centre of mass: a car that turns on a
+circle of radius R at speed v needs v^2 / R of lateral acceleration, and tyres give at most mu g."""
 import dataclasses
 import math
 import warnings
@@ -12,17 +12,22 @@ import warnings
 import pytest
 
 from pe_mujoco.core import steady
-from pe_mujoco.core.config import ConfigError, G, GameConfig, PhysicsConfig
+from pe_mujoco.core.config import SLIDING_STEPS, ConfigError, G, GameConfig, PhysicsConfig
 from pe_mujoco.core.physics import SingleWorldSimulator
 from pe_mujoco.core.scene import SlidingNotice, compile_model, physics_as_run
 
 D = steady.Drive
-# two worlds, both cars in each: the issue's sliding points
-#   world 0 (mu 0.1): the pursuer at 3 m/s and u = 0.3 (power oversteer), the evader at 1 m/s and full lock
-#   world 1 (mu 0.4): the pursuer at 4 m/s and u = 0.5 (a drift), the evader at 2 m/s and full lock
+# four worlds, both cars in each: the issue's sliding points, one world at each level of the sliding rule
+#   world 0 (mu 0.1, 5.0 mu g): the pursuer at 3 m/s and u = 0.3, the evader at 1 m/s and full lock
+#   world 1 (mu 0.4, 2.2 mu g): the pursuer at 4 m/s and u = 0.5 (a drift), the evader at 2 m/s and full lock
+#   world 2 (mu 0.1, 8.9 mu g): the pursuer at 4 m/s and u = 0.3 (power oversteer), the evader at 2 m/s, u = 0.3
+#   world 3 (mu 0.4, 1.25 mu g): the pursuer at 3 m/s and u = 0.5, the evader at 1.5 m/s and full lock
 SLIDING = [(D("pursuer", 0.1, 3.0, 0.3), D("evader", 0.1, 1.0, 1.0)),
-           (D("pursuer", 0.4, 4.0, 0.5), D("evader", 0.4, 2.0, 1.0))]
-SPIN_OUT, ICE_FULL_LOCK, DRIFT = 0, 1, 2          # indices into the flat list of steady states
+           (D("pursuer", 0.4, 4.0, 0.5), D("evader", 0.4, 2.0, 1.0)),
+           (D("pursuer", 0.1, 4.0, 0.3), D("evader", 0.1, 2.0, 0.3)),
+           (D("pursuer", 0.4, 3.0, 0.5), D("evader", 0.4, 1.5, 1.0))]
+ICE_SMALL_STEER, ICE_FULL_LOCK, DRIFT, SPIN_OUT = 0, 1, 2, 4      # indices into the flat list of steady states
+POINTS = range(2 * len(SLIDING))
 
 
 @pytest.fixture(scope="module")
@@ -30,11 +35,27 @@ def converged():
     return steady.steady_states(PhysicsConfig.preset("converged"), SLIDING)
 
 
+def as_reference(options: PhysicsConfig, world: int) -> bool:
+    """Whether a world's options, as a run steps them, are those the converged preset steps it at (so its
+    answer is the reference's)."""
+    reference = steady.world_options(PhysicsConfig.preset("converged"), SLIDING)[world]
+    return (math.isclose(options.timestep, reference.timestep, rel_tol=1e-9)
+            and dataclasses.replace(options, timestep=reference.timestep) == reference)
+
+
 @pytest.fixture(scope="module")
-def default_as_run():
+def default_as_run(converged):
+    """The default's steady states as a run steps each world; a world stepped at the reference's own options
+    is the reference's answer (asserted by as_reference, not driven twice)."""
+    options = steady.world_options(PhysicsConfig(), SLIDING)
+    own = [w for w, o in enumerate(options) if not as_reference(o, w)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SlidingNotice)
-        return steady.steady_states(PhysicsConfig(), SLIDING)
+        driven = steady.steady_states(PhysicsConfig(), [SLIDING[w] for w in own])
+    out = list(converged)
+    for k, w in enumerate(own):
+        out[2 * w: 2 * w + 2] = driven[2 * k: 2 * k + 2]
+    return out, options
 
 
 def coulomb_holds(point: dict) -> bool:
@@ -42,23 +63,45 @@ def coulomb_holds(point: dict) -> bool:
     return point["com_speed_m_s"] ** 2 / point["com_radius_m"] <= 1.01 * point["friction"] * G
 
 
-@pytest.mark.parametrize("index", [SPIN_OUT, ICE_FULL_LOCK, DRIFT, 3])
+@pytest.mark.parametrize("index", POINTS)
 def test_every_converged_steady_state_keeps_coulombs_bound_at_the_centre_of_mass(converged, index):
+    assert converged[index]["class"] in steady.STEADY_CLASSES
     assert coulomb_holds(converged[index])
 
 
 def test_the_ideal_circle_needs_more_than_friction_gives_at_the_sliding_points(converged):
-    for point in converged:
+    for index in (ICE_SMALL_STEER, ICE_FULL_LOCK, DRIFT, SPIN_OUT):
+        point = converged[index]
         ideal = point["speed_command"] ** 2 / point["radius_ideal_m"]
         assert ideal > point["friction"] * G          # so eq. (1) cannot be the reference here
 
 
-def test_on_ice_at_3_m_s_the_unlimited_drive_spins_the_pursuer_out(converged):
-    # the velocity servo holds the rear wheels at 3 m/s whatever the grip: the rear axle breaks away
+def test_on_ice_at_3_m_s_and_u_0_3_the_pursuer_drifts_on_the_friction_circle(converged):
+    # the issue's "spin-out": at 1 ms it is one, at the converged step the car keeps its speed and drifts
+    # wide, its centre of mass at the friction limit (v^2 / R within 10% of mu g)
+    point = converged[ICE_SMALL_STEER]
+    assert point["class"] == "drift"
+    assert point["slip_deg"] < 5.0
+    assert point["speed_m_s"] == pytest.approx(3.0, rel=0.02)
+    assert point["radius_m"] > 2.5 * point["radius_ideal_m"]                  # the ideal 3.2 m needs 2.8 mu g
+    assert point["com_speed_m_s"] ** 2 / point["com_radius_m"] > 0.9 * point["friction"] * G
+
+
+def test_a_coarser_step_than_the_rule_takes_spins_that_pursuer_out(converged):
+    # why the sliding rule's top level is the reference's own step: at 0.25 ms the same car spins out
+    step = SLIDING_STEPS[-2][1] / 2
+    assert step > PhysicsConfig.preset("converged").timestep
+    coarse = steady.steady_states(PhysicsConfig.preset("converged", timestep=step, sliding="allow"), SLIDING[:1])
+    assert coarse[ICE_SMALL_STEER]["class"] == "spin-out"
+    assert coarse[ICE_SMALL_STEER]["radius_m"] < 0.5 * converged[ICE_SMALL_STEER]["radius_m"]
+
+
+def test_on_ice_at_4_m_s_the_unlimited_drive_spins_the_pursuer_out(converged):
+    # the velocity servo holds the rear wheels at 4 m/s whatever the grip: the rear axle breaks away
     point = converged[SPIN_OUT]
     assert point["class"] == "spin-out"
     assert point["slip_deg"] > steady.SPIN_SLIP_DEG
-    assert point["wheel_speed_m_s"] == pytest.approx(3.0, rel=0.02)
+    assert point["wheel_speed_m_s"] == pytest.approx(4.0, rel=0.02)
     assert point["speed_m_s"] < point["wheel_speed_m_s"] / steady.SPIN_WHEEL_RATIO
     assert point["radius_m"] < point["radius_ideal_m"]          # a doughnut, tighter than the ideal 3.2 m
 
@@ -78,10 +121,18 @@ def test_the_evader_at_full_lock_on_ice_turns_wider_than_eq_1_at_a_speed_frictio
     assert point["speed_m_s"] <= point["speed_command"]
 
 
-@pytest.mark.parametrize("index", [SPIN_OUT, ICE_FULL_LOCK, DRIFT, 3])
+def test_each_level_of_the_sliding_rule_is_tested_here(default_as_run):
+    _, options = default_as_run
+    steps = {options[w].timestep for w in range(len(SLIDING))}
+    assert len(steps) == len(SLIDING_STEPS) - 1               # 2 ms, 0.5 ms and the reference's step
+    assert [w for w, o in enumerate(options) if as_reference(o, w)] == [0, 2]
+
+
+@pytest.mark.parametrize("index", POINTS)
 def test_the_default_as_a_run_steps_it_gives_the_converged_steady_state(converged, default_as_run, index):
-    here, reference = default_as_run[index], converged[index]
-    assert here["timestep"] < PhysicsConfig().timestep                    # physics.sliding = refine stepped finer
+    points, options = default_as_run
+    here, reference = points[index], converged[index]
+    assert options[index // 2].timestep < PhysicsConfig().timestep         # physics.sliding = refine stepped finer
     assert here["class"] == reference["class"]
     assert here["radius_m"] == pytest.approx(reference["radius_m"], rel=steady.STEADY_AGREEMENT)
     assert here["speed_m_s"] == pytest.approx(reference["speed_m_s"], rel=steady.STEADY_AGREEMENT)
@@ -168,8 +219,9 @@ def test_a_drive_outside_its_domain_is_refused_naming_the_field():
         D("pursuer", 0.4, 1.0, 0.3, force_limit=-5.0)
 
 
-# --- the whole grid (slow: about 10 min on 2 cores) -------------------------------------------------------
+# --- the whole grid (slow and grid: about 20 min on 2 cores; CI leaves it to `pe-mujoco models --part steady`) ---
 @pytest.mark.slow
+@pytest.mark.grid
 def test_on_the_whole_grid_the_default_as_run_gives_the_converged_steady_state():
     from pe_mujoco.study.studies import fidelity
     with warnings.catch_warnings():

@@ -481,17 +481,19 @@ G = 9.81                 # m/s^2
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
-    "converged": {"timestep": 0.001, "impratio": 10.0},
+    "converged": {"timestep": 0.000125, "impratio": 10.0},
 }
 
 # The sliding rule (physics.sliding): (the lateral demand v^2 tan(u_max) / (L mu g) of the more demanding car's
 # full-lock circle, at most; the coarsest step and the least impratio that give the converged steady state
-# there, within 5% of its radius and speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0). Above
-# 1.5 mu g the reference's own step: at 2 ms a force-limited drive on ice loses the drift that 1 and 0.5 ms
-# agree on (mu = 0.1, 2 m/s, u = 0.5), and the drift at mu = 0.4, 4 m/s, u = 0.5 holds or breaks up with
-# the rounding of the other car's contacts in the same world.
-# Up to 0.5 mu g the rule asks nothing (the step as configured: 20 ms gives the converged state within 0.3%).
-SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, math.inf, 1.0), (1.5, 0.002, 10.0), (math.inf, 0.001, 10.0))
+# there, within 5% of its radius and speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0). Each
+# level is the coarsest of 20, 2, 1, 0.5 and 0.25 ms that is right at every grid point up to its demand:
+# 20 ms up to 0.74 mu g (wrong from 1.11; the rule keeps it to 0.5 for a margin), 2 ms up to 1.25 (1 ms is
+# no better), 0.5 ms up to 2.23 (wrong from 2.51).
+# Above that only the reference's own step: at 0.25 ms the unlimited drive still spins the pursuer out at
+# mu = 0.1, 3 m/s, u = 0.3 and at mu = 0.2, 4 m/s, u = 0.3, where converged physics drifts on the friction circle.
+SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, math.inf, 1.0), (1.5, 0.002, 10.0), (2.3, 0.0005, 10.0),
+                                                         (math.inf, 0.000125, 10.0))
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ import numpy as np
 from ...control.policies import ClassicalPolicy, random_fuzzy_players
 from ...control.rollout import play_games
 from ...core import steady
-from ...core.config import EVADER, PURSUER, GameConfig, PhysicsConfig
+from ...core.config import EVADER, PURSUER, SLIDING_STEPS, GameConfig, PhysicsConfig
 from ...core.game import BatchedGame
 from ..metrics import fitted_circle_radius
 
@@ -206,9 +206,20 @@ def table_models() -> dict[str, PhysicsConfig]:
             "cylinder collision wheels": replace(exact, wheel_geometry="cylinder"),
             "rigid rear axle (a body, joint fewer)": replace(exact, rear_axle="rigid"),
             "20 ms + impratio 1": replace(exact, timestep=0.02, impratio=1.0),
-            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig(),
-            "default as refined up to 1.5 μg (2 ms, impratio 10)": PhysicsConfig(timestep=0.002, impratio=10.0),
-            "default as refined above 1.5 μg (1 ms, impratio 10)": PhysicsConfig(timestep=0.001, impratio=10.0)}
+            "default (20 ms, impratio 1, servos 200/12)": PhysicsConfig()}
+    return {**rows, **refined_models()}
+
+
+def refined_models() -> dict[str, PhysicsConfig]:
+    """The default at each finer step of the sliding rule (:data:`~pe_mujoco.core.config.SLIDING_STEPS`), named
+    by the lateral demand it covers."""
+    rows, below = {}, None
+    for limit, step, impratio in SLIDING_STEPS:
+        if math.isfinite(step):
+            covers = f"up to {limit:g} μg" if math.isfinite(limit) else f"above {below:g} μg"
+            rows[f"default as refined {covers} ({step * 1000:g} ms, impratio {impratio:g})"] = PhysicsConfig(
+                timestep=step, impratio=impratio)
+        below = limit
     return rows
 
 
