@@ -319,13 +319,13 @@ class PhysicsConfig:
     The defaults are the cheapest model measured to keep every fidelity bound of
     :mod:`pe_mujoco.study.studies.fidelity` at the paper's speeds (`pe-mujoco models` measures the table):
     a 20 ms step (5 per control period), impratio 1 and softer steering servos. The model of
-    earlier releases (10 ms, impratio 10, stiffer servos), as exact at twice the cost, is the
-    preset "exact" (:data:`PHYSICS_PRESETS`). Where a car's full-lock circle needs more grip than
+    earlier releases (10 ms, impratio 10, stiffer servos), as exact where tyres grip at twice the cost
+    (and not right where they slide), is the preset "exact" (:data:`PHYSICS_PRESETS`). Where a car's full-lock circle needs more grip than
     that step resolves, ``sliding`` (default "refine") runs a finer step (:meth:`for_game`,
     :data:`SLIDING_STEPS`), so that a run gives the steady state of the preset "converged". With no
     ``drive_force_limit`` the rear drive is a velocity servo that holds the wheels' speed whatever
-    the grip: on low grip the car spins out, as a real one would at that wheel speed. The car geometry (wheelbase) and speed come from
-    GameConfig; these are the physical properties that the ideal model leaves out. A limit of
+    the grip: on low grip at a high lateral demand the car spins out, as a real one would at that wheel
+    speed. The car geometry (wheelbase) and speed come from GameConfig; these are the physical properties that the ideal model leaves out. A limit of
     None means none (an unlimited steering rate or drive force).
     """
 
@@ -473,11 +473,13 @@ class PhysicsConfig:
 G = 9.81                 # m/s^2
 
 # Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, closest to eq. (1)
-# where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and no more
-# right than the default where they slide; "converged" the reference of `pe-mujoco models` where they
-# slide (1 ms, impratio 10). `pe-mujoco models --part steady --check` (MuJoCo 4.1.0): at half its step
-# 184 of the grid's 200 steady states move by at most 1%, and 3 on the edge between a drift and a
-# spin-out change kind; at impratio 100, 188 move by at most 1% and none changes kind.
+# where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and less
+# right than the default where they slide (as run, wrong at 4 of the grid's 200 points); "converged"
+# the reference of `pe-mujoco models` where they slide (0.125 ms, impratio 10; at 1 ms five
+# small-steering drifts on mu <= 0.2 were spin-outs).
+# `pe-mujoco models --part steady --check` (MuJoCo 4.1.0): at half its step 197 of the grid's 200
+# steady states keep their kind within 5% (188 within 1%; one spin-out's radius moves 9.6%); at
+# impratio 100, 195 (186 within 1%), the drift at mu = 0.1, 3 m/s, u = 0.3 spinning out again.
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
