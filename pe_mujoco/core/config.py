@@ -325,8 +325,9 @@ class PhysicsConfig:
     :data:`SLIDING_STEPS`), so that a run gives the steady state of the preset "converged". With no
     ``drive_force_limit`` the rear drive is a velocity servo that holds the wheels' speed whatever
     the grip: on low grip at a high lateral demand the car spins out, as a real one would at that wheel
-    speed. The car geometry (wheelbase) and speed come from GameConfig; these are the physical properties that the ideal model leaves out. A limit of
-    None means none (an unlimited steering rate or drive force).
+    speed. The car geometry (wheelbase) and speed come from GameConfig; these are the physical
+    properties that the ideal model leaves out. A limit of None means none (an unlimited steering
+    rate or drive force).
     """
 
     timestep: float = 0.02              # s; control_period / timestep must be a whole number
