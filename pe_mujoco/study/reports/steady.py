@@ -16,14 +16,17 @@ def _steps(physics_points: list[dict]) -> str:
 
 
 def models_markdown(table: dict) -> str:
-    """One row a model: the steps it ran at, how many grid points give the reference's steady state."""
+    """One row a model: the steps it ran at, how many grid points give the reference's steady state, and the
+    least lateral demand a / μg of the sliding rule (both cars' full-lock circles) at which one does not."""
     count = len(table["reference"]["points"])
-    lines = [f"| model | step [ms] | right (of {count}) | wrong | refused | worst radius error | worst speed error | "
-             "worst at |", "|---|---|---|---|---|---|---|---|"]
+    lines = [f"| model | step [ms] | right (of {count}) | wrong | refused | first wrong at a/μg | worst radius error | "
+             "worst speed error | worst at |", "|---|---|---|---|---|---|---|---|---|"]
     rows = {**table.get("checks", {}), **table["models"]}
     for name, row in rows.items():
+        first = row.get("wrong_from_demand")
         lines.append(f"| {name} | {_steps(row['points'])} | {row['right']} | {row['wrong']} | {row['refused']} | "
-                     f"{percent(row['worst_radius'], 1)} | {percent(row['worst_speed'], 1)} | {row['worst_at'] or NONE} |")
+                     f"{NONE if first is None else f'{first:.2f}'} | {percent(row['worst_radius'], 1)} | "
+                     f"{percent(row['worst_speed'], 1)} | {row['worst_at'] or NONE} |")
     return "\n".join(lines) + "\n"
 
 

@@ -272,7 +272,9 @@ def steady_errors(points: list[dict], reference: list[dict]) -> dict:
     reference's steady state ("right": the same kind of motion (:func:`same_kind`) and, where the reference
     is steady, radius and speed within steady.STEADY_AGREEMENT; a refused point is neither right nor wrong).
     The summary: "right", "wrong", "refused", "count", "worst_radius", "worst_speed", "worst_at" (over the
-    points where both are steady)."""
+    points where both are steady), and "wrong_from_demand": the least lateral demand of the sliding rule
+    (a point's "world_demand") at which a point is wrong (None: none is, or the points do not say), so the
+    model is right at every point below it."""
     rows, right, wrong, refused = [], 0, 0, 0
     worst, worst_at = (0.0, 0.0), None
     for point, ref in zip(points, reference):
@@ -292,8 +294,10 @@ def steady_errors(points: list[dict], reference: list[dict]) -> dict:
             if max(radius, speed) > max(worst):
                 worst_at = steady.point_label(point)
             worst = (max(worst[0], radius), max(worst[1], speed))
+    demands = [row.get("world_demand") for row in rows if row["right"] is False]
+    wrong_from = min(demands) if demands and None not in demands else None
     return {"points": rows, "right": right, "wrong": wrong, "refused": refused, "count": len(rows),
-            "worst_radius": worst[0], "worst_speed": worst[1], "worst_at": worst_at}
+            "worst_radius": worst[0], "worst_speed": worst[1], "worst_at": worst_at, "wrong_from_demand": wrong_from}
 
 
 def steady_models() -> dict[str, PhysicsConfig]:
@@ -306,7 +310,11 @@ def steady_models() -> dict[str, PhysicsConfig]:
             "default, 20 ms kept (sliding = allow)": PhysicsConfig(**allow),
             "exact, 10 ms kept (sliding = allow)": PhysicsConfig.preset("exact", **allow),
             "default at 5 ms (allow)": PhysicsConfig(timestep=0.005, **allow),
-            "default at 2 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.002, **allow)}
+            "default at 2 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.002, **allow),
+            # the fixed steps the sliding rule's levels are chosen from (SLIDING_STEPS): each is used up to the
+            # demand below its first wrong point
+            **{f"default at {step * 1000:g} ms, impratio 10 (allow)": PhysicsConfig(timestep=step, impratio=10.0, **allow)
+               for step in (0.002, 0.0005, 0.00025)}}
 
 
 def convergence_checks(reference: PhysicsConfig) -> dict[str, PhysicsConfig]:
@@ -372,9 +380,13 @@ def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: Ga
                     track, i = results[own, w]
                     point = steady.summarise(track, i, r, drive, game_config.wheelbases[r], window_s)
                 point["speed_scale"] = drive.speed / game_config.speeds[r]
+                point["world_demand"] = demands[w]
                 out.append(point)
         return out
 
+    # each world's lateral demand as the sliding rule reads it (both cars' full-lock circles at their speeds)
+    demands = [PhysicsConfig(friction=pair[0].friction).demand(
+        dataclasses.replace(game_config, pursuer_speed=pair[0].speed, evader_speed=pair[1].speed))[0] for pair in worlds]
     reference = points(REFERENCE)
     out = {"reference": {"name": REFERENCE, "physics": dataclasses.asdict(reference_physics), "points": reference},
            "checks": {}, "models": {}, "tolerance": steady.STEADY_AGREEMENT, "grid": {k: list(v) for k, v in grid.items()},
