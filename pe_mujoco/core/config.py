@@ -480,7 +480,8 @@ G = 9.81                 # m/s^2
 # small-steering drifts on mu <= 0.2 were spin-outs).
 # `pe-mujoco models --part steady --check` (MuJoCo 4.1.0): at half its step 197 of the grid's 200
 # steady states keep their kind within 5% (188 within 1%; one spin-out's radius moves 9.6%); at
-# impratio 100, 195 (186 within 1%), the drift at mu = 0.1, 3 m/s, u = 0.3 spinning out again.
+# impratio 100, 195 (186 within 1%), the drift at mu = 0.1, 3 m/s, u = 0.3 spinning out again (at
+# impratio 100 and 0.0625 ms it drifts: stiffer friction needs a finer step).
 PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "exact": {"timestep": 0.01, "impratio": 10.0, "steer_kp": 400.0, "steer_kv": 20.0},
