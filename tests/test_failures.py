@@ -116,7 +116,8 @@ def test_the_cli_reports_a_failed_game_and_exits_non_zero(capsys):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_the_dm_control_task_ends_a_failed_episode_as_a_failure():
-    # at the 20 ms step (physics.sliding = allow: refined, 0.125 ms steps hold even 1000 m/s) the drive blows up
+    # kept at the 20 ms step (physics.sliding = allow) the drive blows up at 1000 m/s; the refined 0.125 ms step
+    # (sliding = refine) would hold it
     env = suite.load(mode="physics", evader_start=(6.0, 7.0, 0.0), pursuer_speed=1000.0, physics={"sliding": "allow"})
     try:
         step = env.reset()

@@ -131,14 +131,14 @@ def test_the_models_command_measures_steady_states_against_the_converged_referen
     assert refused["refused"] == 2 and refused["right"] == refused["wrong"] == 0      # refused: neither right nor wrong
     assert saved["models"]["kept at 20 ms"]["count"] == 2
     assert "| refused | – | 0 | 0 | 2 |" in printed and "| pursuer | 0.1 | 0.3 | unlimited | spin 1.0" in printed
-    assert "first wrong at a/μg" in printed and saved["reference"]["points"][0]["world_demand"] == pytest.approx(
+    assert "first wrong at the rule's demand" in printed and saved["reference"]["points"][0]["rule_demand_over_mu_g"] == pytest.approx(
         16 * math.tan(0.5) / (0.1 * 9.81))                     # the pursuer's full lock at 4 m/s on mu = 0.1
 
 
 def test_steady_errors_name_the_least_demand_at_which_a_model_is_wrong():
     def point(kind, radius, demand):
         return {"role": "pursuer", "friction": 0.4, "speed_command": 4.0, "steer": 0.5, "force_limit": None,
-                "class": kind, "radius_m": radius, "speed_m_s": 3.0, "world_demand": demand}
+                "class": kind, "radius_m": radius, "speed_m_s": 3.0, "rule_demand_over_mu_g": demand}
     reference = [point("grip", 1.83, 0.5), point("drift", 4.4, 1.2), point("drift", 4.4, 2.2), point("spin-out", 1.2, 4.0)]
     model = [point("grip", 1.83, 0.5), point("drift", 4.3, 1.2), point("drift", 3.9, 2.2), point("drift", 9.5, 4.0)]
     errors = fidelity.steady_errors(model, reference)

@@ -17,7 +17,7 @@ from pe_mujoco.core.physics import SingleWorldSimulator
 from pe_mujoco.core.scene import SlidingNotice, compile_model, physics_as_run
 
 D = steady.Drive
-# four worlds, both cars in each: the sliding points, one world at each level of the sliding rule
+# four worlds, both cars in each: the sliding points, in each level of the sliding rule that refines
 #   world 0 (mu 0.1, 5.0 mu g): the pursuer at 3 m/s and u = 0.3, the evader at 1 m/s and full lock
 #   world 1 (mu 0.4, 2.2 mu g): the pursuer at 4 m/s and u = 0.5 (a drift), the evader at 2 m/s and full lock
 #   world 2 (mu 0.1, 8.9 mu g): the pursuer at 4 m/s and u = 0.3 (power oversteer), the evader at 2 m/s, u = 0.3
@@ -28,6 +28,8 @@ SLIDING = [(D("pursuer", 0.1, 3.0, 0.3), D("evader", 0.1, 1.0, 1.0)),
            (D("pursuer", 0.4, 3.0, 0.5), D("evader", 0.4, 1.5, 1.0))]
 ICE_SMALL_STEER, ICE_FULL_LOCK, DRIFT, SPIN_OUT = 0, 1, 2, 4      # indices into the flat list of steady states
 POINTS = range(2 * len(SLIDING))
+AT_REFERENCE_STEP = (0, 2)             # the worlds whose demand (5.0 and 8.9 mu g) the rule steps at the reference's step
+DRIVEN = [i for i in POINTS if i // 2 not in AT_REFERENCE_STEP]
 
 
 @pytest.fixture(scope="module")
@@ -89,8 +91,8 @@ def test_on_ice_at_3_m_s_and_u_0_3_the_pursuer_drifts_on_the_friction_circle(con
 
 def test_a_coarser_step_than_the_rule_takes_spins_that_pursuer_out(converged):
     # why the sliding rule's top level is the reference's own step: at 0.25 ms the same car spins out
-    step = SLIDING_STEPS[-2][1] / 2
-    assert step > PhysicsConfig.preset("converged").timestep
+    step = 2 * PhysicsConfig.preset("converged").timestep                  # 0.25 ms
+    assert step < SLIDING_STEPS[-2][1]                                      # finer than the level below the top
     coarse = steady.steady_states(PhysicsConfig.preset("converged", timestep=step, sliding="allow"), SLIDING[:1])
     assert coarse[ICE_SMALL_STEER]["class"] == "spin-out"
     assert coarse[ICE_SMALL_STEER]["radius_m"] < 0.5 * converged[ICE_SMALL_STEER]["radius_m"]
@@ -121,18 +123,21 @@ def test_the_evader_at_full_lock_on_ice_turns_wider_than_eq_1_at_a_speed_frictio
     assert point["speed_m_s"] <= point["speed_command"]
 
 
-def test_each_level_of_the_sliding_rule_is_tested_here(default_as_run):
+def test_every_refining_level_of_the_sliding_rule_is_tested_here(default_as_run):
     _, options = default_as_run
-    steps = {options[w].timestep for w in range(len(SLIDING))}
-    assert len(steps) == len(SLIDING_STEPS) - 1               # 2 ms, 0.5 ms and the reference's step
-    assert [w for w, o in enumerate(options) if as_reference(o, w)] == [0, 2]
+    steps = sorted({options[w].timestep for w in range(len(SLIDING))})
+    refining = sorted(step for _, step, _ in SLIDING_STEPS if math.isfinite(step))       # 0.125, 0.5 and 2 ms
+    assert steps == pytest.approx(refining, rel=1e-9)
+    # at the top level a run steps at the reference's own options, so its answer is the reference's
+    assert [w for w, o in enumerate(options) if as_reference(o, w)] == list(AT_REFERENCE_STEP)
 
 
-@pytest.mark.parametrize("index", POINTS)
+@pytest.mark.parametrize("index", DRIVEN)
 def test_the_default_as_a_run_steps_it_gives_the_converged_steady_state(converged, default_as_run, index):
     points, options = default_as_run
     here, reference = points[index], converged[index]
     assert options[index // 2].timestep < PhysicsConfig().timestep         # physics.sliding = refine stepped finer
+    assert here["timestep"] == pytest.approx(options[index // 2].timestep)  # and the world ran at that step
     assert here["class"] == reference["class"]
     assert here["radius_m"] == pytest.approx(reference["radius_m"], rel=steady.STEADY_AGREEMENT)
     assert here["speed_m_s"] == pytest.approx(reference["speed_m_s"], rel=steady.STEADY_AGREEMENT)
@@ -221,7 +226,7 @@ def test_a_drive_outside_its_domain_is_refused_naming_the_field():
 
 # --- the whole grid (slow and grid: about 20 min on 2 cores; CI leaves it to `pe-mujoco models --part steady`) ---
 @pytest.mark.slow
-@pytest.mark.grid
+@pytest.mark.steady_grid
 def test_on_the_whole_grid_the_default_as_run_gives_the_converged_steady_state():
     from pe_mujoco.study.studies import fidelity
     with warnings.catch_warnings():

@@ -476,8 +476,8 @@ G = 9.81                 # m/s^2
 # Named physics models: "default" is PhysicsConfig(); "exact" the earlier default, closest to eq. (1)
 # where the tyres grip (10 ms steps, impratio 10, stiff steering servos) at twice the cost, and less
 # right than the default where they slide (as run, wrong at 4 of the grid's 200 points); "converged"
-# the reference of `pe-mujoco models` where they slide (0.125 ms, impratio 10; at 1 ms five
-# small-steering drifts on mu <= 0.2 were spin-outs).
+# the reference of `pe-mujoco models` where they slide (0.125 ms, impratio 10; at 1 ms four of its drifts
+# on mu <= 0.2 were spin-outs and one unsteady).
 # `pe-mujoco models --part steady --check` (MuJoCo 4.1.0): at half its step 197 of the grid's 200
 # steady states keep their kind within 5% (188 within 1%; one spin-out's radius moves 9.6%); at
 # impratio 100, 195 (186 within 1%), the drift at mu = 0.1, 3 m/s, u = 0.3 spinning out again (at
@@ -492,8 +492,8 @@ PHYSICS_PRESETS: dict[str, dict[str, Any]] = {
 # full-lock circle, at most; the coarsest step and the least impratio that give the converged steady state
 # there, within 5% of its radius and speed at every point of `pe-mujoco models`' grid, MuJoCo 4.1.0). Each
 # level is the coarsest of 20, 2, 1, 0.5 and 0.25 ms that is right at every grid point up to its demand:
-# 20 ms up to 0.74 mu g (wrong from 1.11; the rule keeps it to 0.5 for a margin), 2 ms up to 1.25 (1 ms is
-# no better), 0.5 ms up to 2.23 (wrong from 2.51).
+# 20 ms up to 0.74 mu g (wrong from 1.11; the rule keeps it to 0.5 for a margin), 2 ms up to 1.25 (wrong from
+# 2.23), 0.5 ms up to 2.23 (wrong from 2.51); the limits of 1.5 and 2.3 lie in those gaps of the grid.
 # Above that only the reference's own step: at 0.25 ms the unlimited drive still spins the pursuer out at
 # mu = 0.1, 3 m/s, u = 0.3 and at mu = 0.2, 4 m/s, u = 0.3, where converged physics drifts on the friction circle.
 SLIDING_STEPS: tuple[tuple[float, float, float], ...] = ((0.5, math.inf, 1.0), (1.5, 0.002, 10.0), (2.3, 0.0005, 10.0),

@@ -4,7 +4,7 @@ Where the tyres grip, eq. (1) is the truth: the reference point (the rear axle c
 L / tan u at the commanded speed. Where they slide it is not, and the reference is the same car
 with MuJoCo's step refined until the answer stops changing (the preset "converged",
 :data:`~pe_mujoco.core.config.PHYSICS_PRESETS`). :func:`steady_states` drives cars and reads their
-steady state; `pe-mujoco models --steady` measures every model against the converged one on
+steady state; `pe-mujoco models --part steady` measures every model against the converged one on
 :data:`GRID`.
 
 Every world of a persistent ``mujoco.batch.Batch`` holds both cars far apart (200 m: they never
@@ -88,11 +88,16 @@ def _com_offset(model: mujoco.MjModel, car: CarIndex) -> np.ndarray:
     return np.array([local[0], local[1]])
 
 
+def world_game(pair: tuple[Drive, Drive], game: GameConfig) -> GameConfig:
+    """The game whose run a world of `pair` steps as: `game` at the pair's two speeds."""
+    return dataclasses.replace(game, pursuer_speed=pair[0].speed, evader_speed=pair[1].speed)
+
+
 def world_physics(physics: PhysicsConfig, pair: tuple[Drive, Drive], game: GameConfig) -> PhysicsConfig:
     """The options a world of `pair` runs with: its friction and drive-force limit, and the step that a run
     of a game at its two speeds takes (:meth:`PhysicsConfig.for_game`; a ConfigError where it refuses)."""
     own = dataclasses.replace(physics, friction=pair[0].friction, drive_force_limit=pair[0].force_limit)
-    return own.for_game(dataclasses.replace(game, pursuer_speed=pair[0].speed, evader_speed=pair[1].speed))
+    return own.for_game(world_game(pair, game))
 
 
 def world_options(physics: PhysicsConfig | dict | None, drives: list[tuple[Drive, Drive]],

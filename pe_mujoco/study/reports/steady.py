@@ -19,7 +19,8 @@ def models_markdown(table: dict) -> str:
     """One row a model: the steps it ran at, how many grid points give the reference's steady state, and the
     least lateral demand a / μg of the sliding rule (both cars' full-lock circles) at which one does not."""
     count = len(table["reference"]["points"])
-    lines = [f"| model | step [ms] | right (of {count}) | wrong | refused | first wrong at a/μg | worst radius error | "
+    lines = [f"| model | step [ms] | right (of {count}) | wrong | refused | first wrong at the rule's demand | "
+             "worst radius error | "
              "worst speed error | worst at |", "|---|---|---|---|---|---|---|---|---|"]
     rows = {**table.get("checks", {}), **table["models"]}
     for name, row in rows.items():

@@ -17,8 +17,8 @@ Four bounds, each measured against an independent expectation at the game's spee
 These bounds are eq. (1)'s, and hold only where the tyres grip (at the paper's speeds). Where they
 slide eq. (1) is wrong by design, and :func:`steady_table` measures every model's steady states on the
 grid of :data:`pe_mujoco.core.steady.GRID` against the preset "converged" instead (the same car at a step
-at which halving it no longer changes the answer): each point's class (grip, drift, spin-out, unsteady)
-and its radius and speed within 5% of the reference's.
+fine enough that halving it changes 3 of the grid's 200 answers; `--check` measures it): each point's class
+(grip, drift, spin-out, unsteady) and its radius and speed within 5% of the reference's.
 
 The cost of a model is the closed-loop throughput of a batch of games (fuzzy controllers playing
 from far apart, so no world stops early), in game-plays per second and in simulated seconds per
@@ -248,7 +248,7 @@ def model_table(models: dict[str, PhysicsConfig] | None = None, game_config: Gam
     return {"rows": rows, "reference": reference, "bounds": BOUNDS}
 
 
-# --- the steady states of the grid against the converged reference (`pe-mujoco models --steady`) -------
+# --- the steady states of the grid against the converged reference (`pe-mujoco models --part steady`) --
 REFERENCE = "converged"
 
 
@@ -273,8 +273,8 @@ def steady_errors(points: list[dict], reference: list[dict]) -> dict:
     is steady, radius and speed within steady.STEADY_AGREEMENT; a refused point is neither right nor wrong).
     The summary: "right", "wrong", "refused", "count", "worst_radius", "worst_speed", "worst_at" (over the
     points where both are steady), and "wrong_from_demand": the least lateral demand of the sliding rule
-    (a point's "world_demand") at which a point is wrong (None: none is, or the points do not say), so the
-    model is right at every point below it."""
+    (a point's "rule_demand_over_mu_g") at which a point is wrong (None: no point is wrong, or the points do
+    not carry it), so that no point below it is wrong."""
     rows, right, wrong, refused = [], 0, 0, 0
     worst, worst_at = (0.0, 0.0), None
     for point, ref in zip(points, reference):
@@ -294,7 +294,7 @@ def steady_errors(points: list[dict], reference: list[dict]) -> dict:
             if max(radius, speed) > max(worst):
                 worst_at = steady.point_label(point)
             worst = (max(worst[0], radius), max(worst[1], speed))
-    demands = [row.get("world_demand") for row in rows if row["right"] is False]
+    demands = [row.get("rule_demand_over_mu_g") for row in rows if row["right"] is False]
     wrong_from = min(demands) if demands and None not in demands else None
     return {"points": rows, "right": right, "wrong": wrong, "refused": refused, "count": len(rows),
             "worst_radius": worst[0], "worst_speed": worst[1], "worst_at": worst_at, "wrong_from_demand": wrong_from}
@@ -311,8 +311,8 @@ def steady_models() -> dict[str, PhysicsConfig]:
             "exact, 10 ms kept (sliding = allow)": PhysicsConfig.preset("exact", **allow),
             "default at 5 ms (allow)": PhysicsConfig(timestep=0.005, **allow),
             "default at 2 ms, impratio 1 (allow)": PhysicsConfig(timestep=0.002, **allow),
-            # the fixed steps the sliding rule's levels are chosen from (SLIDING_STEPS): each is used up to the
-            # demand below its first wrong point
+            # the fixed steps below 20 ms that the sliding rule's levels (SLIDING_STEPS) are chosen from: a level
+            # uses a step up to a demand below the step's first wrong point
             **{f"default at {step * 1000:g} ms, impratio 10 (allow)": PhysicsConfig(timestep=step, impratio=10.0, **allow)
                for step in (0.002, 0.0005, 0.00025)}}
 
@@ -380,13 +380,12 @@ def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: Ga
                     track, i = results[own, w]
                     point = steady.summarise(track, i, r, drive, game_config.wheelbases[r], window_s)
                 point["speed_scale"] = drive.speed / game_config.speeds[r]
-                point["world_demand"] = demands[w]
+                point["rule_demand_over_mu_g"] = demands[w]
                 out.append(point)
         return out
 
     # each world's lateral demand as the sliding rule reads it (both cars' full-lock circles at their speeds)
-    demands = [PhysicsConfig(friction=pair[0].friction).demand(
-        dataclasses.replace(game_config, pursuer_speed=pair[0].speed, evader_speed=pair[1].speed))[0] for pair in worlds]
+    demands = [PhysicsConfig(friction=pair[0].friction).demand(steady.world_game(pair, game_config))[0] for pair in worlds]
     reference = points(REFERENCE)
     out = {"reference": {"name": REFERENCE, "physics": dataclasses.asdict(reference_physics), "points": reference},
            "checks": {}, "models": {}, "tolerance": steady.STEADY_AGREEMENT, "grid": {k: list(v) for k, v in grid.items()},
