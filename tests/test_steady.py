@@ -37,27 +37,29 @@ def converged():
     return steady.steady_states(PhysicsConfig.preset("converged"), SLIDING)
 
 
+REFERENCE_OPTIONS = steady.world_options(PhysicsConfig.preset("converged"), SLIDING)     # each world's, as run
+
+
 def as_reference(options: PhysicsConfig, world: int) -> bool:
     """Whether a world's options, as a run steps them, are those the converged preset steps it at (so its
     answer is the reference's)."""
-    reference = steady.world_options(PhysicsConfig.preset("converged"), SLIDING)[world]
+    reference = REFERENCE_OPTIONS[world]
     return (math.isclose(options.timestep, reference.timestep, rel_tol=1e-9)
             and dataclasses.replace(options, timestep=reference.timestep) == reference)
 
 
 @pytest.fixture(scope="module")
-def default_as_run(converged):
-    """The default's steady states as a run steps each world; a world stepped at the reference's own options
-    is the reference's answer (asserted by as_reference, not driven twice)."""
+def default_as_run():
+    """({flat index: steady state} of the default as a run steps each world, the worlds' options). Only the
+    worlds not stepped at the reference's own options are driven (the others' answer is the reference's:
+    as_reference)."""
     options = steady.world_options(PhysicsConfig(), SLIDING)
     own = [w for w, o in enumerate(options) if not as_reference(o, w)]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SlidingNotice)
         driven = steady.steady_states(PhysicsConfig(), [SLIDING[w] for w in own])
-    out = list(converged)
-    for k, w in enumerate(own):
-        out[2 * w: 2 * w + 2] = driven[2 * k: 2 * k + 2]
-    return out, options
+    indices = [2 * w + r for w in own for r in range(2)]          # steady_states' flat order, pursuer first
+    return dict(zip(indices, driven)), options
 
 
 def coulomb_holds(point: dict) -> bool:
@@ -224,7 +226,7 @@ def test_a_drive_outside_its_domain_is_refused_naming_the_field():
         D("pursuer", 0.4, 1.0, 0.3, force_limit=-5.0)
 
 
-# --- the whole grid (slow and grid: about 20 min on 2 cores; CI leaves it to `pe-mujoco models --part steady`) ---
+# --- the whole grid (slow, steady_grid: about 20 min on 2 cores; CI leaves it to `pe-mujoco models --part steady`)
 @pytest.mark.slow
 @pytest.mark.steady_grid
 def test_on_the_whole_grid_the_default_as_run_gives_the_converged_steady_state():

@@ -20,8 +20,7 @@ def models_markdown(table: dict) -> str:
     least lateral demand a / μg of the sliding rule (both cars' full-lock circles) at which one does not."""
     count = len(table["reference"]["points"])
     lines = [f"| model | step [ms] | right (of {count}) | wrong | refused | first wrong at the rule's demand | "
-             "worst radius error | "
-             "worst speed error | worst at |", "|---|---|---|---|---|---|---|---|---|"]
+             "worst radius error | worst speed error | worst at |", "|---|---|---|---|---|---|---|---|---|"]
     rows = {**table.get("checks", {}), **table["models"]}
     for name, row in rows.items():
         first = row.get("wrong_from_demand")

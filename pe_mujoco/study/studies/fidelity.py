@@ -352,6 +352,8 @@ def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: Ga
     for own, members in wanted.items():
         key = dataclasses.replace(own, friction=1.0, drive_force_limit=None)
         groups.setdefault(key, []).extend((own, w) for w in sorted(members))
+    # each world's lateral demand as the sliding rule reads it (both cars' full-lock circles at their speeds)
+    demands = [PhysicsConfig(friction=pair[0].friction).demand(steady.world_game(pair, game_config))[0] for pair in worlds]
     results: dict[tuple[PhysicsConfig, int], tuple[dict, int]] = {}
     simulated = {}
     for key, members in groups.items():
@@ -384,8 +386,6 @@ def steady_table(models: dict[str, PhysicsConfig] | None = None, game_config: Ga
                 out.append(point)
         return out
 
-    # each world's lateral demand as the sliding rule reads it (both cars' full-lock circles at their speeds)
-    demands = [PhysicsConfig(friction=pair[0].friction).demand(steady.world_game(pair, game_config))[0] for pair in worlds]
     reference = points(REFERENCE)
     out = {"reference": {"name": REFERENCE, "physics": dataclasses.asdict(reference_physics), "points": reference},
            "checks": {}, "models": {}, "tolerance": steady.STEADY_AGREEMENT, "grid": {k: list(v) for k, v in grid.items()},
